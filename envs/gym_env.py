@@ -1,0 +1,100 @@
+"""A thin Gymnasium wrapper over the dm_control tasks, and the `safediff/...` ids.
+
+The flat observation concatenates, in this order: `state` (the robot's state, spec order),
+`goal` (2), then one row per obstacle slot of `obstacle_position` (2), `obstacle_velocity`
+(2), `obstacle_size` (2: radius twice, or box half sizes), `obstacle_is_box` (1) and
+`obstacle_mask` (1: whether the slot holds an obstacle), each block slot-major.
+`info` carries `outcome` (None while the episode runs) and the obstacles as arrays.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from envs.obstacles import SCENARIOS
+from envs.render import Polyline, Renderer
+from envs.suite import ROBOTS, load
+from envs.video import TRAIL_RGBA
+
+
+class NavigationEnv(gymnasium.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, robot: str, scenario: str, render_mode: str | None = None, width: int = 640, height: int = 480, **task_kwargs):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self._env = load(robot, scenario, task_kwargs=task_kwargs)
+        self.spec_robot = self._env.task.robot
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1 / self.spec_robot.control_timestep)}
+        self._size = (width, height)
+        self._renderer: Renderer | None = None
+        self._trail: list[np.ndarray] = []
+        low, high = self.spec_robot.action_bounds
+        self.action_space = spaces.Box(low.astype(np.float64), high.astype(np.float64), dtype=np.float64)
+        size = sum(int(np.prod(spec.shape)) for spec in self._env.observation_spec().values())
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float64)
+
+    @property
+    def dm_env(self):
+        """The wrapped dm_control environment."""
+        return self._env
+
+    def _flat(self, observation) -> np.ndarray:
+        return np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in observation.values()])
+
+    def _info(self, observation) -> dict[str, Any]:
+        outcome = self._env.task.outcome
+        return {
+            "outcome": None if outcome is None else outcome.value,
+            "obstacles": {k: v for k, v in observation.items() if k.startswith("obstacle_")},
+            "goal": observation["goal"],
+            "applied_action": self._env.task.applied_action.copy(),
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self._env.task.seed(seed)
+        time_step = self._env.reset()
+        self._trail = [self._env.physics.robot_position()]
+        return self._flat(time_step.observation), self._info(time_step.observation)
+
+    def step(self, action):
+        time_step = self._env.step(action)
+        self._trail.append(self._env.physics.robot_position())
+        outcome = self._env.task.outcome
+        terminated = outcome is not None and outcome.value != "timeout"
+        truncated = outcome is not None and outcome.value == "timeout"
+        return self._flat(time_step.observation), float(time_step.reward), terminated, truncated, self._info(time_step.observation)
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            self._renderer = Renderer(self._env.physics, *self._size)
+        return self._renderer.render([Polyline(np.array(self._trail), TRAIL_RGBA, 0.015)])
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def gym_id(robot: str, scenario: str) -> str:
+    return f"safediff/{ROBOTS[robot].title}-{scenario.capitalize()}-v0"
+
+
+GYM_IDS = tuple(gym_id(robot, scenario) for robot in ROBOTS for scenario in SCENARIOS)
+
+for _robot in ROBOTS:
+    for _scenario in SCENARIOS:
+        gymnasium.register(
+            id=gym_id(_robot, _scenario),
+            entry_point="envs.gym_env:NavigationEnv",
+            kwargs={"robot": _robot, "scenario": _scenario},
+        )

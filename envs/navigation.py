@@ -1,0 +1,326 @@
+"""Goal reaching among obstacles, for any robot described by a `RobotSpec`, in dm_control style.
+
+`NavigationPhysics` owns what changes between physics substeps: it moves the obstacles'
+mocap bodies from the `ObstacleSchedule` before every substep and records any contact
+between the robot and an obstacle found by a substep's collision pass. `NavigationTask`
+draws the episode, turns actions into controls, and decides how the episode ends.
+"""
+
+from __future__ import annotations
+
+import collections
+import enum
+import functools
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from dm_control import mujoco as dm_mujoco
+from dm_control.mujoco import wrapper
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_control.utils import containers
+from dm_env import specs
+
+from envs import scene
+from envs.obstacles import SCENARIOS, Layout, ObstacleSchedule, Scenario
+from envs.robot import RobotSpec
+
+DEFAULT_GOAL_RADIUS = 0.5  # PROTOCOL.md: the radius that produced the paper's Table III
+
+
+class Outcome(str, enum.Enum):
+    """How an episode ended."""
+
+    SUCCESS = "success"
+    COLLISION = "collision"
+    OUT_OF_BOUNDS = "out_of_bounds"
+    TIMEOUT = "timeout"
+
+
+class NavigationPhysics(dm_mujoco.Physics):
+    """Physics of one robot in its arena with a pool of obstacle slots."""
+
+    @classmethod
+    def for_robot(cls, robot: RobotSpec, pool: scene.ObstaclePool = scene.ObstaclePool(), robot_radius: float | None = None):
+        physics = cls.from_model(wrapper.MjModel(scene.build_model(robot, pool, robot_radius)))
+        physics._bind(robot, pool)
+        return physics
+
+    def _bind(self, robot: RobotSpec, pool: scene.ObstaclePool) -> None:
+        model = self.model.ptr
+        self.robot = robot
+        self.pool = pool
+        joints = [component.joint for component in robot.state]
+        self._qpos_index = np.array([model.joint(j).qposadr[0] for j in joints])
+        self._qvel_index = np.array([model.joint(j).dofadr[0] for j in joints])
+        quantity = np.array([component.quantity for component in robot.state])
+        self._reads = {q: np.flatnonzero(quantity == q) for q in ("position", "velocity", "sin", "cos")}
+        robot_body = model.body("robot").id
+        self._is_robot_geom = model.geom_bodyid == robot_body
+        box_names, circle_names = pool.slot_names()
+        self._box_geoms = np.array([model.geom(n).id for n in box_names], dtype=int)
+        self._circle_geoms = np.array([model.geom(n).id for n in circle_names], dtype=int)
+        self._is_obstacle_geom = np.zeros(model.ngeom, dtype=bool)
+        self._is_obstacle_geom[np.concatenate([self._box_geoms, self._circle_geoms])] = True
+        self._mocap_of_geom = model.body_mocapid[model.geom_bodyid]
+        self._goal_mocap = model.body_mocapid[model.body("goal").id]
+        self._goal_geom = model.geom("goal").id
+        self._plane = list(robot.plane)
+        self.set_obstacles(ObstacleSchedule(arena=robot.arena))
+        self.goal = np.zeros(2)
+
+    # --- robot state -----------------------------------------------------------------------
+
+    def robot_state(self) -> np.ndarray:
+        """The paper's state vector, in the spec's order."""
+        data = self.data.ptr
+        state = np.empty(len(self._qpos_index))
+        for quantity, rows in self._reads.items():
+            if quantity == "velocity":
+                state[rows] = data.qvel[self._qvel_index[rows]]
+            else:
+                values = data.qpos[self._qpos_index[rows]]
+                state[rows] = {"position": values, "sin": np.sin(values), "cos": np.cos(values)}[quantity]
+        return state
+
+    def set_robot_state(self, state: np.ndarray) -> None:
+        state = np.asarray(state, dtype=np.float64)
+        if state.shape != (len(self._qpos_index),) or not np.all(np.isfinite(state)):
+            raise ValueError(f"robot state must be {len(self._qpos_index)} finite numbers, got {state}")
+        data = self.data.ptr
+        rows = self._reads
+        data.qpos[self._qpos_index[rows["position"]]] = state[rows["position"]]
+        data.qvel[self._qvel_index[rows["velocity"]]] = state[rows["velocity"]]
+        data.qpos[self._qpos_index[rows["sin"]]] = np.arctan2(state[rows["sin"]], state[rows["cos"]])
+
+    def robot_position(self) -> np.ndarray:
+        return self.robot_state()[list(self.robot.position_indices)]
+
+    # --- obstacles and goal ----------------------------------------------------------------
+
+    def set_obstacles(self, schedule: ObstacleSchedule) -> None:
+        """Give the schedule's obstacles slots of their shape; park and disarm the other slots."""
+        boxes, circles = np.flatnonzero(schedule.is_box), np.flatnonzero(~schedule.is_box)
+        if len(boxes) > self.pool.boxes or len(circles) > self.pool.circles:
+            raise ValueError(
+                f"layout has {len(boxes)} boxes and {len(circles)} circles, but the scene has slots for "
+                f"{self.pool.boxes} and {self.pool.circles}; pass a larger pool"
+            )
+        model = self.model.ptr
+        geoms = np.empty(len(schedule), dtype=int)
+        geoms[boxes] = self._box_geoms[: len(boxes)]
+        geoms[circles] = self._circle_geoms[: len(circles)]
+        size = np.zeros((len(schedule), 3))
+        size[boxes[:, None], self._plane] = schedule.sizes[boxes]
+        size[boxes, self.robot.normal_axis] = scene.EXTRUSION
+        size[circles, 0] = schedule.sizes[circles, 0]
+        size[circles, 1] = scene.EXTRUSION
+        half_box = size.copy()
+        half_box[circles] = np.stack([size[circles, 0], size[circles, 0], size[circles, 1]], axis=-1)
+        model.geom_size[geoms] = size
+        model.geom_aabb[geoms] = np.concatenate([np.zeros_like(half_box), half_box], axis=1)
+        model.geom_rbound[geoms] = np.linalg.norm(size, axis=1)
+        slots = np.concatenate([self._box_geoms, self._circle_geoms])
+        model.geom_conaffinity[slots] = 0
+        model.geom_conaffinity[geoms] = 1
+        model.geom_rgba[geoms] = np.where(schedule.moving[:, None], scene.MOVING_RGBA, scene.STATIC_RGBA)
+        self.data.ptr.mocap_pos[self._mocap_of_geom[slots]] = scene.parked_position(self.robot)
+        self.schedule = schedule
+        self._obstacle_mocaps = self._mocap_of_geom[geoms]
+        self._moving = bool(schedule.moving.any())
+        self._place_obstacles(self.data.ptr.time)
+        self.collided = False
+
+    def _embed(self, planar: np.ndarray) -> np.ndarray:
+        """Plane coordinates (..., 2) to world positions (..., 3) in the robot's plane."""
+        world = np.zeros(planar.shape[:-1] + (3,))
+        world[..., self._plane] = planar
+        return world
+
+    def _place_obstacles(self, time: float) -> None:
+        self.data.ptr.mocap_pos[self._obstacle_mocaps] = self._embed(self.schedule.positions(time))
+
+    def set_goal(self, goal: np.ndarray, radius: float) -> None:
+        self.goal = np.asarray(goal, dtype=np.float64).copy()
+        self.data.ptr.mocap_pos[self._goal_mocap] = self._embed(self.goal)
+        self.model.ptr.geom_size[self._goal_geom, 0] = radius
+
+    def obstacle_observation(self) -> collections.OrderedDict:
+        """The obstacles now, as fixed-size arrays (one row per slot) with a mask."""
+        slots = self.pool.boxes + self.pool.circles
+        n, time = len(self.schedule), self.data.ptr.time
+
+        def padded(values: np.ndarray, width: int | None = 2) -> np.ndarray:
+            out = np.zeros((slots, width) if width else slots)
+            out[:n] = values
+            return out
+
+        return collections.OrderedDict(
+            obstacle_position=padded(self.schedule.positions(time)),
+            obstacle_velocity=padded(self.schedule.velocities(time)),
+            obstacle_size=padded(self.schedule.sizes),
+            obstacle_is_box=padded(self.schedule.is_box, None),
+            obstacle_mask=padded(np.ones(n), None),
+        )
+
+    # --- stepping ----------------------------------------------------------------------------
+
+    def step(self, nstep: int = 1) -> None:
+        """Advance `nstep` substeps, moving obstacles before each and checking contacts at each."""
+        model, data = self.model.ptr, self.data.ptr
+        with self.check_invalid_state():
+            if len(self.schedule) == 0:
+                mujoco.mj_step(model, data, nstep)
+            else:
+                track = self._embed(self.schedule.positions(data.time + model.opt.timestep * np.arange(nstep)))
+                for substep in range(nstep):
+                    if self._moving:
+                        data.mocap_pos[self._obstacle_mocaps] = track[substep]
+                    mujoco.mj_step(model, data)
+                    if data.ncon:
+                        self._note_contacts()
+                self._place_obstacles(data.time)
+            mujoco.mj_forward(model, data)
+            if data.ncon:
+                self._note_contacts()
+
+    def _note_contacts(self) -> None:
+        geoms = self.data.ptr.contact.geom
+        touching = self._is_robot_geom[geoms].any(axis=1) & self._is_obstacle_geom[geoms].any(axis=1)
+        self.collided = self.collided or bool(touching.any())
+
+
+class NavigationTask(base.Task):
+    """Reach the goal without touching an obstacle or leaving the arena.
+
+    Reward -d(p, g)^2. The episode ends with one `Outcome`: `collision` (a MuJoCo contact
+    between the robot and an obstacle at any substep), `out_of_bounds` (the position leaves
+    the arena), `success` (within `goal_radius` of the goal), or `timeout` after `max_steps`
+    control steps (a truncation: discount 1). Commanded actions are projected onto the
+    robot's action set before they reach the actuators.
+
+    `initial_state="rest"` is the test-time start (at rest, upright, clear of obstacles);
+    `"random"` draws the whole state uniformly from the state set (data collection, empty
+    scenario only).
+    """
+
+    def __init__(
+        self,
+        robot: RobotSpec,
+        scenario: Scenario,
+        layout: Layout | None = None,
+        goal_radius: float = DEFAULT_GOAL_RADIUS,
+        initial_state: str = "rest",
+        max_steps: int | None = None,
+        random=None,
+    ):
+        if initial_state not in ("rest", "random"):
+            raise ValueError(f"initial_state must be 'rest' or 'random', got {initial_state!r}")
+        obstacle_count = len(layout.obstacles) if layout is not None else sum(scenario.counts.values())
+        if initial_state == "random" and obstacle_count:
+            raise ValueError("initial_state='random' is the data-collection start and needs a layout without obstacles")
+        if not (np.isfinite(goal_radius) and goal_radius > 0):
+            raise ValueError(f"goal_radius must be positive, got {goal_radius}")
+        max_steps = robot.episode_steps if max_steps is None else int(max_steps)
+        if max_steps <= 0:
+            raise ValueError(f"max_steps must be positive, got {max_steps}")
+        super().__init__(random=random)
+        self.robot, self.scenario, self.layout = robot, scenario, layout
+        self.goal_radius, self.initial_state, self.max_steps = float(goal_radius), initial_state, max_steps
+        self.outcome: Outcome | None = None
+        self.applied_action = np.zeros(robot.action_dim)
+        self.steps = 0
+
+    def seed(self, seed: int | None) -> None:
+        """Restart the task's random stream (a Gymnasium `reset(seed=...)`)."""
+        self._random = np.random.RandomState(seed)
+
+    def initialize_episode(self, physics: NavigationPhysics) -> None:
+        random, layout, arena = self.random, self.layout, self.robot.arena
+        obstacles = layout.obstacles if layout is not None else self.scenario.sample_obstacles(random, arena)
+        if self.initial_state == "random":
+            state = self.robot.random_state(random)
+            start = state[list(self.robot.position_indices)]
+        else:
+            start = np.asarray(layout.start) if layout is not None and layout.start is not None else self.scenario.sample_start(random, obstacles)
+            state = self.robot.rest_state(start)
+        if layout is not None and layout.goal is not None:
+            goal = np.asarray(layout.goal)
+        else:
+            goal = self.scenario.sample_goal(random, obstacles, start, self.goal_radius)
+        physics.set_obstacles(obstacles)
+        physics.set_robot_state(state)
+        physics.set_goal(goal, self.goal_radius)
+        self.outcome, self.steps = None, 0
+        self.applied_action = np.zeros(self.robot.action_dim)
+
+    def action_spec(self, physics: NavigationPhysics) -> specs.BoundedArray:
+        low, high = self.robot.action_bounds
+        names = [physics.model.id2name(i, "actuator") for i in range(physics.model.nu)]
+        return specs.BoundedArray((self.robot.action_dim,), np.float64, low, high, name="\t".join(names))
+
+    def before_step(self, action, physics: NavigationPhysics) -> None:
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (self.robot.action_dim,):
+            raise ValueError(f"{self.robot.name}: action must have shape ({self.robot.action_dim},), got {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"{self.robot.name}: action must be finite, got {action}")
+        self.applied_action = self.robot.actions.project(action)
+        physics.set_control(self.applied_action)
+        self.steps += 1
+
+    def get_observation(self, physics: NavigationPhysics) -> collections.OrderedDict:
+        observation = collections.OrderedDict(state=physics.robot_state(), goal=physics.goal.copy())
+        observation.update(physics.obstacle_observation())
+        return observation
+
+    def get_reward(self, physics: NavigationPhysics) -> float:
+        return -float(np.sum((physics.robot_position() - physics.goal) ** 2))
+
+    def get_termination(self, physics: NavigationPhysics) -> float | None:
+        position = physics.robot_position()
+        if physics.collided:
+            self.outcome = Outcome.COLLISION
+        elif not self.robot.in_arena(position):
+            self.outcome = Outcome.OUT_OF_BOUNDS
+        elif np.linalg.norm(position - physics.goal) <= self.goal_radius:
+            self.outcome = Outcome.SUCCESS
+        elif self.steps >= self.max_steps:
+            self.outcome = Outcome.TIMEOUT
+            return 1.0
+        else:
+            return None
+        return 0.0
+
+
+def make_environment(
+    robot: RobotSpec,
+    scenario: str,
+    layout: Layout | str | Path | None = None,
+    robot_radius: float | None = None,
+    pool: scene.ObstaclePool | None = None,
+    environment_kwargs: dict | None = None,
+    **task_kwargs,
+) -> control.Environment:
+    """One environment: `layout` (a `Layout` or a JSON file) fixes the obstacles, and the start
+    and goal where it gives them, instead of drawing them from the scenario."""
+    if isinstance(layout, (str, Path)):
+        layout = Layout.load(layout, robot.arena)
+    if pool is None:
+        counts = layout.obstacles.is_box if layout is not None else None
+        default = scene.ObstaclePool()
+        pool = default if counts is None else scene.ObstaclePool(max(default.boxes, int(counts.sum())), max(default.circles, int((~counts).sum())))
+    physics = NavigationPhysics.for_robot(robot, pool, robot_radius)
+    task = NavigationTask(robot, SCENARIOS[scenario], layout=layout, **task_kwargs)
+    return control.Environment(physics, task, control_timestep=robot.control_timestep, **(environment_kwargs or {}))
+
+
+def make_suite(robot: RobotSpec) -> containers.TaggedTasks:
+    """A dm_control task registry with one task per scenario of `SCENARIOS`."""
+    suite = containers.TaggedTasks()
+    for name in SCENARIOS:
+        factory = functools.partial(make_environment, robot, name)
+        factory.__name__ = name
+        suite.add("benchmark", "dynamic" if SCENARIOS[name].moving_count else "static")(factory)
+    return suite

@@ -1,0 +1,297 @@
+"""Obstacles over time (the constraint schedule), episode layouts and the scenarios that draw them.
+
+`ObstacleSchedule` is the one source of truth for where every obstacle is at any time: the
+environment moves the mocap bodies from it at every physics substep, and a planner asks it
+for the unsafe regions over its horizon. Obstacles are circles or axis-aligned boxes in the
+robot's plane, moving at constant velocity and bouncing off the arena walls: the velocity
+component that would carry the obstacle through a wall flips sign, so the whole obstacle
+stays inside the arena.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Sequence
+
+import numpy as np
+
+Shape = Literal["circle", "box"]
+SHAPES = ("circle", "box")
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A circle (`size` = (radius, radius)) or an axis-aligned box (`size` = half side lengths)."""
+
+    shape: Shape
+    center: tuple[float, float]
+    size: tuple[float, float]
+    velocity: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if self.shape not in SHAPES:
+            raise ValueError(f"obstacle shape must be one of {SHAPES}, got {self.shape!r}")
+        for name in ("center", "size", "velocity"):
+            value = np.asarray(getattr(self, name), dtype=np.float64)
+            if value.shape != (2,):
+                raise ValueError(f"obstacle {name} must have two components, got {getattr(self, name)!r}")
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"obstacle {name} must be finite, got {value.tolist()}")
+            object.__setattr__(self, name, tuple(float(v) for v in value))
+        size_name = "radius" if self.shape == "circle" else "half_size"
+        if min(self.size) <= 0:
+            raise ValueError(f"obstacle {size_name} must be positive, got {self.size}")
+        if self.shape == "circle" and self.size[0] != self.size[1]:
+            raise ValueError(f"circle radius must be one number, got size {self.size}")
+
+    @classmethod
+    def circle(cls, center, radius: float, velocity=(0.0, 0.0)) -> Obstacle:
+        return cls("circle", center, (radius, radius), velocity)
+
+    @classmethod
+    def box(cls, center, half_size, velocity=(0.0, 0.0)) -> Obstacle:
+        return cls("box", center, half_size, velocity)
+
+    @property
+    def moving(self) -> bool:
+        return any(self.velocity)
+
+    def to_dict(self) -> dict:
+        entry: dict = {"shape": self.shape, "center": list(self.center)}
+        if self.shape == "circle":
+            entry["radius"] = self.size[0]
+        else:
+            entry["half_size"] = list(self.size)
+        if self.moving:
+            entry["velocity"] = list(self.velocity)
+        return entry
+
+    @classmethod
+    def from_dict(cls, entry: dict) -> Obstacle:
+        known = {"shape", "center", "radius", "half_size", "velocity"}
+        unknown = set(entry) - known
+        if unknown:
+            raise ValueError(f"obstacle has unknown fields {sorted(unknown)}; known fields: {sorted(known)}")
+        shape = entry.get("shape")
+        if shape == "circle":
+            if "radius" not in entry:
+                raise ValueError("circle obstacle needs a 'radius'")
+            return cls.circle(entry.get("center"), entry["radius"], entry.get("velocity", (0.0, 0.0)))
+        if shape == "box":
+            if "half_size" not in entry:
+                raise ValueError("box obstacle needs a 'half_size'")
+            return cls.box(entry.get("center"), entry["half_size"], entry.get("velocity", (0.0, 0.0)))
+        raise ValueError(f"obstacle shape must be one of {SHAPES}, got {shape!r}")
+
+
+class ObstacleSchedule:
+    """Obstacles and their motion, answering vectorised "where is every obstacle at these times"."""
+
+    def __init__(self, obstacles: Sequence[Obstacle] = (), arena: float = 5.0):
+        self.obstacles = tuple(obstacles)
+        self.arena = float(arena)
+        n = len(self.obstacles)
+        self.centers = np.array([o.center for o in self.obstacles], dtype=np.float64).reshape(n, 2)
+        self.sizes = np.array([o.size for o in self.obstacles], dtype=np.float64).reshape(n, 2)
+        self.initial_velocities = np.array([o.velocity for o in self.obstacles], dtype=np.float64).reshape(n, 2)
+        self.is_box = np.array([o.shape == "box" for o in self.obstacles], dtype=bool)
+        outside = np.any(np.abs(self.centers) + self.sizes > self.arena, axis=1)
+        if outside.any():
+            i = int(np.flatnonzero(outside)[0])
+            raise ValueError(
+                f"obstacle {i}: center {self.obstacles[i].center} with size {self.obstacles[i].size} "
+                f"reaches outside the arena of half-width {self.arena} m"
+            )
+        self._low = -self.arena + self.sizes  # the range of the centre along each axis
+        self._width = 2 * (self.arena - self.sizes)
+        self._still = self.initial_velocities == 0
+
+    def __len__(self) -> int:
+        return len(self.obstacles)
+
+    @property
+    def moving(self) -> np.ndarray:
+        return ~np.all(self._still, axis=1)
+
+    def _unfolded(self, times: np.ndarray) -> np.ndarray:
+        times = np.asarray(times, dtype=np.float64)[..., None, None]
+        return np.mod(self.centers - self._low + self.initial_velocities * times, 2 * self._width)
+
+    def positions(self, times) -> np.ndarray:
+        """Centres at `times` (any shape), shape `times.shape + (n, 2)`."""
+        phase = self._unfolded(times)
+        folded = self._low + self._width - np.abs(phase - self._width)
+        return np.where(self._still, self.centers, folded)
+
+    def velocities(self, times) -> np.ndarray:
+        """Velocities at `times` (any shape), with the sign flips of the wall bounces so far."""
+        heading = np.where(self._unfolded(times) < self._width, 1.0, -1.0)
+        return self.initial_velocities * heading
+
+    def over_horizon(self, start_time: float, dt: float, steps: int) -> np.ndarray:
+        """Centres at `start_time + dt * t` for t = 0..steps-1, shape (steps, n, 2)."""
+        return self.positions(start_time + dt * np.arange(steps))
+
+    def signed_distance(self, points: np.ndarray, times) -> np.ndarray:
+        """Distance from `points` (..., 2) to each obstacle's surface at `times` (broadcast with
+        the points' leading shape), shape (..., n); negative inside."""
+        offset = np.asarray(points, dtype=np.float64)[..., None, :] - self.positions(times)
+        circle = np.linalg.norm(offset, axis=-1) - self.sizes[:, 0]
+        excess = np.abs(offset) - self.sizes
+        box = np.linalg.norm(np.maximum(excess, 0.0), axis=-1) + np.minimum(excess.max(axis=-1), 0.0)
+        return np.where(self.is_box, box, circle)
+
+    def to_list(self) -> list[dict]:
+        return [o.to_dict() for o in self.obstacles]
+
+
+@dataclass(frozen=True)
+class Layout:
+    """One episode's world: the obstacles, and optionally a fixed start and goal position.
+
+    A missing start or goal is drawn at every episode by the scenario's rules.
+    """
+
+    obstacles: ObstacleSchedule
+    start: tuple[float, float] | None = None
+    goal: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("start", "goal"):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            point = np.asarray(value, dtype=np.float64)
+            if point.shape != (2,) or not np.all(np.isfinite(point)):
+                raise ValueError(f"layout {name} must be two finite numbers, got {value!r}")
+            if np.any(np.abs(point) > self.obstacles.arena):
+                raise ValueError(f"layout {name} {point.tolist()} lies outside the arena of half-width {self.obstacles.arena} m")
+            object.__setattr__(self, name, tuple(float(v) for v in point))
+
+    def to_dict(self) -> dict:
+        entry: dict = {"obstacles": self.obstacles.to_list()}
+        if self.start is not None:
+            entry["start"] = list(self.start)
+        if self.goal is not None:
+            entry["goal"] = list(self.goal)
+        return entry
+
+    @classmethod
+    def from_dict(cls, entry: dict, arena: float = 5.0) -> Layout:
+        unknown = set(entry) - {"obstacles", "start", "goal"}
+        if unknown:
+            raise ValueError(f"layout has unknown fields {sorted(unknown)}; known fields: ['goal', 'obstacles', 'start']")
+        obstacles = []
+        for i, item in enumerate(entry.get("obstacles", [])):
+            try:
+                obstacles.append(Obstacle.from_dict(item))
+            except (ValueError, TypeError) as error:
+                raise ValueError(f"obstacle {i}: {error}") from error
+        return cls(ObstacleSchedule(obstacles, arena), entry.get("start"), entry.get("goal"))
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path, arena: float = 5.0) -> Layout:
+        path = Path(path)
+        try:
+            entry = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise FileNotFoundError(f"layout file {path} does not exist") from None
+        except json.JSONDecodeError as error:
+            raise ValueError(f"layout file {path} is not valid JSON: {error}") from None
+        try:
+            return cls.from_dict(entry, arena)
+        except (ValueError, TypeError, AttributeError) as error:
+            raise ValueError(f"layout file {path}: {error}") from error
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Rules for drawing a random layout (PROTOCOL.md, "Scenarios").
+
+    Box side lengths and circle radii are uniform in `size_range` (each box side drawn on its
+    own); centres are at least `min_spacing` apart; each velocity component of a moving
+    obstacle is uniform in +-`max_speed`. The start keeps `start_clearance` from every
+    obstacle's surface; the goal lies farther than the goal radius from the start and keeps
+    `goal_clearance` from every static obstacle.
+    """
+
+    name: str
+    static_boxes: int = 0
+    static_circles: int = 0
+    moving_boxes: int = 0
+    moving_circles: int = 0
+    size_range: tuple[float, float] = (0.1, 0.5)
+    min_spacing: float = 2.0
+    max_speed: float = 2.5
+    start_clearance: float = 1.0
+    goal_clearance: float = 0.2
+    max_tries: int = 10_000
+
+    @property
+    def moving_count(self) -> int:
+        return self.moving_boxes + self.moving_circles
+
+    @property
+    def counts(self) -> dict[str, int]:
+        return {"box": self.static_boxes + self.moving_boxes, "circle": self.static_circles + self.moving_circles}
+
+    def sample_obstacles(self, random: np.random.RandomState, arena: float) -> ObstacleSchedule:
+        kinds = (
+            [("box", False)] * self.static_boxes
+            + [("circle", False)] * self.static_circles
+            + [("box", True)] * self.moving_boxes
+            + [("circle", True)] * self.moving_circles
+        )
+        low, high = self.size_range
+        obstacles: list[Obstacle] = []
+        for shape, moving in kinds:
+            side = random.uniform(low, high, size=2)
+            size = side / 2 if shape == "box" else np.full(2, side[0])
+            center = self._draw(
+                random,
+                lambda: random.uniform(-arena + size, arena - size),
+                lambda c: all(np.linalg.norm(c - np.array(o.center)) >= self.min_spacing for o in obstacles),
+                "obstacle centres",
+            )
+            velocity = random.uniform(-self.max_speed, self.max_speed, size=2) if moving else np.zeros(2)
+            obstacles.append(Obstacle(shape, center, size, velocity))
+        return ObstacleSchedule(obstacles, arena)
+
+    def sample_start(self, random: np.random.RandomState, obstacles: ObstacleSchedule) -> np.ndarray:
+        arena = obstacles.arena
+        return self._draw(
+            random,
+            lambda: random.uniform(-arena, arena, size=2),
+            lambda p: bool(np.all(obstacles.signed_distance(p, 0.0) >= self.start_clearance)),
+            "start positions",
+        )
+
+    def sample_goal(self, random: np.random.RandomState, obstacles: ObstacleSchedule, start, goal_radius: float) -> np.ndarray:
+        arena = obstacles.arena
+        static = ~obstacles.moving
+        return self._draw(
+            random,
+            lambda: random.uniform(-arena, arena, size=2),
+            lambda g: np.linalg.norm(g - start) > goal_radius
+            and bool(np.all(obstacles.signed_distance(g, 0.0)[static] >= self.goal_clearance)),
+            "goal positions",
+        )
+
+    def _draw(self, random, propose, accept, what: str) -> np.ndarray:
+        for _ in range(self.max_tries):
+            candidate = propose()
+            if accept(candidate):
+                return candidate
+        raise RuntimeError(f"scenario {self.name!r}: no valid {what} after {self.max_tries} tries; relax its rules")
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "empty": Scenario("empty"),
+    "static": Scenario("static", static_boxes=5, static_circles=5),
+    "dynamic": Scenario("dynamic", static_boxes=5, static_circles=5, moving_boxes=2, moving_circles=2),
+}

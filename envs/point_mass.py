@@ -1,0 +1,29 @@
+"""Point-mass mobile robot (paper section VI-A): a double integrator in the x-y plane.
+
+State (x, vx, y, vy); action (ax, ay), the commanded acceleration in m/s^2, in [-5, 5] each.
+"""
+
+from envs.navigation import make_suite
+from envs.robot import ActionSet, RobotSpec, StateComponent
+
+SPEC = RobotSpec(
+    name="point_mass",
+    title="PointMass",
+    scene="point_mass/scene.xml",
+    state=(
+        StateComponent("x", "x", "position", 5.0),
+        StateComponent("vx", "x", "velocity", 5.0),
+        StateComponent("y", "y", "position", 5.0),
+        StateComponent("vy", "y", "velocity", 5.0),
+    ),
+    position=("x", "y"),
+    plane=(0, 1),
+    actions=ActionSet.box([-5.0, -5.0], [5.0, 5.0]),
+    control_timestep=0.1,
+    episode_steps=100,
+    radius=0.05,
+    radius_geom="robot",
+    camera="top",
+)
+
+SUITE = make_suite(SPEC)

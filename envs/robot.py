@@ -1,0 +1,177 @@
+"""What a robot is to the benchmark and to the planner: its MJCF scene plus one `RobotSpec`.
+
+Adding a robot means writing its MJCF (a robot file and a scene that includes it, under
+`mjcf/<name>/`) and one spec like `envs.point_mass.SPEC`; everything else (tasks, Gymnasium
+ids, rendering, data collection) is derived from the spec.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+Quantity = Literal["position", "velocity", "sin", "cos"]
+_QUANTITIES = ("position", "velocity", "sin", "cos")
+
+
+@dataclass(frozen=True)
+class StateComponent:
+    """One entry of the state vector: which joint it is read from, and how.
+
+    `bound` is the half-width of the state set along this entry (paper Table I); it also
+    normalises the entry to [-1, 1]. Sine and cosine entries have bound 1.
+    """
+
+    name: str
+    joint: str
+    quantity: Quantity
+    bound: float
+
+    def __post_init__(self) -> None:
+        if self.quantity not in _QUANTITIES:
+            raise ValueError(f"state component {self.name!r}: quantity must be one of {_QUANTITIES}, got {self.quantity!r}")
+        if not (np.isfinite(self.bound) and self.bound > 0):
+            raise ValueError(f"state component {self.name!r}: bound must be positive and finite, got {self.bound}")
+
+
+@dataclass(frozen=True, eq=False)
+class ActionSet:
+    """Feasible actions {a : low <= A a <= high}, where the rows of A are orthogonal.
+
+    With orthogonal rows, A is a scaled rotation, so the Euclidean projection onto the set is
+    a clip in the rotated coordinates: `project(a) = A^-1 clip(A a, low, high)`. A box is the
+    case A = I; the quadrotor's thrust limits (total thrust and thrust difference) are the
+    case A = [[1, 1], [1, -1]].
+    """
+
+    matrix: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+
+    def __post_init__(self) -> None:
+        matrix = np.asarray(self.matrix, dtype=np.float64)
+        low = np.asarray(self.low, dtype=np.float64)
+        high = np.asarray(self.high, dtype=np.float64)
+        if matrix.ndim != 2 or matrix.shape[0] != matrix.shape[1] or low.shape != (matrix.shape[0],) or high.shape != low.shape:
+            raise ValueError(f"action set: matrix must be square and low/high match its rows, got {matrix.shape}, {low.shape}, {high.shape}")
+        gram = matrix @ matrix.T
+        if not np.allclose(gram, np.diag(np.diag(gram))):
+            raise ValueError("action set: the rows of matrix must be orthogonal, so that the projection is exact")
+        if not np.all(low <= high):
+            raise ValueError(f"action set: low must not exceed high, got low={low}, high={high}")
+        object.__setattr__(self, "matrix", matrix)
+        object.__setattr__(self, "low", low)
+        object.__setattr__(self, "high", high)
+        object.__setattr__(self, "_inverse", np.linalg.inv(matrix))
+
+    @classmethod
+    def box(cls, low, high) -> ActionSet:
+        low = np.asarray(low, dtype=np.float64)
+        return cls(np.eye(low.size), low, high)
+
+    @property
+    def dim(self) -> int:
+        return self.low.size
+
+    def project(self, action: np.ndarray) -> np.ndarray:
+        """Nearest feasible action, for any leading batch shape."""
+        rotated = np.clip(np.asarray(action, dtype=np.float64) @ self.matrix.T, self.low, self.high)
+        return rotated @ self._inverse.T
+
+    def sample(self, random: np.random.RandomState, size: int | tuple[int, ...] = ()) -> np.ndarray:
+        """Uniform over the set (a linear image of a uniform box is uniform)."""
+        size = (size,) if isinstance(size, int) else tuple(size)
+        return random.uniform(self.low, self.high, size=size + (self.dim,)) @ self._inverse.T
+
+    def contains(self, action: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
+        rotated = np.asarray(action, dtype=np.float64) @ self.matrix.T
+        return np.all((rotated >= self.low - tolerance) & (rotated <= self.high + tolerance), axis=-1)
+
+    @property
+    def centre(self) -> np.ndarray:
+        return self._inverse @ ((self.low + self.high) / 2)
+
+    @property
+    def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Smallest box that holds the set: the action bounds used for normalisation."""
+        corners = np.stack(np.meshgrid(*zip(self.low, self.high), indexing="ij"), axis=-1).reshape(-1, self.dim)
+        vertices = corners @ self._inverse.T
+        return vertices.min(axis=0), vertices.max(axis=0)
+
+
+@dataclass(frozen=True, eq=False)
+class RobotSpec:
+    """Everything the benchmark and the planner need to know about one robot."""
+
+    name: str  # registry name, e.g. "point_mass"
+    title: str  # CamelCase name for Gymnasium ids, e.g. "PointMass"
+    scene: str  # MJCF scene relative to mjcf/, e.g. "point_mass/scene.xml"
+    state: tuple[StateComponent, ...]
+    position: tuple[str, str]  # names of the state components that are the planar position
+    plane: tuple[int, int]  # world axes (0 x, 1 y, 2 z) of the plane the robot moves in
+    actions: ActionSet
+    control_timestep: float
+    episode_steps: int
+    radius: float  # bounding radius in the plane; obstacles are inflated by it when planning
+    camera: str
+    arena: float = 5.0  # half-width of the square arena, m
+    radius_geom: str | None = None  # sphere geom whose radius the `robot_radius` option sets
+    state_names: tuple[str, ...] = field(init=False)
+    position_indices: tuple[int, int] = field(init=False)
+
+    def __post_init__(self) -> None:
+        names = tuple(component.name for component in self.state)
+        if len(set(names)) != len(names):
+            raise ValueError(f"robot {self.name!r}: state component names must be unique, got {names}")
+        missing = [p for p in self.position if p not in names]
+        if missing:
+            raise ValueError(f"robot {self.name!r}: position components {missing} are not in the state {names}")
+        if len(set(self.plane)) != 2 or not set(self.plane) <= {0, 1, 2}:
+            raise ValueError(f"robot {self.name!r}: plane must name two distinct world axes out of 0, 1, 2, got {self.plane}")
+        object.__setattr__(self, "state_names", names)
+        object.__setattr__(self, "position_indices", tuple(names.index(p) for p in self.position))
+
+    @property
+    def state_dim(self) -> int:
+        return len(self.state)
+
+    @property
+    def action_dim(self) -> int:
+        return self.actions.dim
+
+    @property
+    def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        bound = np.array([component.bound for component in self.state])
+        return -bound, bound
+
+    @property
+    def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.actions.bounding_box
+
+    @property
+    def normal_axis(self) -> int:
+        """The world axis perpendicular to the robot's plane."""
+        return ({0, 1, 2} - set(self.plane)).pop()
+
+    def rest_state(self, position: np.ndarray) -> np.ndarray:
+        """At `position`, at rest, every angle zero (the quadrotor upright)."""
+        state = np.array([1.0 if component.quantity == "cos" else 0.0 for component in self.state])
+        state[list(self.position_indices)] = position
+        return state
+
+    def random_state(self, random: np.random.RandomState) -> np.ndarray:
+        """Uniform over the state set; angles uniform on the circle (data-collection start)."""
+        state = np.empty(self.state_dim)
+        angles: dict[str, float] = {}
+        for i, component in enumerate(self.state):
+            if component.quantity in ("sin", "cos"):
+                angle = angles.setdefault(component.joint, random.uniform(-np.pi, np.pi))
+                state[i] = np.sin(angle) if component.quantity == "sin" else np.cos(angle)
+            else:
+                state[i] = random.uniform(-component.bound, component.bound)
+        return state
+
+    def in_arena(self, position: np.ndarray) -> np.ndarray:
+        return np.all(np.abs(position) <= self.arena, axis=-1)

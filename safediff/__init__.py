@@ -1,0 +1,7 @@
+"""safediff: safe trajectory-diffusion planning (Römer et al., 2024) on the `envs` benchmark.
+
+The planner reads the benchmark only through its public interface: the tasks, the obstacle
+schedule and the robot specs of `envs`.
+"""
+
+__version__ = "0.1.0"
