@@ -122,8 +122,9 @@ class NavigationPhysics(dm_mujoco.Physics):
         model.geom_aabb[geoms] = np.concatenate([np.zeros_like(half_box), half_box], axis=1)
         model.geom_rbound[geoms] = np.linalg.norm(size, axis=1)
         slots = np.concatenate([self._box_geoms, self._circle_geoms])
-        model.geom_conaffinity[slots] = 0
-        model.geom_conaffinity[geoms] = 1
+        armed = np.isin(slots, geoms).astype(np.int32)  # each slot is one geom on its own body
+        model.geom_conaffinity[slots] = armed
+        model.body_conaffinity[model.geom_bodyid[slots]] = armed
         model.geom_rgba[geoms] = np.where(schedule.moving[:, None], scene.MOVING_RGBA, scene.STATIC_RGBA)
         self.data.ptr.mocap_pos[self._mocap_of_geom[slots]] = scene.parked_position(self.robot)
         self.schedule = schedule

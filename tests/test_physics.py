@@ -1,0 +1,124 @@
+"""MuJoCo's trajectories against the paper's equations, and the action constraints."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import envs
+from envs import quadrotor2d
+from envs.navigation import NavigationPhysics
+
+
+def _simulate(robot: envs.RobotSpec, state: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    physics = NavigationPhysics.for_robot(robot)
+    physics.set_robot_state(state)
+    substeps = round(robot.control_timestep / physics.timestep())
+    states = [physics.robot_state()]
+    for action in actions:
+        physics.set_control(action)
+        physics.step(substeps)
+        states.append(physics.robot_state())
+    return np.array(states)
+
+
+def test_point_mass_is_the_exact_double_integrator():
+    robot = envs.ROBOTS["point_mass"]
+    random = np.random.RandomState(0)
+    state = robot.random_state(random)
+    actions = robot.actions.sample(random, 20)  # 2 s
+    simulated = _simulate(robot, state, actions)
+    dt = robot.control_timestep
+    position, velocity = state[[0, 2]], state[[1, 3]]
+    for k, action in enumerate(actions):
+        position = position + velocity * dt + 0.5 * action * dt**2
+        velocity = velocity + action * dt
+        np.testing.assert_allclose(simulated[k + 1, [0, 2]], position, atol=1e-9)
+        np.testing.assert_allclose(simulated[k + 1, [1, 3]], velocity, atol=1e-9)
+
+
+def _quadrotor_reference(state: np.ndarray, actions: np.ndarray, dt: float, h: float = 1e-4) -> np.ndarray:
+    """Eq. (22) under zero-order hold, integrated by classical RK4 with a fine step."""
+    m, d, inertia, g = quadrotor2d.MASS, quadrotor2d.ARM, quadrotor2d.INERTIA, quadrotor2d.GRAVITY
+    y = np.array([state[0], state[2], np.arctan2(state[4], state[5]), state[1], state[3], state[6]])
+    out = [y.copy()]
+    for t1, t2 in actions:
+
+        def f(y):
+            theta = y[2]
+            return np.array([y[3], y[4], y[5], -(t1 + t2) * np.sin(theta) / m, (t1 + t2) * np.cos(theta) / m - g, (t1 - t2) * d / inertia])
+
+        for _ in range(round(dt / h)):
+            k1 = f(y)
+            k2 = f(y + h / 2 * k1)
+            k3 = f(y + h / 2 * k2)
+            k4 = f(y + h * k3)
+            y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out.append(y.copy())
+    return np.array(out)
+
+
+def test_quadrotor_follows_equation_22():
+    robot = envs.ROBOTS["quadrotor2d"]
+    random = np.random.RandomState(1)
+    state = robot.random_state(random)
+    actions = robot.actions.sample(random, 40)  # 2 s
+    simulated = _simulate(robot, state, actions)
+    reference = _quadrotor_reference(state, actions, robot.control_timestep)
+    np.testing.assert_allclose(simulated[:, 0], reference[:, 0], atol=1e-3)  # x
+    np.testing.assert_allclose(simulated[:, 2], reference[:, 1], atol=1e-3)  # z
+    np.testing.assert_allclose(simulated[:, 4], np.sin(reference[:, 2]), atol=1e-3)
+    np.testing.assert_allclose(simulated[:, 5], np.cos(reference[:, 2]), atol=1e-3)
+    np.testing.assert_allclose(simulated[:, 6], reference[:, 5], atol=1e-3)
+
+
+def test_quadrotor_signs_match_the_paper():
+    """Tilted by +theta at hover thrust, it accelerates toward -x; T1 > T2 spins theta up."""
+    robot = envs.ROBOTS["quadrotor2d"]
+    tilted = robot.rest_state([0.0, 0.0])
+    tilted[4:6] = np.sin(0.3), np.cos(0.3)
+    hover = robot.actions.centre
+    assert _simulate(robot, tilted, [hover])[-1, 1] < 0
+    spin = hover + np.array([0.004, -0.004])
+    assert _simulate(robot, robot.rest_state([0.0, 0.0]), [spin])[-1, 6] > 0
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-10, 10), min_size=2, max_size=2))
+def test_thrust_projection_lands_in_the_feasible_set(command):
+    actions = envs.ROBOTS["quadrotor2d"].actions
+    projected = actions.project(np.array(command))
+    total, difference = projected.sum(), projected[0] - projected[1]
+    hover = quadrotor2d.HOVER_THRUST
+    assert 0.75 * hover - 1e-12 <= total <= 1.25 * hover + 1e-12
+    assert abs(difference) <= 0.01 * hover + 1e-12
+    np.testing.assert_allclose(actions.project(projected), projected, atol=1e-15)  # idempotent
+
+
+def test_projection_is_the_nearest_feasible_action():
+    actions = envs.ROBOTS["quadrotor2d"].actions
+    random = np.random.RandomState(2)
+    command = np.array([0.9, 0.2])
+    projected = actions.project(command)
+    feasible = actions.sample(random, 20000)
+    assert np.linalg.norm(projected - command) <= np.linalg.norm(feasible - command, axis=1).min() + 1e-12
+
+
+def test_environment_applies_the_projected_thrust():
+    env = envs.load("quadrotor2d", "empty", task_kwargs={"random": 0})
+    env.reset()
+    env.step(np.array([1.0, 0.0]))
+    applied = env.task.applied_action
+    assert envs.ROBOTS["quadrotor2d"].actions.contains(applied)
+    np.testing.assert_allclose(env.physics.data.ctrl, applied)
+
+
+@pytest.mark.parametrize("robot", sorted(envs.ROBOTS))
+def test_rest_start_is_at_rest_and_upright(robot):
+    env = envs.load(robot, "dynamic", task_kwargs={"random": 5})
+    state = env.reset().observation["state"]
+    spec = envs.ROBOTS[robot]
+    velocities = [i for i, c in enumerate(spec.state) if c.quantity == "velocity"]
+    assert np.all(state[velocities] == 0)
+    cos = [i for i, c in enumerate(spec.state) if c.quantity == "cos"]
+    assert np.all(state[cos] == 1)
