@@ -51,11 +51,11 @@ class NavigationPhysics(dm_mujoco.Physics):
         model = self.model.ptr
         self.robot = robot
         self.pool = pool
-        joints = [component.joint for component in robot.state]
-        self._qpos_index = np.array([model.joint(j).qposadr[0] for j in joints])
-        self._qvel_index = np.array([model.joint(j).dofadr[0] for j in joints])
+        joints = [model.joint(component.joint) for component in robot.state]
         quantity = np.array([component.quantity for component in robot.state])
-        self._reads = {q: np.flatnonzero(quantity == q) for q in ("position", "velocity", "sin", "cos")}
+        # Each state entry gathers one number from [qpos, qvel]; angles then go through sin or cos.
+        self._gather = np.array([j.dofadr[0] + model.nq if q == "velocity" else j.qposadr[0] for j, q in zip(joints, quantity)])
+        self._rows = {q: np.flatnonzero(quantity == q) for q in ("position", "velocity", "sin", "cos")}
         robot_body = model.body("robot").id
         self._is_robot_geom = model.geom_bodyid == robot_body
         box_names, circle_names = pool.slot_names()
@@ -75,24 +75,19 @@ class NavigationPhysics(dm_mujoco.Physics):
     def robot_state(self) -> np.ndarray:
         """The paper's state vector, in the spec's order."""
         data = self.data.ptr
-        state = np.empty(len(self._qpos_index))
-        for quantity, rows in self._reads.items():
-            if quantity == "velocity":
-                state[rows] = data.qvel[self._qvel_index[rows]]
-            else:
-                values = data.qpos[self._qpos_index[rows]]
-                state[rows] = {"position": values, "sin": np.sin(values), "cos": np.cos(values)}[quantity]
+        state = np.concatenate([data.qpos, data.qvel])[self._gather]
+        state[self._rows["sin"]] = np.sin(state[self._rows["sin"]])
+        state[self._rows["cos"]] = np.cos(state[self._rows["cos"]])
         return state
 
     def set_robot_state(self, state: np.ndarray) -> None:
         state = np.asarray(state, dtype=np.float64)
-        if state.shape != (len(self._qpos_index),) or not np.all(np.isfinite(state)):
-            raise ValueError(f"robot state must be {len(self._qpos_index)} finite numbers, got {state}")
-        data = self.data.ptr
-        rows = self._reads
-        data.qpos[self._qpos_index[rows["position"]]] = state[rows["position"]]
-        data.qvel[self._qvel_index[rows["velocity"]]] = state[rows["velocity"]]
-        data.qpos[self._qpos_index[rows["sin"]]] = np.arctan2(state[rows["sin"]], state[rows["cos"]])
+        if state.shape != self._gather.shape or not np.all(np.isfinite(state)):
+            raise ValueError(f"robot state must be {len(self._gather)} finite numbers, got {state}")
+        data, rows, nq = self.data.ptr, self._rows, self.model.nq
+        data.qpos[self._gather[rows["position"]]] = state[rows["position"]]
+        data.qvel[self._gather[rows["velocity"]] - nq] = state[rows["velocity"]]
+        data.qpos[self._gather[rows["sin"]]] = np.arctan2(state[rows["sin"]], state[rows["cos"]])
 
     def robot_position(self) -> np.ndarray:
         return self.robot_state()[list(self.robot.position_indices)]

@@ -1,29 +1,10 @@
-"""Shared helpers: per-robot actions that push the robot in a known direction."""
+"""Fixtures shared by the tests."""
 
-import numpy as np
 import pytest
 
 import envs
 
-ROBOT_NAMES = sorted(envs.ROBOTS)
 
-# An action that drives each robot along a known direction of its plane, from rest:
-# the point mass accelerates along +x; the quadrotor, upright, sinks at minimum thrust.
-PUSH = {
-    "point_mass": (np.array([5.0, 0.0]), np.array([1.0, 0.0])),
-    "quadrotor2d": (np.array([0.0, 0.0]), np.array([0.0, -1.0])),
-}
-
-
-@pytest.fixture(params=ROBOT_NAMES)
+@pytest.fixture(params=sorted(envs.ROBOTS))
 def robot_name(request) -> str:
     return request.param
-
-
-def run_until_done(env, action, limit: int = 1000):
-    time_step = env.reset()
-    for _ in range(limit):
-        time_step = env.step(action)
-        if time_step.last():
-            return time_step
-    raise AssertionError("episode did not end")

@@ -6,7 +6,7 @@ import pytest
 
 import envs
 from envs import Layout, Obstacle, ObstacleSchedule, Outcome
-from tests.conftest import PUSH, run_until_done
+from helpers import PUSH, run_until_done
 
 
 def _env(robot: str, obstacles=(), start=(0.0, 0.0), goal=(4.0, 4.0), **task_kwargs):
