@@ -28,13 +28,13 @@ class NavigationEnv(gymnasium.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self._env = load(robot, scenario, task_kwargs=task_kwargs)
-        self.spec_robot = self._env.task.robot
+        self.robot = self._env.task.robot
         self.render_mode = render_mode
-        self.metadata = {**self.metadata, "render_fps": round(1 / self.spec_robot.control_timestep)}
+        self.metadata = {**self.metadata, "render_fps": round(1 / self.robot.control_timestep)}
         self._size = (width, height)
         self._renderer: Renderer | None = None
         self._trail: list[np.ndarray] = []
-        low, high = self.spec_robot.action_bounds
+        low, high = self.robot.action_bounds
         self.action_space = spaces.Box(low.astype(np.float64), high.astype(np.float64), dtype=np.float64)
         size = sum(int(np.prod(spec.shape)) for spec in self._env.observation_spec().values())
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float64)

@@ -169,9 +169,10 @@ class NavigationPhysics(dm_mujoco.Physics):
             if len(self.schedule) == 0:
                 mujoco.mj_step(model, data, nstep)
             else:
-                track = self._embed(self.schedule.positions(data.time + model.opt.timestep * np.arange(nstep)))
+                times = data.time + model.opt.timestep * np.arange(nstep)
+                track = self._embed(self.schedule.positions(times)) if self._moving else None
                 for substep in range(nstep):
-                    if self._moving:
+                    if track is not None:
                         data.mocap_pos[self._obstacle_mocaps] = track[substep]
                     mujoco.mj_step(model, data)
                     if data.ncon:
