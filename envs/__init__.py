@@ -8,7 +8,7 @@ headless rendering and videos. It knows nothing about planners and does not impo
 from envs import _gl  # noqa: F401  (must run before anything imports mujoco)
 from envs.navigation import DEFAULT_GOAL_RADIUS, NavigationPhysics, NavigationTask, Outcome
 from envs.obstacles import SCENARIOS, Layout, Obstacle, ObstacleSchedule, Scenario
-from envs.robot import ActionSet, RobotSpec, StateComponent
+from envs.robot import ActionSet, RobotSpec, StateComponent, StateMap
 from envs.scene import ObstaclePool
 from envs.suite import ALL_TASKS, ROBOTS, load, robot_spec
 from envs import gym_env  # noqa: E402,F401  (registers the Gymnasium ids)
@@ -29,6 +29,7 @@ __all__ = [
     "RobotSpec",
     "Scenario",
     "StateComponent",
+    "StateMap",
     "load",
     "robot_spec",
 ]

@@ -24,7 +24,7 @@ from dm_env import specs
 
 from envs import scene
 from envs.obstacles import SCENARIOS, Layout, ObstacleSchedule, Scenario
-from envs.robot import RobotSpec
+from envs.robot import RobotSpec, StateMap
 
 DEFAULT_GOAL_RADIUS = 0.5  # PROTOCOL.md: the radius that produced the paper's Table III
 
@@ -51,11 +51,7 @@ class NavigationPhysics(dm_mujoco.Physics):
         model = self.model.ptr
         self.robot = robot
         self.pool = pool
-        joints = [model.joint(component.joint) for component in robot.state]
-        quantity = np.array([component.quantity for component in robot.state])
-        # Each state entry gathers one number from [qpos, qvel]; angles then go through sin or cos.
-        self._gather = np.array([j.dofadr[0] + model.nq if q == "velocity" else j.qposadr[0] for j, q in zip(joints, quantity)])
-        self._rows = {q: np.flatnonzero(quantity == q) for q in ("position", "velocity", "sin", "cos")}
+        self.state_map = StateMap(robot, model)
         robot_body = model.body("robot").id
         self._is_robot_geom = model.geom_bodyid == robot_body
         box_names, circle_names = pool.slot_names()
@@ -74,20 +70,10 @@ class NavigationPhysics(dm_mujoco.Physics):
 
     def robot_state(self) -> np.ndarray:
         """The paper's state vector, in the spec's order."""
-        data = self.data.ptr
-        state = np.concatenate([data.qpos, data.qvel])[self._gather]
-        state[self._rows["sin"]] = np.sin(state[self._rows["sin"]])
-        state[self._rows["cos"]] = np.cos(state[self._rows["cos"]])
-        return state
+        return self.state_map.state(self.data.ptr.qpos, self.data.ptr.qvel)
 
     def set_robot_state(self, state: np.ndarray) -> None:
-        state = np.asarray(state, dtype=np.float64)
-        if state.shape != self._gather.shape or not np.all(np.isfinite(state)):
-            raise ValueError(f"robot state must be {len(self._gather)} finite numbers, got {state}")
-        data, rows, nq = self.data.ptr, self._rows, self.model.nq
-        data.qpos[self._gather[rows["position"]]] = state[rows["position"]]
-        data.qvel[self._gather[rows["velocity"]] - nq] = state[rows["velocity"]]
-        data.qpos[self._gather[rows["sin"]]] = np.arctan2(state[rows["sin"]], state[rows["cos"]])
+        self.state_map.write(state, self.data.ptr.qpos, self.data.ptr.qvel)
 
     def robot_position(self) -> np.ndarray:
         return self.robot_state()[list(self.robot.position_indices)]

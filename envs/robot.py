@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+import mujoco
 import numpy as np
 
 Quantity = Literal["position", "velocity", "sin", "cos"]
@@ -175,3 +176,34 @@ class RobotSpec:
 
     def in_arena(self, position: np.ndarray) -> np.ndarray:
         return np.all(np.abs(position) <= self.arena, axis=-1)
+
+
+class StateMap:
+    """Between MuJoCo's (qpos, qvel) and a robot's state vector, for any leading batch shape.
+
+    Each state entry gathers one number from [qpos, qvel]; angle entries then go through sin
+    or cos. Used by the environment for one state and by data collection for many at once.
+    """
+
+    def __init__(self, robot: RobotSpec, model: mujoco.MjModel):
+        joints = [model.joint(component.joint) for component in robot.state]
+        quantity = np.array([component.quantity for component in robot.state])
+        self.nq, self.nv = model.nq, model.nv
+        self._gather = np.array([j.dofadr[0] + model.nq if q == "velocity" else j.qposadr[0] for j, q in zip(joints, quantity)])
+        self._rows = {q: np.flatnonzero(quantity == q) for q in _QUANTITIES}
+
+    def state(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        state = np.concatenate([qpos, qvel], axis=-1)[..., self._gather]
+        state[..., self._rows["sin"]] = np.sin(state[..., self._rows["sin"]])
+        state[..., self._rows["cos"]] = np.cos(state[..., self._rows["cos"]])
+        return state
+
+    def write(self, state: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Write `state` (..., n) into `qpos` and `qvel` (same leading shape), in place."""
+        state = np.asarray(state, dtype=np.float64)
+        if state.shape[-1] != len(self._gather) or not np.all(np.isfinite(state)):
+            raise ValueError(f"robot state must have {len(self._gather)} finite entries, got shape {state.shape}")
+        rows = self._rows
+        qpos[..., self._gather[rows["position"]]] = state[..., rows["position"]]
+        qvel[..., self._gather[rows["velocity"]] - self.nq] = state[..., rows["velocity"]]
+        qpos[..., self._gather[rows["sin"]]] = np.arctan2(state[..., rows["sin"]], state[..., rows["cos"]])
