@@ -9,6 +9,18 @@ from pathlib import Path
 import envs
 from envs.policies import POLICIES, make_policy
 from envs.video import DEFAULT_FOLDER, record_episode, write_video
+from safediff.config import MODEL_KINDS, PRESETS, TRAJECTORY_KINDS, preset
+
+DATA_FOLDER = Path("data")
+CHECKPOINT_FOLDER = Path("checkpoints")
+
+
+def default_data(robot: str, preset_name: str) -> Path:
+    return DATA_FOLDER / f"{robot}-{preset_name}.npz"
+
+
+def default_checkpoints(robot: str, preset_name: str) -> Path:
+    return CHECKPOINT_FOLDER / preset_name / robot
 
 
 def _video(args: argparse.Namespace) -> int:
@@ -21,6 +33,36 @@ def _video(args: argparse.Namespace) -> int:
     path = write_video(args.out, frames, fps=1 / env.task.robot.control_timestep)
     ending = outcome.value if outcome is not None else f"stopped after {len(frames) - 1} steps"
     print(f"wrote {path} ({len(frames)} frames, episode ended: {ending})")
+    return 0
+
+
+def _collect(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from safediff.data import collect
+
+    chosen = preset(args.preset)
+    config = chosen.data if args.episodes is None else replace(chosen.data, trajectories=args.episodes)
+    robot = envs.robot_spec(args.robot)
+    out = args.out or default_data(robot.name, chosen.name)
+    dataset = collect(robot, config, chosen.horizon(robot.name), seed=args.seed)
+    dataset.save(out)
+    held_out = int(dataset.test.sum())
+    print(f"wrote {out}: {dataset.trajectories} trajectories ({held_out} held out), {len(dataset.states)} transitions")
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    from safediff.data import Dataset
+    from safediff.train import train
+
+    chosen = preset(args.preset)
+    robot = envs.robot_spec(args.robot)
+    dataset = Dataset.load(args.data or default_data(robot.name, chosen.name))
+    trajectory = ("states-actions" if args.actions else "states") if args.model == "diffusion" else None
+    out = args.out or default_checkpoints(robot.name, chosen.name)
+    checkpoint = train(args.model, robot, chosen, dataset, out, trajectory=trajectory, resume=args.resume)
+    print(f"best held-out loss {checkpoint.held_out_loss:.5f} at step {checkpoint.step}; checkpoint in {out}")
     return 0
 
 
@@ -39,6 +81,24 @@ def build_parser() -> argparse.ArgumentParser:
     video.add_argument("--height", type=int, default=480)
     video.add_argument("--out", type=Path, default=DEFAULT_FOLDER / "random.mp4")
     video.set_defaults(run=_video)
+
+    collect = commands.add_parser("collect", help="collect offline data from uniformly random actions")
+    collect.add_argument("--robot", choices=sorted(envs.ROBOTS), required=True)
+    collect.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
+    collect.add_argument("--episodes", type=int, help="trajectories to keep (default: the preset's)")
+    collect.add_argument("--seed", type=int, default=0)
+    collect.add_argument("--out", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
+    collect.set_defaults(run=_collect)
+
+    train = commands.add_parser("train", help="train a diffusion, value or inverse-dynamics model")
+    train.add_argument("model", choices=MODEL_KINDS)
+    train.add_argument("--robot", choices=sorted(envs.ROBOTS), required=True)
+    train.add_argument("--actions", action="store_true", help=f"diffusion over states and actions ({TRAJECTORY_KINDS[1]}, the paper's w/o ID)")
+    train.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
+    train.add_argument("--data", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
+    train.add_argument("--out", type=Path, help="checkpoint folder (default: checkpoints/<preset>/<robot>)")
+    train.add_argument("--resume", action="store_true", help="continue from <out>/<model>.resume.pt")
+    train.set_defaults(run=_train)
     return parser
 
 

@@ -6,7 +6,7 @@
      the actuators; ctrlrange is the bounding box of that set, 0.37 to 0.63 m g per rotor. -->
 <mujoco model="quadrotor2d">
   <compiler angle="radian"/>
-  <option timestep="0.005" integrator="RK4" gravity="0 0 -9.81"/>
+  <option timestep="0.01" integrator="RK4" gravity="0 0 -9.81"/>
 
   <worldbody>
     <body name="robot">

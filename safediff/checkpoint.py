@@ -1,0 +1,122 @@
+"""Checkpoints that describe themselves, written atomically, and rebuilt into their networks.
+
+A checkpoint holds the EMA weights and everything needed to use them: model kind,
+configuration, robot, horizon, trajectory kind, normaliser, training step, held-out loss and
+the fingerprint of the dataset it was trained on. `load` checks it against what the caller
+expects and says what does not match.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import nn
+
+import envs
+from safediff.config import MODEL_KINDS, TRAJECTORY_KINDS, DiffusionConfig, InverseDynamicsConfig, UNetConfig, ValueConfig
+from safediff.normaliser import Normaliser
+from safediff.networks import InverseDynamics, TemporalUNet, ValueNetwork
+
+FORMAT = "safediff-checkpoint/1"
+
+
+def checkpoint_name(kind: str, trajectory: str | None = None) -> str:
+    """File stem of a model: diffusion-states, diffusion-states-actions, value, inverse-dynamics."""
+    return f"diffusion-{trajectory}" if kind == "diffusion" else kind
+
+
+def channels(robot: envs.RobotSpec, trajectory: str) -> int:
+    return robot.state_dim + (robot.action_dim if trajectory == "states-actions" else 0)
+
+
+def build_network(kind: str, robot: envs.RobotSpec, horizon: int, trajectory: str | None, config: dict) -> nn.Module:
+    if kind == "diffusion":
+        return TemporalUNet(channels(robot, trajectory), UNetConfig(**_tuples(config["unet"])))
+    if kind == "value":
+        value = config["value"]
+        return ValueNetwork(robot.state_dim, horizon, ValueConfig(UNetConfig(**_tuples(value["encoder"])), value["hidden"]))
+    if kind == "inverse-dynamics":
+        return InverseDynamics(robot.state_dim, robot.action_dim, InverseDynamicsConfig(tuple(config["inverse_dynamics"]["hidden"])))
+    raise ValueError(f"unknown model kind {kind!r}; valid kinds: {list(MODEL_KINDS)}")
+
+
+def _tuples(entry: dict) -> dict:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in entry.items()}
+
+
+@dataclass
+class Checkpoint:
+    kind: str
+    robot: str
+    horizon: int
+    trajectory: str | None  # the trajectory kind of a diffusion model; None otherwise
+    config: dict  # the preset's model configuration (unet, value, inverse_dynamics, diffusion, training)
+    normaliser: Normaliser
+    step: int
+    held_out_loss: float
+    dataset: str  # fingerprint of the training data
+    weights: dict  # EMA state dict
+    extra: dict  # kind-specific numbers, e.g. the value model's target scale
+
+    def network(self) -> nn.Module:
+        net = build_network(self.kind, envs.robot_spec(self.robot), self.horizon, self.trajectory, self.config)
+        net.load_state_dict(self.weights)
+        return net.eval()
+
+    @property
+    def diffusion(self) -> DiffusionConfig:
+        return DiffusionConfig(**self.config["diffusion"])
+
+    def to_dict(self) -> dict:
+        entry = {k: v for k, v in self.__dict__.items() if k != "normaliser"}
+        return {"format": FORMAT, **entry, "normaliser": self.normaliser.to_dict()}
+
+    def save(self, path: str | Path) -> Path:
+        return atomic_save(self.to_dict(), path)
+
+    @classmethod
+    def load(cls, path: str | Path, kind: str | None = None, robot: str | None = None, horizon: int | None = None, trajectory: str | None = None) -> Checkpoint:
+        path = Path(path)
+        entry = read(path)
+        if entry.get("format") != FORMAT:
+            raise ValueError(f"checkpoint {path} has format {entry.get('format')!r}, expected {FORMAT!r}")
+        entry.pop("format")
+        try:
+            checkpoint = cls(**{**entry, "normaliser": Normaliser.from_dict(entry["normaliser"])})
+        except (TypeError, KeyError) as error:
+            raise ValueError(f"checkpoint {path} is missing fields: {error}") from None
+        expected = {"kind": kind, "robot": robot, "horizon": horizon, "trajectory": trajectory}
+        wrong = [f"{name} is {getattr(checkpoint, name)!r}, not {value!r}" for name, value in expected.items() if value is not None and getattr(checkpoint, name) != value]
+        if wrong:
+            raise ValueError(f"checkpoint {path} does not fit: {'; '.join(wrong)}")
+        if trajectory is not None and trajectory not in TRAJECTORY_KINDS:
+            raise ValueError(f"unknown trajectory kind {trajectory!r}; valid kinds: {list(TRAJECTORY_KINDS)}")
+        return checkpoint
+
+
+def read(path: Path) -> dict:
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint {path} does not exist")
+    try:
+        entry = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # torch raises many kinds for a damaged file
+        raise ValueError(f"checkpoint {path} cannot be read (damaged or not a checkpoint): {error}") from None
+    if not isinstance(entry, dict):
+        raise ValueError(f"checkpoint {path} is not a safediff checkpoint")
+    return entry
+
+
+def atomic_save(entry: dict, path: str | Path) -> Path:
+    """torch.save to a temporary file, then rename: a crash never leaves half a checkpoint."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f".{path.name}.partial")
+    try:
+        torch.save(entry, partial)
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
+    return path

@@ -1,0 +1,135 @@
+"""Typed configuration and its presets: `smoke` (seconds, for tests and CI), `cpu` (what the
+committed checkpoints were trained with, on 2 CPU cores) and `paper` (the paper's sizes and
+Table II; a GPU run)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+TRAJECTORY_KINDS = ("states", "states-actions")  # the paper's "w/ ID" and "w/o ID"
+MODEL_KINDS = ("diffusion", "value", "inverse-dynamics")
+PREDICTIONS = ("epsilon", "x0")
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Offline data from uniformly random actions (paper section VI-B)."""
+
+    trajectories: int  # kept trajectories, train and test together
+    goal_radius: float = 0.2  # a trajectory ends when it comes this close to its goal (paper VI-B)
+    test_fraction: float = 0.1  # share of trajectories held out, split by trajectory
+    max_length: int = 200  # control steps; longer random walks are cut here
+    parallel: int = 1024  # trajectories simulated at once
+    threads: int = 2  # MuJoCo rollout threads
+
+
+@dataclass(frozen=True)
+class UNetConfig:
+    """Temporal U-Net of Diffuser: residual blocks of two temporal convolutions, group norm, Mish."""
+
+    width: int = 32
+    multipliers: tuple[int, ...] = (1, 2, 4, 8)
+    kernel: int = 5
+    groups: int = 8
+
+
+@dataclass(frozen=True)
+class ValueConfig:
+    """The U-Net's encoder, then fully connected layers to one number."""
+
+    encoder: UNetConfig = field(default_factory=UNetConfig)
+    hidden: int = 256
+
+
+@dataclass(frozen=True)
+class InverseDynamicsConfig:
+    hidden: tuple[int, ...] = (512, 512)  # paper VI-B
+
+
+@dataclass(frozen=True)
+class DiffusionConfig:
+    steps: int = 20  # K, paper Table II
+    prediction: str = "x0"  # what the network predicts: "x0" (the reference's choice) or "epsilon"
+    clip_denoised: bool = True  # clip predicted x0 to the normalised range [-1, 1]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    steps: int
+    batch: int
+    learning_rate: float
+    ema_decay: float = 0.995
+    ema_every: int = 10
+    eval_every: int = 500
+    eval_windows: int = 2048  # held-out windows scored at every evaluation
+    grad_accumulation: int = 1
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    data: DataConfig
+    horizons: dict[str, int]  # planning horizon per robot, control steps
+    unet: UNetConfig
+    value: ValueConfig
+    inverse_dynamics: InverseDynamicsConfig
+    diffusion: DiffusionConfig
+    training: dict[str, TrainConfig]  # per model kind
+
+    def horizon(self, robot: str) -> int:
+        if robot not in self.horizons:
+            raise ValueError(f"preset {self.name!r} has no horizon for robot {robot!r}; it knows {sorted(self.horizons)}")
+        return self.horizons[robot]
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+_PAPER_HORIZONS = {"point_mass": 20, "quadrotor2d": 40}  # 2 s each (paper VI-B)
+
+PRESETS: dict[str, Preset] = {
+    "smoke": Preset(
+        name="smoke",
+        data=DataConfig(trajectories=300, parallel=128),
+        horizons={"point_mass": 8, "quadrotor2d": 8},
+        unet=UNetConfig(width=8, multipliers=(1, 2)),
+        value=ValueConfig(UNetConfig(width=8, multipliers=(1, 2)), hidden=32),
+        inverse_dynamics=InverseDynamicsConfig(hidden=(64, 64)),
+        diffusion=DiffusionConfig(),
+        training={kind: TrainConfig(steps=60, batch=32, learning_rate=2e-3, ema_every=1, eval_every=20, eval_windows=128) for kind in MODEL_KINDS},
+    ),
+    "cpu": Preset(
+        name="cpu",
+        data=DataConfig(trajectories=20_000),
+        horizons=_PAPER_HORIZONS,
+        unet=UNetConfig(width=16, multipliers=(1, 2, 4)),
+        value=ValueConfig(UNetConfig(width=16, multipliers=(1, 2, 4)), hidden=128),
+        inverse_dynamics=InverseDynamicsConfig(),
+        diffusion=DiffusionConfig(),
+        training={
+            "diffusion": TrainConfig(steps=20_000, batch=128, learning_rate=5e-4, eval_every=1000),
+            "value": TrainConfig(steps=10_000, batch=128, learning_rate=5e-4, eval_every=1000),
+            "inverse-dynamics": TrainConfig(steps=5_000, batch=256, learning_rate=1e-3, eval_every=500),
+        },
+    ),
+    "paper": Preset(
+        name="paper",
+        data=DataConfig(trajectories=100_000),
+        horizons=_PAPER_HORIZONS,
+        unet=UNetConfig(),
+        value=ValueConfig(),
+        inverse_dynamics=InverseDynamicsConfig(),
+        diffusion=DiffusionConfig(),
+        training={
+            kind: TrainConfig(steps=1_000_000, batch=32, learning_rate=2e-5, grad_accumulation=2, eval_every=10_000)
+            for kind in MODEL_KINDS
+        },
+    ),
+}
+
+
+def preset(name: str) -> Preset:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; valid presets: {sorted(PRESETS)}")
+    return PRESETS[name]

@@ -1,0 +1,182 @@
+"""Offline data from uniformly random actions (paper section VI-B), and windows of it for training.
+
+Collection steps many trajectories at once with `mujoco.rollout` on several threads, on the
+benchmark's own robot model, so the data follow the environments' dynamics exactly. Every
+trajectory starts from the data-collection state distribution (uniform over the state set,
+any attitude) with a uniform goal, and ends when it comes within the goal radius or leaves
+the state set; it is kept if it holds at least one horizon of steps. Each stored row is
+(s_t, a_t, r_t) with r_t = -|p_t - g|^2; the state that ended a trajectory is not stored.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+from tqdm import tqdm
+
+from envs import ObstaclePool, RobotSpec, StateMap
+from envs.scene import build_model
+from safediff.config import DataConfig
+
+COLLECTOR_VERSION = 1
+_ARRAYS = ("states", "actions", "rewards", "goals", "starts", "lengths", "test")
+
+
+@dataclass(frozen=True, eq=False)
+class Dataset:
+    """Trajectories as flat arrays: rows `starts[i] : starts[i] + lengths[i]` are trajectory i."""
+
+    robot: str
+    states: np.ndarray  # (rows, state_dim) float32
+    actions: np.ndarray  # (rows, action_dim) float32, the actions applied
+    rewards: np.ndarray  # (rows,) float32
+    goals: np.ndarray  # (trajectories, 2) float32
+    starts: np.ndarray  # (trajectories,) int64
+    lengths: np.ndarray  # (trajectories,) int64
+    test: np.ndarray  # (trajectories,) bool, held out
+    metadata: dict
+    fingerprint: str = ""
+
+    @property
+    def trajectories(self) -> int:
+        return len(self.starts)
+
+    def save(self, path: str | Path) -> Path:
+        """Write atomically: a temporary file, then a rename, so no half-written file remains."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial = path.with_name(f".{path.name}.partial")
+        try:
+            with open(partial, "wb") as file:
+                np.savez(file, **{name: getattr(self, name) for name in _ARRAYS}, metadata=np.array(repr(self.metadata)))
+            os.replace(partial, path)
+        finally:
+            partial.unlink(missing_ok=True)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Dataset:
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"dataset {path} does not exist; make one with `safediff collect`")
+        try:
+            with np.load(path, allow_pickle=False) as file:
+                arrays = {name: file[name] for name in _ARRAYS}
+                metadata = _literal(str(file["metadata"]))
+        except (ValueError, KeyError, OSError, SyntaxError) as error:
+            raise ValueError(f"dataset {path} is not a safediff dataset or is damaged: {error}") from None
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+        return cls(robot=metadata["robot"], metadata=metadata, fingerprint=digest, **arrays)
+
+    def windows(self, horizon: int, test: bool) -> np.ndarray:
+        """First rows of every window of `horizon` rows inside one trajectory of the split."""
+        keep = (self.test == test) & (self.lengths >= horizon)
+        starts, counts = self.starts[keep], self.lengths[keep] - horizon + 1
+        offsets = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        return np.repeat(starts, counts) + offsets
+
+
+def _literal(text: str) -> dict:
+    value = ast.literal_eval(text)
+    if not isinstance(value, dict) or "robot" not in value:
+        raise ValueError("metadata is missing")
+    return value
+
+
+def collect(robot: RobotSpec, config: DataConfig, horizon: int, seed: int = 0, progress: bool = True) -> Dataset:
+    """Simulate `config.trajectories` kept trajectories of uniformly random actions."""
+    if config.trajectories < 2:
+        raise ValueError(f"need at least 2 trajectories (one to hold out), got {config.trajectories}")
+    model = build_model(robot, ObstaclePool(0, 0))
+    state_map = StateMap(robot, model)
+    substeps = round(robot.control_timestep / model.opt.timestep)
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    template = mujoco.MjData(model)
+    mujoco.mj_forward(model, template)
+    physics_state = np.empty(mujoco.mj_stateSize(model, full))
+    mujoco.mj_getState(model, template, physics_state, full)
+    qpos_at, qvel_at = slice(1, 1 + model.nq), slice(1 + model.nq, 1 + model.nq + model.nv)
+
+    random = np.random.RandomState(seed)
+    n = config.parallel
+    low, high = robot.state_bounds
+    position = list(robot.position_indices)
+    buffer_states = np.zeros((n, config.max_length, robot.state_dim))
+    buffer_actions = np.zeros((n, config.max_length, robot.action_dim))
+    lengths = np.zeros(n, dtype=np.int64)
+    physics = np.tile(physics_state, (n, 1))
+    goals = np.zeros((n, 2))
+
+    def restart(slots: np.ndarray) -> None:
+        states = np.array([robot.random_state(random) for _ in slots]).reshape(len(slots), robot.state_dim)
+        qpos, qvel = physics[slots, qpos_at], physics[slots, qvel_at]
+        state_map.write(states, qpos, qvel)
+        physics[slots, qpos_at], physics[slots, qvel_at] = qpos, qvel
+        physics[slots, 0] = 0.0
+        goals[slots] = random.uniform(-robot.arena, robot.arena, size=(len(slots), 2))
+        lengths[slots] = 0
+
+    restart(np.arange(n))
+    kept_states, kept_actions, kept_goals = [], [], []
+    datas = [mujoco.MjData(model) for _ in range(config.threads)]
+    with tqdm(total=config.trajectories, desc=f"collect {robot.name}", unit="traj", disable=not progress) as bar:
+        while len(kept_states) < config.trajectories:
+            states = state_map.state(physics[:, qpos_at], physics[:, qvel_at])
+            actions = robot.actions.sample(random, n).astype(np.float32).astype(np.float64)
+            rows = np.arange(n)
+            buffer_states[rows, lengths] = states
+            buffer_actions[rows, lengths] = actions
+            lengths += 1
+            controls = np.repeat(actions[:, None], substeps, axis=1)
+            trajectory, _ = rollout.rollout(model, datas, physics, controls, persistent_pool=True)
+            physics = trajectory[:, -1]
+            after = state_map.state(physics[:, qpos_at], physics[:, qvel_at])
+            reached = np.linalg.norm(after[:, position] - goals, axis=1) <= config.goal_radius
+            left = np.any((after < low) | (after > high), axis=1)
+            done = np.flatnonzero(reached | left | (lengths >= config.max_length))
+            for slot in done:
+                if lengths[slot] >= horizon and len(kept_states) < config.trajectories:
+                    kept_states.append(buffer_states[slot, : lengths[slot]].copy())
+                    kept_actions.append(buffer_actions[slot, : lengths[slot]].copy())
+                    kept_goals.append(goals[slot].copy())
+                    bar.update()
+            if len(done):
+                restart(done)
+
+    lengths_out = np.array([len(s) for s in kept_states], dtype=np.int64)
+    states_out = np.concatenate(kept_states)
+    goals_out = np.array(kept_goals)
+    rewards = -np.sum((states_out[:, position] - np.repeat(goals_out, lengths_out, axis=0)) ** 2, axis=1)
+    test = np.zeros(len(kept_states), dtype=bool)
+    test[random.permutation(len(kept_states))[: max(1, round(config.test_fraction * len(kept_states)))]] = True
+    metadata = {
+        "robot": robot.name,
+        "control_timestep": robot.control_timestep,
+        "state_names": list(robot.state_names),
+        "state_bounds": [b.tolist() for b in robot.state_bounds],
+        "action_bounds": [b.tolist() for b in robot.action_bounds],
+        "horizon": horizon,
+        "goal_radius": config.goal_radius,
+        "max_length": config.max_length,
+        "seed": seed,
+        "collector_version": COLLECTOR_VERSION,
+        "mujoco_version": mujoco.__version__,
+    }
+    return Dataset(
+        robot=robot.name,
+        states=states_out.astype(np.float32),
+        actions=np.concatenate(kept_actions).astype(np.float32),
+        rewards=rewards.astype(np.float32),
+        goals=goals_out.astype(np.float32),
+        starts=np.concatenate([[0], np.cumsum(lengths_out)[:-1]]).astype(np.int64),
+        lengths=lengths_out,
+        test=test,
+        metadata=metadata,
+    )

@@ -1,0 +1,204 @@
+"""Training of the three models on an offline dataset, in one loop.
+
+- diffusion: windows of H steps (states, or states and actions) are noised to a random step
+  k and the U-Net learns to predict the noise or the clean window (config). As in Diffuser,
+  the first state is given clean (the planner fixes it to the current state), so it is
+  neither noised nor part of the loss.
+- value: V(tau^k, g) learns R_g(tau) = -sum_t |p_t - g|^2 of the clean window from its noised
+  states (paper eq. 17). Each window is paired with a fresh goal drawn uniformly in the
+  arena at every draw: the reward is a known function of positions and goal, and the
+  planner meets goals anywhere, while a dataset goal is only where a random walk happened to
+  be heading. The target is scaled by 1 / (H * arena^2) to lie in [-8, 0].
+- inverse-dynamics: a_t from (s_t, s_t+1) of consecutive rows.
+
+Every `eval_every` steps the EMA weights are scored on fixed held-out windows; the best are
+kept in `<name>.pt`, and `<name>.resume.pt` holds what `--resume` needs. Both are written
+atomically, with a CSV log of the losses and, at the end, a PNG of the curves.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+import envs
+from safediff.checkpoint import Checkpoint, atomic_save, build_network, checkpoint_name, read
+from safediff.config import MODEL_KINDS, TRAJECTORY_KINDS, Preset
+from safediff.data import Dataset
+from safediff.diffusion import NoiseSchedule
+from safediff.normaliser import Normaliser
+
+
+class Batches:
+    """Draws training batches and the fixed held-out batch for one model kind."""
+
+    def __init__(self, kind: str, robot: envs.RobotSpec, dataset: Dataset, horizon: int, trajectory: str | None, schedule: NoiseSchedule, device: torch.device):
+        self.kind, self.robot, self.horizon, self.trajectory, self.schedule, self.device = kind, robot, horizon, trajectory, schedule, device
+        normaliser = Normaliser.for_robot(robot)
+        self.states = torch.as_tensor(normaliser.normalise(dataset.states.astype(np.float64), "state"), dtype=torch.float32, device=device)
+        self.actions = torch.as_tensor(normaliser.normalise(dataset.actions.astype(np.float64), "action"), dtype=torch.float32, device=device)
+        self.positions = torch.as_tensor(dataset.states[:, list(robot.position_indices)], dtype=torch.float32, device=device)
+        length = 2 if kind == "inverse-dynamics" else horizon
+        self.train_windows = dataset.windows(length, test=False)
+        self.test_windows = dataset.windows(length, test=True)
+        if len(self.train_windows) == 0 or len(self.test_windows) == 0:
+            raise ValueError(f"dataset has no windows of {length} steps in its train or test split; collect more or longer trajectories")
+        self.value_scale = 1.0 / (horizon * robot.arena**2)
+
+    def draw(self, random: np.random.Generator, size: int, test: bool = False) -> dict[str, torch.Tensor]:
+        windows = self.test_windows if test else self.train_windows
+        first = torch.as_tensor(random.choice(windows, size=size), device=self.device)
+        generator = torch.Generator().manual_seed(int(random.integers(2**62)))
+        if self.kind == "inverse-dynamics":
+            return {"state": self.states[first], "next_state": self.states[first + 1], "action": self.actions[first]}
+        rows = first[:, None] + torch.arange(self.horizon, device=self.device)
+        batch = {"steps": torch.randint(0, self.schedule.steps, (size,), generator=generator).to(self.device)}
+        if self.kind == "diffusion":
+            x0 = self.states[rows]
+            if self.trajectory == "states-actions":
+                x0 = torch.cat([x0, self.actions[rows]], dim=-1)
+            batch.update(x0=x0, noise=torch.randn(x0.shape, generator=generator).to(self.device))
+        else:
+            goal = torch.as_tensor(random.uniform(-self.robot.arena, self.robot.arena, size=(size, 2)), dtype=torch.float32, device=self.device)
+            distance = ((self.positions[rows] - goal[:, None]) ** 2).sum(-1)
+            states = self.states[rows]
+            batch.update(
+                states=states,
+                goal=goal / self.robot.arena,
+                target=-distance.sum(-1) * self.value_scale,
+                noise=torch.randn(states.shape, generator=generator).to(self.device),
+            )
+        return batch
+
+    def loss(self, network: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        if self.kind == "inverse-dynamics":
+            return ((network(batch["state"], batch["next_state"]) - batch["action"]) ** 2).mean()
+        if self.kind == "value":
+            noisy = self.schedule.noise(batch["states"], batch["steps"], batch["noise"])
+            return ((network(noisy, batch["goal"], batch["steps"]) - batch["target"]) ** 2).mean()
+        x0, noise, steps = batch["x0"], batch["noise"], batch["steps"]
+        noisy = self.schedule.noise(x0, steps, noise)
+        state_dim = self.robot.state_dim
+        noisy[:, 0, :state_dim] = x0[:, 0, :state_dim]
+        error = (network(noisy, steps) - self.schedule.target(x0, noise)) ** 2
+        given = torch.zeros_like(error, dtype=torch.bool)
+        given[:, 0, :state_dim] = True
+        return error[~given].mean()
+
+
+def _device() -> torch.device:
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def _update_ema(ema: nn.Module, network: nn.Module, decay: float) -> None:
+    with torch.no_grad():
+        for average, current in zip(ema.parameters(), network.parameters()):
+            average.lerp_(current, 1 - decay)
+
+
+def _plot(log: list[dict], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot
+
+    figure, axis = pyplot.subplots(figsize=(6, 4))
+    steps = [row["step"] for row in log]
+    axis.plot(steps, [row["train_loss"] for row in log], label="train")
+    axis.plot(steps, [row["held_out_loss"] for row in log], label="held out (EMA)")
+    axis.set(xlabel="step", ylabel="loss", yscale="log", title=title)
+    axis.legend()
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    pyplot.close(figure)
+
+
+def train(
+    kind: str,
+    robot: envs.RobotSpec,
+    preset: Preset,
+    dataset: Dataset,
+    out: Path,
+    trajectory: str | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> Checkpoint:
+    if kind not in MODEL_KINDS:
+        raise ValueError(f"unknown model kind {kind!r}; valid kinds: {list(MODEL_KINDS)}")
+    if kind == "diffusion" and trajectory not in TRAJECTORY_KINDS:
+        raise ValueError(f"a diffusion model needs a trajectory kind out of {list(TRAJECTORY_KINDS)}, got {trajectory!r}")
+    if dataset.robot != robot.name:
+        raise ValueError(f"dataset is for robot {dataset.robot!r}, not {robot.name!r}")
+    trajectory = trajectory if kind == "diffusion" else None
+    settings = preset.training[kind]
+    horizon = preset.horizon(robot.name)
+    device = _device()
+    config = {"preset": preset.name, "unet": asdict(preset.unet), "value": asdict(preset.value), "inverse_dynamics": asdict(preset.inverse_dynamics), "diffusion": asdict(preset.diffusion), "training": asdict(settings)}
+    schedule = NoiseSchedule(preset.diffusion)
+    batches = Batches(kind, robot, dataset, horizon, trajectory, schedule, device)
+    torch.manual_seed(settings.seed)
+    network = build_network(kind, robot, horizon, trajectory, config).to(device)
+    ema = copy.deepcopy(network).requires_grad_(False)
+    optimiser = torch.optim.Adam(network.parameters(), lr=settings.learning_rate)
+    random = np.random.default_rng(settings.seed)
+    held_out = batches.draw(np.random.default_rng(settings.seed + 1), settings.eval_windows, test=True)
+    name = checkpoint_name(kind, trajectory)
+    best_path, resume_path, log_path = out / f"{name}.pt", out / f"{name}.resume.pt", out / f"{name}.csv"
+    step, best, log, seconds = 0, float("inf"), [], 0.0
+    if resume and resume_path.is_file():
+        state = read(resume_path)
+        if state["config"] != config or state["dataset"] != dataset.fingerprint or state["robot"] != robot.name:
+            raise ValueError(f"{resume_path} was made with another configuration, robot or dataset; remove it or train without --resume")
+        network.load_state_dict(state["network"])
+        ema.load_state_dict(state["ema"])
+        optimiser.load_state_dict(state["optimiser"])
+        random.bit_generator.state = state["random"]
+        step, best, log, seconds = state["step"], state["best"], state["log"], state["seconds"]
+    elif resume:
+        print(f"no {resume_path} to resume from; starting afresh")
+    out.mkdir(parents=True, exist_ok=True)
+    extra = {"value_scale": batches.value_scale} if kind == "value" else {}
+    running, count = 0.0, 0
+    started = time.perf_counter() - seconds
+    bar = tqdm(total=settings.steps, initial=step, desc=f"train {robot.name} {name}", unit="step", disable=not progress)
+    network.train()
+    while step < settings.steps:
+        optimiser.zero_grad(set_to_none=True)
+        for _ in range(settings.grad_accumulation):
+            loss = batches.loss(network, batches.draw(random, settings.batch)) / settings.grad_accumulation
+            loss.backward()
+            running += loss.item()
+        optimiser.step()
+        step, count = step + 1, count + 1
+        if step % settings.ema_every == 0:
+            _update_ema(ema, network, min(settings.ema_decay, (1 + step) / (10 + step)))
+        bar.update()
+        if step % settings.eval_every == 0 or step == settings.steps:
+            with torch.no_grad():
+                held_out_loss = batches.loss(ema, held_out).item()
+            log.append({"step": step, "train_loss": running / count, "held_out_loss": held_out_loss})
+            running, count = 0.0, 0
+            bar.set_postfix(train=f"{log[-1]['train_loss']:.4f}", held_out=f"{held_out_loss:.4f}")
+            if held_out_loss < best:
+                best = held_out_loss
+                Checkpoint(kind, robot.name, horizon, trajectory, config, Normaliser.for_robot(robot), step, best, dataset.fingerprint, copy.deepcopy(ema).cpu().state_dict(), extra).save(best_path)
+            atomic_save(
+                {"config": config, "dataset": dataset.fingerprint, "robot": robot.name, "network": network.state_dict(), "ema": ema.state_dict(), "optimiser": optimiser.state_dict(),
+                 "random": random.bit_generator.state, "step": step, "best": best, "log": log, "seconds": time.perf_counter() - started},
+                resume_path,
+            )
+            with open(log_path, "w", newline="") as file:
+                writer = csv.DictWriter(file, fieldnames=["step", "train_loss", "held_out_loss"])
+                writer.writeheader()
+                writer.writerows(log)
+    bar.close()
+    _plot(log, out / f"{name}.png", f"{robot.name} {name}")
+    return Checkpoint.load(best_path)
