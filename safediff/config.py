@@ -108,8 +108,8 @@ PRESETS: dict[str, Preset] = {
         inverse_dynamics=InverseDynamicsConfig(),
         diffusion=DiffusionConfig(),
         training={
-            "diffusion": TrainConfig(steps=20_000, batch=128, learning_rate=5e-4, eval_every=1000),
-            "value": TrainConfig(steps=10_000, batch=128, learning_rate=5e-4, eval_every=1000),
+            "diffusion": TrainConfig(steps=10_000, batch=128, learning_rate=5e-4, eval_every=500),
+            "value": TrainConfig(steps=8_000, batch=128, learning_rate=5e-4, eval_every=500),
             "inverse-dynamics": TrainConfig(steps=5_000, batch=256, learning_rate=1e-3, eval_every=500),
         },
     ),

@@ -72,7 +72,7 @@ class Batches:
             states = self.states[rows]
             batch.update(
                 states=states,
-                goal=goal / self.robot.arena,
+                goal=goal / self.robot.arena,  # the goal in the units of normalised positions
                 target=-distance.sum(-1) * self.value_scale,
                 noise=torch.randn(states.shape, generator=generator).to(self.device),
             )
@@ -165,7 +165,7 @@ def train(
     elif resume:
         print(f"no {resume_path} to resume from; starting afresh")
     out.mkdir(parents=True, exist_ok=True)
-    extra = {"value_scale": batches.value_scale} if kind == "value" else {}
+    extra = {"value_scale": batches.value_scale, "goal_scale": 1.0 / robot.arena} if kind == "value" else {}
     running, count = 0.0, 0
     started = time.perf_counter() - seconds
     bar = tqdm(total=settings.steps, initial=step, desc=f"train {robot.name} {name}", unit="step", disable=not progress)

@@ -1,0 +1,100 @@
+"""Offline data: determinism, layout of the file, the split, and replay through the benchmark's task."""
+
+import numpy as np
+import pytest
+import torch
+
+import envs
+from safediff.config import preset
+from safediff.data import Dataset, collect
+from safediff.normaliser import Normaliser
+
+SMOKE = preset("smoke")
+
+
+@pytest.fixture(scope="module", params=sorted(envs.ROBOTS))
+def dataset(request, tmp_path_factory) -> Dataset:
+    robot = envs.ROBOTS[request.param]
+    path = tmp_path_factory.mktemp("data") / f"{robot.name}.npz"
+    collect(robot, SMOKE.data, SMOKE.horizon(robot.name), seed=3, progress=False).save(path)
+    return Dataset.load(path)
+
+
+def test_shapes_boundaries_and_split(dataset):
+    robot = envs.ROBOTS[dataset.robot]
+    rows = len(dataset.states)
+    assert dataset.states.shape == (rows, robot.state_dim) and dataset.actions.shape == (rows, robot.action_dim)
+    assert dataset.rewards.shape == (rows,) and dataset.goals.shape == (dataset.trajectories, 2)
+    assert dataset.trajectories == SMOKE.data.trajectories
+    assert np.all(dataset.lengths >= SMOKE.horizon(robot.name))
+    np.testing.assert_array_equal(dataset.starts[1:], np.cumsum(dataset.lengths)[:-1])
+    assert dataset.test.sum() == round(0.1 * dataset.trajectories)
+    low, high = robot.state_bounds
+    assert np.all((dataset.states >= low - 1e-6) & (dataset.states <= high + 1e-6))
+    assert np.all(robot.actions.contains(dataset.actions.astype(np.float64), tolerance=1e-6))
+    goals = np.repeat(dataset.goals, dataset.lengths, axis=0)
+    np.testing.assert_allclose(dataset.rewards, -np.sum((dataset.states[:, list(robot.position_indices)] - goals) ** 2, axis=1), rtol=1e-5)
+    assert dataset.metadata["robot"] == robot.name and dataset.metadata["seed"] == 3
+
+
+def test_windows_stay_inside_one_trajectory_of_their_split(dataset):
+    horizon = SMOKE.horizon(dataset.robot)
+    owner = np.repeat(np.arange(dataset.trajectories), dataset.lengths)
+    for test in (False, True):
+        first = dataset.windows(horizon, test)
+        assert np.all(owner[first] == owner[first + horizon - 1])
+        assert np.all(dataset.test[owner[first]] == test)
+    assert len(dataset.windows(horizon, False)) == np.sum((dataset.lengths - horizon + 1)[~dataset.test])
+
+
+def test_same_seed_same_file(dataset, tmp_path):
+    robot = envs.ROBOTS[dataset.robot]
+    again = collect(robot, SMOKE.data, SMOKE.horizon(robot.name), seed=3, progress=False).save(tmp_path / "again.npz")
+    assert Dataset.load(again).fingerprint == dataset.fingerprint
+    other = collect(robot, SMOKE.data, SMOKE.horizon(robot.name), seed=4, progress=False)
+    assert not np.array_equal(other.states[:10], dataset.states[:10])
+
+
+def test_stored_actions_replay_to_the_stored_states(dataset):
+    """The data follow the environments' dynamics: replay through the dm_control task."""
+    robot = envs.ROBOTS[dataset.robot]
+    env = envs.load(robot.name, "empty", task_kwargs={"initial_state": "random", "goal_radius": 1e-9, "max_steps": 10_000, "random": 0})
+    for i in range(5):
+        rows = slice(dataset.starts[i], dataset.starts[i] + dataset.lengths[i])
+        states, actions = dataset.states[rows].astype(np.float64), dataset.actions[rows].astype(np.float64)
+        env.reset()
+        env.physics.set_robot_state(states[0])
+        replayed = [env.physics.robot_state()]
+        for action in actions[:-1]:
+            replayed.append(env.step(action).observation["state"])
+        np.testing.assert_allclose(np.array(replayed), states, atol=2e-5)
+
+
+def test_missing_and_corrupt_datasets_name_the_file(tmp_path):
+    with pytest.raises(FileNotFoundError, match="nothing.npz"):
+        Dataset.load(tmp_path / "nothing.npz")
+    corrupt = tmp_path / "corrupt.npz"
+    corrupt.write_bytes(b"not a dataset")
+    with pytest.raises(ValueError, match="corrupt.npz"):
+        Dataset.load(corrupt)
+
+
+def test_unknown_preset_lists_the_valid_ones():
+    with pytest.raises(ValueError, match="cpu"):
+        preset("huge")
+
+
+def test_normaliser_round_trip_and_bounds(robot_name):
+    robot = envs.ROBOTS[robot_name]
+    normaliser = Normaliser.for_robot(robot)
+    low, high = robot.state_bounds
+    np.testing.assert_allclose(normaliser.normalise(np.stack([low, high]), "state"), [[-1] * robot.state_dim, [1] * robot.state_dim])
+    actions = robot.actions.sample(np.random.RandomState(0), 50)
+    scaled = normaliser.normalise(actions, "action")
+    assert np.all(np.abs(scaled) <= 1 + 1e-12)
+    np.testing.assert_allclose(normaliser.unnormalise(scaled, "action"), actions)
+    tensor = torch.as_tensor(actions, dtype=torch.float32)
+    np.testing.assert_allclose(normaliser.unnormalise(normaliser.normalise(tensor, "action"), "action").numpy(), actions, rtol=1e-6)
+    state = robot.random_state(np.random.RandomState(1))
+    sin_cos = [i for i, c in enumerate(robot.state) if c.quantity in ("sin", "cos")]
+    np.testing.assert_allclose(normaliser.normalise(state, "state")[sin_cos], state[sin_cos])

@@ -1,0 +1,107 @@
+"""Networks, training and checkpoints on the smoke preset."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+import envs
+from safediff.checkpoint import Checkpoint, channels
+from safediff.cli import main
+from safediff.config import PRESETS, TRAJECTORY_KINDS, TrainConfig, preset
+from safediff.data import Dataset, collect
+from safediff.networks import TemporalUNet, ValueNetwork
+from safediff.normaliser import Normaliser
+from safediff.train import train
+
+SMOKE = preset("smoke")
+
+
+@pytest.mark.parametrize("horizon", [20, 40, 16, 13])
+@pytest.mark.parametrize("trajectory", TRAJECTORY_KINDS)
+@pytest.mark.parametrize("size", ["cpu", "paper"])
+def test_unet_keeps_the_shape_for_any_horizon(horizon, trajectory, size):
+    robot = envs.ROBOTS["quadrotor2d"]
+    config = PRESETS[size]
+    net = TemporalUNet(channels(robot, trajectory), config.unet)
+    x = torch.randn(3, horizon, channels(robot, trajectory))
+    assert net(x, torch.tensor([0, 5, 19])).shape == x.shape
+    value = ValueNetwork(robot.state_dim, horizon, config.value)
+    assert value(x[..., : robot.state_dim], torch.zeros(3, 2), torch.tensor([0, 5, 19])).shape == (3,)
+
+
+def test_paper_sized_unet_has_the_reference_parameter_count():
+    net = TemporalUNet(4, PRESETS["paper"].unet)
+    assert abs(sum(p.numel() for p in net.parameters()) - 3.95e6) < 0.05e6
+
+
+@pytest.fixture(scope="module")
+def point_mass_data(tmp_path_factory):
+    path = tmp_path_factory.mktemp("data") / "point_mass.npz"
+    robot = envs.ROBOTS["point_mass"]
+    collect(robot, replace(SMOKE.data, trajectories=600), SMOKE.horizon(robot.name), seed=0, progress=False).save(path)
+    return Dataset.load(path)
+
+
+@pytest.mark.parametrize("kind, trajectory", [("diffusion", "states"), ("diffusion", "states-actions"), ("value", None)])
+def test_training_loss_falls_on_smoke(kind, trajectory, point_mass_data, tmp_path):
+    checkpoint = train(kind, envs.ROBOTS["point_mass"], SMOKE, point_mass_data, tmp_path, trajectory=trajectory, progress=False)
+    log = np.genfromtxt(tmp_path / f"{'diffusion-' + trajectory if trajectory else kind}.csv", delimiter=",", names=True)
+    assert log["train_loss"][-1] < log["train_loss"][0]
+    assert checkpoint.held_out_loss == log["held_out_loss"].min()
+    assert (tmp_path / f"{'diffusion-' + trajectory if trajectory else kind}.png").stat().st_size > 0
+
+
+def test_inverse_dynamics_recovers_held_out_point_mass_actions(point_mass_data, tmp_path):
+    robot = envs.ROBOTS["point_mass"]
+    quick = replace(SMOKE, training={**SMOKE.training, "inverse-dynamics": TrainConfig(steps=1500, batch=256, learning_rate=2e-3, ema_decay=0.99, ema_every=1, eval_every=500, eval_windows=512)})
+    network = train("inverse-dynamics", robot, quick, point_mass_data, tmp_path, progress=False).network()
+    first = point_mass_data.windows(2, test=True)
+    normaliser = Normaliser.for_robot(robot)
+    states = torch.as_tensor(normaliser.normalise(point_mass_data.states.astype(np.float64), "state"), dtype=torch.float32)
+    with torch.no_grad():
+        predicted = normaliser.unnormalise(network(states[first], states[first + 1]).numpy().astype(np.float64), "action")
+    error = np.abs(predicted - point_mass_data.actions[first])
+    assert error.mean() < 0.05, f"mean error {error.mean():.4f} m/s^2"
+
+
+def test_checkpoint_round_trip_and_mismatch_errors(point_mass_data, tmp_path):
+    checkpoint = train("value", envs.ROBOTS["point_mass"], SMOKE, point_mass_data, tmp_path, progress=False)
+    path = tmp_path / "value.pt"
+    loaded = Checkpoint.load(path, kind="value", robot="point_mass", horizon=SMOKE.horizon("point_mass"))
+    assert loaded.dataset == point_mass_data.fingerprint and loaded.step == checkpoint.step
+    for key, weight in checkpoint.weights.items():
+        assert torch.equal(weight, loaded.network().state_dict()[key])
+    with pytest.raises(ValueError, match="robot is 'point_mass', not 'quadrotor2d'"):
+        Checkpoint.load(path, robot="quadrotor2d")
+    with pytest.raises(ValueError, match="horizon"):
+        Checkpoint.load(path, horizon=40)
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"\x00garbage")
+    with pytest.raises(ValueError, match="corrupt.pt"):
+        Checkpoint.load(corrupt)
+    with pytest.raises(FileNotFoundError, match="absent.pt"):
+        Checkpoint.load(tmp_path / "absent.pt")
+
+
+def test_resume_continues_an_interrupted_run(point_mass_data, tmp_path):
+    robot = envs.ROBOTS["point_mass"]
+    short = replace(SMOKE, training={**SMOKE.training, "value": replace(SMOKE.training["value"], steps=40)})
+    train("value", robot, short, point_mass_data, tmp_path, progress=False)
+    with pytest.raises(ValueError, match="another configuration"):
+        train("value", robot, SMOKE, point_mass_data, tmp_path, resume=True, progress=False)
+    resumed = train("value", robot, replace(short, training={**SMOKE.training, "value": replace(SMOKE.training["value"], steps=40)}), point_mass_data, tmp_path, resume=True, progress=False)
+    assert resumed.step <= 40
+
+
+def test_collect_and_train_from_the_command_line(tmp_path, capsys):
+    data = tmp_path / "quad.npz"
+    assert main(["collect", "--robot", "quadrotor2d", "--preset", "smoke", "--episodes", "80", "--seed", "1", "--out", str(data)]) == 0
+    assert Dataset.load(data).trajectories == 80
+    for model in (["diffusion"], ["diffusion", "--actions"], ["value"], ["inverse-dynamics"]):
+        assert main(["train", *model, "--robot", "quadrotor2d", "--preset", "smoke", "--data", str(data), "--out", str(tmp_path / "ck")]) == 0
+    names = {p.name for p in (tmp_path / "ck").glob("*.pt")}
+    assert {"diffusion-states.pt", "diffusion-states-actions.pt", "value.pt", "inverse-dynamics.pt"} <= names
+    assert main(["train", "value", "--robot", "point_mass", "--preset", "smoke", "--data", str(data), "--out", str(tmp_path / "x")]) == 2
+    assert "quadrotor2d" in capsys.readouterr().err
