@@ -125,6 +125,7 @@ def collect(robot: RobotSpec, config: DataConfig, horizon: int, seed: int = 0, p
 
     restart(np.arange(n))
     kept_states, kept_actions, kept_goals = [], [], []
+    simulated = 0  # control steps simulated, the discarded short trajectories included
     datas = [mujoco.MjData(model) for _ in range(config.threads)]
     with tqdm(total=config.trajectories, desc=f"collect {robot.name}", unit="traj", disable=not progress) as bar:
         while len(kept_states) < config.trajectories:
@@ -136,6 +137,7 @@ def collect(robot: RobotSpec, config: DataConfig, horizon: int, seed: int = 0, p
             lengths += 1
             controls = np.repeat(actions[:, None], substeps, axis=1)
             trajectory, _ = rollout.rollout(model, datas, physics, controls, persistent_pool=True)
+            simulated += n
             physics = trajectory[:, -1]
             after = state_map.state(physics[:, qpos_at], physics[:, qvel_at])
             reached = np.linalg.norm(after[:, position] - goals, axis=1) <= config.goal_radius
@@ -166,6 +168,8 @@ def collect(robot: RobotSpec, config: DataConfig, horizon: int, seed: int = 0, p
         "goal_radius": config.goal_radius,
         "max_length": config.max_length,
         "seed": seed,
+        "simulated_control_steps": simulated,
+        "substeps": substeps,
         "collector_version": COLLECTOR_VERSION,
         "mujoco_version": mujoco.__version__,
     }

@@ -11,6 +11,7 @@ from safediff.checkpoint import Checkpoint, channels
 from safediff.cli import main
 from safediff.config import PRESETS, TRAJECTORY_KINDS, TrainConfig, preset
 from safediff.data import Dataset, collect
+from safediff.diffusion import NoiseSchedule
 from safediff.networks import TemporalUNet, ValueNetwork
 from safediff.normaliser import Normaliser
 from safediff.train import train
@@ -31,6 +32,19 @@ def test_unet_keeps_the_shape_for_any_horizon(horizon, trajectory, size):
     assert value(x[..., : robot.state_dim], torch.zeros(3, 2), torch.tensor([0, 5, 19])).shape == (3,)
 
 
+@pytest.mark.parametrize("prediction", ["x0", "epsilon"])
+def test_schedule_recovers_x0_from_a_perfect_prediction(prediction):
+    config = replace(SMOKE.diffusion, prediction=prediction, clip_denoised=False)
+    schedule = NoiseSchedule(config)
+    x0, noise = torch.randn(20, 8, 3), torch.randn(20, 8, 3)
+    steps = torch.arange(20)
+    noisy = schedule.noise(x0, steps, noise)
+    torch.testing.assert_close(schedule.predicted_x0(noisy, steps, schedule.target(x0, noise)), x0, atol=1e-4, rtol=1e-4)
+    assert torch.all(schedule.betas[1:] >= schedule.betas[:-1]) and schedule.alphas_cumprod[-1] < 0.01
+    mean, _ = schedule.posterior(x0, noisy, steps)
+    assert torch.all((mean - x0).abs().mean(dim=(1, 2)) <= (noisy - x0).abs().mean(dim=(1, 2)) + 1e-6)  # a step toward x0
+
+
 def test_paper_sized_unet_has_the_reference_parameter_count():
     net = TemporalUNet(4, PRESETS["paper"].unet)
     assert abs(sum(p.numel() for p in net.parameters()) - 3.95e6) < 0.05e6
@@ -44,9 +58,13 @@ def point_mass_data(tmp_path_factory):
     return Dataset.load(path)
 
 
-@pytest.mark.parametrize("kind, trajectory", [("diffusion", "states"), ("diffusion", "states-actions"), ("value", None)])
-def test_training_loss_falls_on_smoke(kind, trajectory, point_mass_data, tmp_path):
-    checkpoint = train(kind, envs.ROBOTS["point_mass"], SMOKE, point_mass_data, tmp_path, trajectory=trajectory, progress=False)
+@pytest.mark.parametrize(
+    "kind, trajectory, prediction",
+    [("diffusion", "states", "x0"), ("diffusion", "states", "epsilon"), ("diffusion", "states-actions", "x0"), ("value", None, "x0")],
+)
+def test_training_loss_falls_on_smoke(kind, trajectory, prediction, point_mass_data, tmp_path):
+    settings = replace(SMOKE, diffusion=replace(SMOKE.diffusion, prediction=prediction))
+    checkpoint = train(kind, envs.ROBOTS["point_mass"], settings, point_mass_data, tmp_path, trajectory=trajectory, progress=False)
     log = np.genfromtxt(tmp_path / f"{'diffusion-' + trajectory if trajectory else kind}.csv", delimiter=",", names=True)
     assert log["train_loss"][-1] < log["train_loss"][0]
     assert checkpoint.held_out_loss == log["held_out_loss"].min()
