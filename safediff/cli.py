@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import envs
 from envs.policies import POLICIES, make_policy
 from envs.video import DEFAULT_FOLDER, record_episode, write_video
-from safediff.config import MODEL_KINDS, PRESETS, TRAJECTORY_KINDS, preset
+from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
 
 DATA_FOLDER = Path("data")
 CHECKPOINT_FOLDER = Path("checkpoints")
@@ -37,8 +38,6 @@ def _video(args: argparse.Namespace) -> int:
 
 
 def _collect(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
     from safediff.data import collect
 
     chosen = preset(args.preset)
@@ -57,6 +56,8 @@ def _train(args: argparse.Namespace) -> int:
     from safediff.train import train
 
     chosen = preset(args.preset)
+    if args.prediction:
+        chosen = replace(chosen, diffusion=replace(chosen.diffusion, prediction=args.prediction))
     robot = envs.robot_spec(args.robot)
     dataset = Dataset.load(args.data or default_data(robot.name, chosen.name))
     trajectory = ("states-actions" if args.actions else "states") if args.model == "diffusion" else None
@@ -97,6 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
     train.add_argument("--data", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
     train.add_argument("--out", type=Path, help="checkpoint folder (default: checkpoints/<preset>/<robot>)")
+    train.add_argument("--prediction", choices=PREDICTIONS, help="what the diffusion model predicts (default: the preset's)")
     train.add_argument("--resume", action="store_true", help="continue from <out>/<model>.resume.pt")
     train.set_defaults(run=_train)
     return parser

@@ -1,0 +1,96 @@
+"""The planner on smoke models: first state, warm start, projection guarantees, determinism, batching."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+import envs
+from safediff.config import preset
+from safediff.data import collect
+from safediff.planner import Models, Planner, PlannerConfig, Policy, shift_plans
+from safediff.train import train
+
+SMOKE = preset("smoke")
+CONFIG = PlannerConfig(batch=4, warm_start=4)
+
+
+@pytest.fixture(scope="module")
+def smoke_models(tmp_path_factory) -> dict[str, Models]:
+    folder = tmp_path_factory.mktemp("models")
+    robot = envs.ROBOTS["point_mass"]
+    dataset = collect(robot, SMOKE.data, SMOKE.horizon(robot.name), seed=0, progress=False)
+    for kind, trajectory in (("diffusion", "states"), ("diffusion", "states-actions"), ("value", None), ("inverse-dynamics", None)):
+        train(kind, robot, SMOKE, dataset, folder, trajectory=trajectory, progress=False)
+    return {trajectory: Models.load(folder, "point_mass", trajectory) for trajectory in ("states", "states-actions")}
+
+
+def _env(seed: int):
+    env = envs.load("point_mass", "dynamic", task_kwargs={"random": seed})
+    return env, env.reset().observation
+
+
+@pytest.mark.parametrize("trajectory", ["states", "states-actions"])
+def test_plans_start_at_the_current_state_and_respect_the_margin(smoke_models, trajectory):
+    env, observation = _env(1)
+    policy = Policy(smoke_models[trajectory], CONFIG, seed=0)
+    for _ in range(3):
+        action = policy.act(observation)
+        last = policy.last
+        np.testing.assert_allclose(last.plans[:, :, 0, :4], np.broadcast_to(observation["state"], (1, 4, 4)), atol=1e-5)
+        safe = ~last.unsafe
+        assert np.all(last.clearance_after[safe] >= CONFIG.margin - 1e-3)
+        assert envs.ROBOTS["point_mass"].actions.contains(action)
+        if trajectory == "states-actions":
+            assert np.all(envs.ROBOTS["point_mass"].actions.contains(last.plans[..., 4:], tolerance=1e-5))
+        observation = env.step(action).observation
+
+
+def test_the_diffuser_baseline_does_not_project(smoke_models):
+    env, observation = _env(2)
+    policy = Policy(smoke_models["states"], replace(CONFIG, projection=False), seed=0)
+    policy.act(observation)
+    np.testing.assert_array_equal(policy.last.clearance_before, policy.last.clearance_after)
+
+
+def test_warm_start_shifts_the_previous_plans():
+    plans = torch.arange(2 * 5 * 3, dtype=torch.float32).reshape(2, 5, 3)
+    shifted = shift_plans(plans)
+    torch.testing.assert_close(shifted[:, :4], plans[:, 1:])
+    torch.testing.assert_close(shifted[:, 4], plans[:, 4])
+
+
+def test_same_seed_same_actions(smoke_models):
+    runs = []
+    for _ in range(2):
+        env, observation = _env(3)
+        policy, actions = Policy(smoke_models["states"], CONFIG, seed=7), []
+        for _ in range(3):
+            actions.append(policy.act(observation))
+            observation = env.step(actions[-1]).observation
+        runs.append(np.array(actions))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_batched_planning_equals_planning_one_episode_at_a_time(smoke_models):
+    seeds = [0, 1, 2]
+    pairs = [_env(s) for s in seeds]
+    together = Planner(smoke_models["states"], CONFIG, seeds).act([o for _, o in pairs])
+    alone = np.concatenate([Planner(smoke_models["states"], CONFIG, [s]).act([o]) for s, (_, o) in zip(seeds, pairs)])
+    np.testing.assert_allclose(together, alone, atol=1e-5)
+
+
+def test_out_of_range_settings_say_the_valid_range(smoke_models):
+    with pytest.raises(ValueError, match=r"warm_start must be in \[0, 20\]"):
+        Planner(smoke_models["states"], replace(CONFIG, warm_start=25))
+    with pytest.raises(ValueError, match="scale"):
+        Planner(smoke_models["states"], replace(CONFIG, scale=-1.0))
+    with pytest.raises(ValueError, match=r"batch must be in \[1"):
+        Planner(smoke_models["states"], replace(CONFIG, batch=0))
+
+
+def test_models_for_another_robot_are_refused(smoke_models):
+    folder = smoke_models["states"].diffusion_path.parent
+    with pytest.raises(ValueError, match="robot is 'point_mass', not 'quadrotor2d'"):
+        Models.load(folder, "quadrotor2d")
