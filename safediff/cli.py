@@ -67,6 +67,26 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate(args: argparse.Namespace) -> int:
+    import json
+
+    from safediff.evaluate import run_episodes, summarise
+    from safediff.planner import Models, PlannerConfig
+
+    robot = envs.robot_spec(args.robot)
+    models = Models.load(args.checkpoints or default_checkpoints(robot.name, "cpu"), robot.name, args.kind)
+    config = PlannerConfig(batch=args.batch, scale=args.scale, warm_start=args.warm_start, projection=args.method == "projection")
+    results = run_episodes(models, args.scenario, config, args.episodes, seed=args.seed)
+    summary = {"robot": robot.name, "scenario": args.scenario, "method": args.method, "kind": args.kind, **summarise(results, robot.episode_steps), "settings": config.__dict__}
+    line = ", ".join(f"{k} {summary[k]}" for k in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts"))
+    print(f"{robot.name} {args.scenario} {args.method} {args.kind}: {line}")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(summary, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="safediff", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
@@ -101,6 +121,20 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--prediction", choices=PREDICTIONS, help="what the diffusion model predicts (default: the preset's)")
     train.add_argument("--resume", action="store_true", help="continue from <out>/<model>.resume.pt")
     train.set_defaults(run=_train)
+
+    evaluate = commands.add_parser("evaluate", help="closed-loop evaluation of the planner (episodes batched together)")
+    evaluate.add_argument("--robot", choices=sorted(envs.ROBOTS), required=True)
+    evaluate.add_argument("--scenario", choices=sorted(envs.SCENARIOS), default="dynamic")
+    evaluate.add_argument("--method", choices=["projection", "diffuser"], default="projection")
+    evaluate.add_argument("--kind", choices=TRAJECTORY_KINDS, default="states")
+    evaluate.add_argument("--episodes", type=int, default=100)
+    evaluate.add_argument("--seed", type=int, default=0, help="episode e uses seed + e")
+    evaluate.add_argument("--scale", type=float, default=100.0, help="guidance scale s")
+    evaluate.add_argument("--batch", type=int, default=16, help="plans per episode B")
+    evaluate.add_argument("--warm-start", type=int, default=10, help="denoising steps after the first control step")
+    evaluate.add_argument("--checkpoints", type=Path, help="checkpoint folder (default: checkpoints/cpu/<robot>)")
+    evaluate.add_argument("--json", type=Path, help="write the results here")
+    evaluate.set_defaults(run=_evaluate)
     return parser
 
 

@@ -54,6 +54,10 @@ def run_episodes(models: Models, scenario: str, config: PlannerConfig, episodes:
     return [results[e] for e in range(episodes)]
 
 
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
+
+
 def summarise(results: list[EpisodeResult], limit: int) -> dict:
     outcomes = [r.outcome for r in results]
     steps = [r.steps if r.outcome == "success" else limit for r in results]
@@ -65,7 +69,7 @@ def summarise(results: list[EpisodeResult], limit: int) -> dict:
         "collisions": outcomes.count("collision"),
         "out_of_bounds": outcomes.count("out_of_bounds"),
         "timeouts": outcomes.count("timeout"),
-        "min_clearance": float(min(r.min_clearance for r in results)),
+        "min_clearance": _finite_or_none(min(r.min_clearance for r in results)),  # None without obstacles
         "batch_plan_ms": {"median": float(np.median(plan)), "p95": float(np.percentile(plan, 95))},
         "per_episode": [asdict(r) | {"plan_seconds": None} for r in results],
     }
