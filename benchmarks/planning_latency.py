@@ -1,0 +1,109 @@
+"""Planning latency per control step, split into its parts, against the bare network passes it contains.
+
+One episode of the dynamic scenario, B plans, warm start: the median over control steps of
+the time spent in the denoiser, the guidance, the projection and the selection, next to the
+time of the same number of bare U-Net forward passes and value forward+backward passes
+(the ratio shows the planner's overhead). Also the throughput of batched evaluation:
+episode-steps per second for many episodes planned together against one at a time.
+
+    python benchmarks/planning_latency.py [--steps 30] [--episodes 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import envs
+from safediff.planner import Models, Planner, PlannerConfig
+
+
+def control_step_parts(models: Models, config: PlannerConfig, steps: int) -> dict[str, float]:
+    env = envs.load(models.robot.name, "dynamic", task_kwargs={"random": 0})
+    planner = Planner(models, config, [0])
+    observation = env.reset().observation
+    parts: dict[str, list[float]] = {}
+    for step in range(steps + 1):
+        action = planner.act([observation])[0]
+        if step:  # the first step denoises from noise; the rest are warm starts
+            for name, seconds in planner.last.timings.items():
+                parts.setdefault(name, []).append(seconds)
+        time_step = env.step(action)
+        if time_step.last():
+            observation = env.reset().observation
+            planner.reset()
+        else:
+            observation = time_step.observation
+    return {name: float(np.median(values)) for name, values in parts.items()}
+
+
+def bare_passes(models: Models, config: PlannerConfig, repeats: int = 30) -> float:
+    """Seconds of the network passes in one warm-started control step, without the planner around them."""
+    planner = Planner(models, config, [0])
+    x = torch.randn(config.batch, models.horizon, planner.channels)
+    goal = torch.zeros(config.batch, 2)
+    steps = torch.zeros(config.batch, dtype=torch.long)
+    guided = max(0, config.warm_start - config.unguided_last) * config.guide_steps if config.guidance else 0
+
+    def once() -> None:
+        with torch.no_grad():
+            for _ in range(config.warm_start):
+                planner.unet(x, steps)
+            planner.value(x[..., : planner.state_dim], goal, steps)
+        for _ in range(guided):
+            point = x.detach().requires_grad_(True)
+            torch.autograd.grad(planner.value(point[..., : planner.state_dim], goal, steps).sum(), point)
+
+    once()
+    start = time.perf_counter()
+    for _ in range(repeats):
+        once()
+    return (time.perf_counter() - start) / repeats
+
+
+def evaluation_throughput(models: Models, config: PlannerConfig, episodes: int, steps: int) -> tuple[float, float]:
+    """Episode-steps per second with `episodes` planned together, and with one."""
+    rates = []
+    for count in (episodes, 1):
+        environments = [envs.load(models.robot.name, "dynamic", task_kwargs={"random": s}) for s in range(count)]
+        observations = [env.reset().observation for env in environments]
+        planner = Planner(models, config, list(range(count)))
+        planner.act(observations)
+        start = time.perf_counter()
+        for _ in range(steps):
+            actions = planner.act(observations)
+            for e, env in enumerate(environments):
+                time_step = env.step(actions[e])
+                observations[e] = env.reset().observation if time_step.last() else time_step.observation
+        rates.append(count * steps / (time.perf_counter() - start))
+    return rates[0], rates[1]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checkpoints", type=Path, default=Path("checkpoints/cpu"))
+    parser.add_argument("--steps", type=int, default=30)
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--warm-start", type=int, default=10)
+    args = parser.parse_args()
+    config = PlannerConfig(batch=args.batch, warm_start=args.warm_start)
+    print(f"torch threads: {torch.get_num_threads()}; B = {config.batch}, warm start {config.warm_start}, {config.guide_steps} guide steps")
+    for robot in envs.ROBOTS:
+        models = Models.load(args.checkpoints / robot, robot, "states")
+        parts = control_step_parts(models, config, args.steps)
+        total = sum(parts.values())
+        bare = bare_passes(models, config)
+        split = ", ".join(f"{name} {seconds * 1e3:.1f} ms ({seconds / total:.0%})" for name, seconds in parts.items())
+        print(f"\n{robot}: median control step {total * 1e3:.1f} ms = {split}")
+        print(f"  bare network passes in it: {bare * 1e3:.1f} ms; step / bare passes = {total / bare:.2f}")
+        together, alone = evaluation_throughput(models, config, args.episodes, max(3, args.steps // 5))
+        print(f"  evaluation: {together:.1f} episode-steps/s with {args.episodes} episodes together, {alone:.1f} one at a time ({together / alone:.1f}x)")
+
+
+if __name__ == "__main__":
+    main()
