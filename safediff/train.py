@@ -5,10 +5,13 @@
   the first state is given clean (the planner fixes it to the current state), so it is
   neither noised nor part of the loss.
 - value: V(tau^k, g) learns R_g(tau) = -sum_t |p_t - g|^2 of the clean window from its noised
-  states (paper eq. 17). Each window is paired with a fresh goal drawn uniformly in the
-  arena at every draw: the reward is a known function of positions and goal, and the
-  planner meets goals anywhere, while a dataset goal is only where a random walk happened to
-  be heading. The target is scaled by 1 / (H * arena^2) to lie in [-8, 0].
+  states (paper eq. 17). Each window is paired with a fresh goal at every draw: the reward
+  is a known function of positions and goal, and the planner meets goals anywhere, while a
+  dataset goal is only where a random walk happened to be heading. Half the goals are
+  uniform over the arena; half lie near the window's own path (a point of it plus 1 m of
+  Gaussian spread), because uniform goals alone are almost never close to a window, and
+  close to the goal is where the planner needs the value to be precise. The target is
+  scaled by 1 / (H * arena^2) to lie in [-8, 0].
 - inverse-dynamics: a_t from (s_t, s_t+1) of consecutive rows.
 
 Every `eval_every` steps the EMA weights are scored on fixed held-out windows; the best are
@@ -35,6 +38,9 @@ from safediff.config import MODEL_KINDS, TRAJECTORY_KINDS, Preset
 from safediff.data import Dataset
 from safediff.diffusion import NoiseSchedule
 from safediff.normaliser import Normaliser
+
+
+NEAR_GOAL_SPREAD = 1.0  # m, spread of the value model's goals drawn near a window's path
 
 
 class Batches:
@@ -67,7 +73,7 @@ class Batches:
                 x0 = torch.cat([x0, self.actions[rows]], dim=-1)
             batch.update(x0=x0, noise=torch.randn(x0.shape, generator=generator).to(self.device))
         else:
-            goal = torch.as_tensor(random.uniform(-self.robot.arena, self.robot.arena, size=(size, 2)), dtype=torch.float32, device=self.device)
+            goal = torch.as_tensor(self._goals(random, first.cpu().numpy()), dtype=torch.float32, device=self.device)
             distance = ((self.positions[rows] - goal[:, None]) ** 2).sum(-1)
             states = self.states[rows]
             batch.update(
@@ -77,6 +83,14 @@ class Batches:
                 noise=torch.randn(states.shape, generator=generator).to(self.device),
             )
         return batch
+
+    def _goals(self, random: np.random.Generator, first: np.ndarray) -> np.ndarray:
+        """Half uniform over the arena, half near a point of the window's own path."""
+        arena = self.robot.arena
+        uniform = random.uniform(-arena, arena, size=(len(first), 2))
+        on_path = self.positions[torch.as_tensor(first + random.integers(self.horizon, size=len(first)), device=self.device)].cpu().numpy()
+        near = np.clip(on_path + random.normal(0.0, NEAR_GOAL_SPREAD, size=uniform.shape), -arena, arena)
+        return np.where(random.random(len(first))[:, None] < 0.5, near, uniform)
 
     def loss(self, network: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         if self.kind == "inverse-dynamics":
