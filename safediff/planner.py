@@ -125,7 +125,6 @@ class Planner:
         self.value = models.value.network().requires_grad_(False)
         self.inverse = models.inverse_dynamics.network().requires_grad_(False) if models.inverse_dynamics else None
         self.normaliser = models.diffusion.normaliser
-        self.value_scale = models.value.extra["value_scale"]
         self.goal_scale = models.value.extra["goal_scale"]
         robot = self.robot
         self.state_dim = robot.state_dim

@@ -10,8 +10,12 @@
   dataset goal is only where a random walk happened to be heading. Half the goals are
   uniform over the arena; half lie near the window's own path (a point of it plus 1 m of
   Gaussian spread), because uniform goals alone are almost never close to a window, and
-  close to the goal is where the planner needs the value to be precise. The target is
-  scaled by 1 / (H * arena^2) to lie in [-8, 0].
+  close to the goal is where the planner needs the value to be precise. The network learns
+  -sqrt(-R_g / H) / arena, minus the root-mean-square distance to the goal in arena units:
+  a strictly increasing function of R_g (same ranking of plans, gradients in the same
+  direction), in [-2.9, 0]. Squared distances span three orders of magnitude over the
+  arena, and a network fitted to them by squared error was measured to be imprecise near
+  the goal (RMSE 0.08 where the values themselves average 0.085), which is where it matters.
 - inverse-dynamics: a_t from (s_t, s_t+1) of consecutive rows.
 
 Every `eval_every` steps the EMA weights are scored on fixed held-out windows; the best are
@@ -41,6 +45,7 @@ from safediff.normaliser import Normaliser
 
 
 NEAR_GOAL_SPREAD = 1.0  # m, spread of the value model's goals drawn near a window's path
+VALUE_TARGET = "-sqrt(mean_t |p_t - g|^2) / arena"  # a strictly increasing function of R_g for a fixed H
 
 
 class Batches:
@@ -57,7 +62,6 @@ class Batches:
         self.test_windows = dataset.windows(length, test=True)
         if len(self.train_windows) == 0 or len(self.test_windows) == 0:
             raise ValueError(f"dataset has no windows of {length} steps in its train or test split; collect more or longer trajectories")
-        self.value_scale = 1.0 / (horizon * robot.arena**2)
 
     def draw(self, random: np.random.Generator, size: int, test: bool = False) -> dict[str, torch.Tensor]:
         windows = self.test_windows if test else self.train_windows
@@ -79,7 +83,7 @@ class Batches:
             batch.update(
                 states=states,
                 goal=goal / self.robot.arena,  # the goal in the units of normalised positions
-                target=-distance.sum(-1) * self.value_scale,
+                target=-distance.mean(-1).sqrt() / self.robot.arena,
                 noise=torch.randn(states.shape, generator=generator).to(self.device),
             )
         return batch
@@ -179,7 +183,7 @@ def train(
     elif resume:
         print(f"no {resume_path} to resume from; starting afresh")
     out.mkdir(parents=True, exist_ok=True)
-    extra = {"value_scale": batches.value_scale, "goal_scale": 1.0 / robot.arena} if kind == "value" else {}
+    extra = {"target": VALUE_TARGET, "goal_scale": 1.0 / robot.arena} if kind == "value" else {}
     running, count = 0.0, 0
     started = time.perf_counter() - seconds
     bar = tqdm(total=settings.steps, initial=step, desc=f"train {robot.name} {name}", unit="step", disable=not progress)
