@@ -49,7 +49,7 @@ class InverseDynamicsConfig:
 @dataclass(frozen=True)
 class DiffusionConfig:
     steps: int = 20  # K, paper Table II
-    prediction: str = "x0"  # what the network predicts: "x0" (the reference's choice) or "epsilon"
+    prediction: str = "epsilon"  # what the network predicts: "epsilon" (measured to plan better) or "x0" (the reference)
     clip_denoised: bool = True  # clip predicted x0 to the normalised range [-1, 1]
 
 
