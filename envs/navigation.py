@@ -138,9 +138,10 @@ class NavigationPhysics(dm_mujoco.Physics):
             out[:n] = values
             return out
 
+        positions, velocities = self.schedule.motion(time)
         return collections.OrderedDict(
-            obstacle_position=padded(self.schedule.positions(time)),
-            obstacle_velocity=padded(self.schedule.velocities(time)),
+            obstacle_position=padded(positions),
+            obstacle_velocity=padded(velocities),
             obstacle_size=padded(self.schedule.sizes),
             obstacle_is_box=padded(self.schedule.is_box, None),
             obstacle_mask=padded(np.ones(n), None),
@@ -155,7 +156,7 @@ class NavigationPhysics(dm_mujoco.Physics):
             if len(self.schedule) == 0:
                 mujoco.mj_step(model, data, nstep)
             else:
-                times = data.time + model.opt.timestep * np.arange(nstep)
+                times = data.time + model.opt.timestep * np.arange(nstep + 1)
                 track = self._embed(self.schedule.positions(times)) if self._moving else None
                 for substep in range(nstep):
                     if track is not None:
@@ -163,7 +164,8 @@ class NavigationPhysics(dm_mujoco.Physics):
                     mujoco.mj_step(model, data)
                     if data.ncon:
                         self._note_contacts()
-                self._place_obstacles(data.time)
+                if track is not None:
+                    data.mocap_pos[self._obstacle_mocaps] = track[nstep]
             mujoco.mj_forward(model, data)
             if data.ncon:
                 self._note_contacts()
@@ -214,6 +216,7 @@ class NavigationTask(base.Task):
         self.outcome: Outcome | None = None
         self.applied_action = np.zeros(robot.action_dim)
         self.steps = 0
+        self._state = np.zeros(robot.state_dim)
 
     def seed(self, seed: int | None) -> None:
         """Restart the task's random stream (a Gymnasium `reset(seed=...)`)."""
@@ -235,6 +238,7 @@ class NavigationTask(base.Task):
         physics.set_obstacles(obstacles)
         physics.set_robot_state(state)
         physics.set_goal(goal, self.goal_radius)
+        self._state = physics.robot_state()
         self.outcome, self.steps = None, 0
         self.applied_action = np.zeros(self.robot.action_dim)
 
@@ -253,16 +257,22 @@ class NavigationTask(base.Task):
         physics.set_control(self.applied_action)
         self.steps += 1
 
+    def after_step(self, physics: NavigationPhysics) -> None:
+        self._state = physics.robot_state()  # read once; reward, termination and observation share it
+
+    def _position(self) -> np.ndarray:
+        return self._state[list(self.robot.position_indices)]
+
     def get_observation(self, physics: NavigationPhysics) -> collections.OrderedDict:
-        observation = collections.OrderedDict(state=physics.robot_state(), goal=physics.goal.copy())
+        observation = collections.OrderedDict(state=self._state.copy(), goal=physics.goal.copy())
         observation.update(physics.obstacle_observation())
         return observation
 
     def get_reward(self, physics: NavigationPhysics) -> float:
-        return -float(np.sum((physics.robot_position() - physics.goal) ** 2))
+        return -float(np.sum((self._position() - physics.goal) ** 2))
 
     def get_termination(self, physics: NavigationPhysics) -> float | None:
-        position = physics.robot_position()
+        position = self._position()
         if physics.collided:
             self.outcome = Outcome.COLLISION
         elif not self.robot.in_arena(position):

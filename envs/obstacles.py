@@ -121,14 +121,18 @@ class ObstacleSchedule:
 
     def positions(self, times) -> np.ndarray:
         """Centres at `times` (any shape), shape `times.shape + (n, 2)`."""
-        phase = self._unfolded(times)
-        folded = self._low + self._width - np.abs(phase - self._width)
-        return np.where(self._still, self.centers, folded)
+        return self.motion(times)[0]
 
     def velocities(self, times) -> np.ndarray:
         """Velocities at `times` (any shape), with the sign flips of the wall bounces so far."""
-        heading = np.where(self._unfolded(times) < self._width, 1.0, -1.0)
-        return self.initial_velocities * heading
+        return self.motion(times)[1]
+
+    def motion(self, times) -> tuple[np.ndarray, np.ndarray]:
+        """Centres and velocities at `times` together (one evaluation of the bounces)."""
+        phase = self._unfolded(times)
+        folded = self._low + self._width - np.abs(phase - self._width)
+        heading = np.where(phase < self._width, 1.0, -1.0)
+        return np.where(self._still, self.centers, folded), self.initial_velocities * heading
 
     def over_horizon(self, start_time: float, dt: float, steps: int) -> np.ndarray:
         """Centres at `start_time + dt * t` for t = 0..steps-1, shape (steps, n, 2)."""
