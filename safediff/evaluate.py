@@ -71,5 +71,5 @@ def summarise(results: list[EpisodeResult], limit: int) -> dict:
         "timeouts": outcomes.count("timeout"),
         "min_clearance": _finite_or_none(min(r.min_clearance for r in results)),  # None without obstacles
         "batch_plan_ms": {"median": float(np.median(plan)), "p95": float(np.percentile(plan, 95))},
-        "per_episode": [asdict(r) | {"plan_seconds": None} for r in results],
+        "per_episode": [{k: v for k, v in asdict(r).items() if k != "plan_seconds"} for r in results],
     }
