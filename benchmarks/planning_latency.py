@@ -90,8 +90,9 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--warm-start", type=int, default=10)
+    parser.add_argument("--guide-steps", type=int, default=2)
     args = parser.parse_args()
-    config = PlannerConfig(batch=args.batch, warm_start=args.warm_start)
+    config = PlannerConfig(batch=args.batch, warm_start=args.warm_start, guide_steps=args.guide_steps)
     print(f"torch threads: {torch.get_num_threads()}; B = {config.batch}, warm start {config.warm_start}, {config.guide_steps} guide steps")
     for robot in envs.ROBOTS:
         models = Models.load(args.checkpoints / robot, robot, "states")

@@ -75,7 +75,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     robot = envs.robot_spec(args.robot)
     models = Models.load(args.checkpoints or default_checkpoints(robot.name, "cpu"), robot.name, args.kind)
-    config = PlannerConfig(batch=args.batch, scale=args.scale, warm_start=args.warm_start, projection=args.method == "projection")
+    config = PlannerConfig(batch=args.batch, scale=args.scale, warm_start=args.warm_start, guide_steps=args.guide_steps, projection=args.method == "projection")
     results = run_episodes(models, args.scenario, config, args.episodes, seed=args.seed)
     summary = {"robot": robot.name, "scenario": args.scenario, "method": args.method, "kind": args.kind, **summarise(results, robot.episode_steps), "settings": config.__dict__}
     line = ", ".join(f"{k} {summary[k]}" for k in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts"))
@@ -132,6 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--scale", type=float, default=100.0, help="guidance scale s")
     evaluate.add_argument("--batch", type=int, default=16, help="plans per episode B")
     evaluate.add_argument("--warm-start", type=int, default=10, help="denoising steps after the first control step")
+    evaluate.add_argument("--guide-steps", type=int, default=2, help="value-gradient steps per denoising step")
     evaluate.add_argument("--checkpoints", type=Path, help="checkpoint folder (default: checkpoints/cpu/<robot>)")
     evaluate.add_argument("--json", type=Path, help="write the results here")
     evaluate.set_defaults(run=_evaluate)
