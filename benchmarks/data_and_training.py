@@ -41,9 +41,8 @@ def training_rate(kind: str, trajectory: str | None, robot: envs.RobotSpec, data
     cpu = preset("cpu")
     settings = cpu.training[kind]
     horizon = cpu.horizon(robot.name)
-    config = {"unet": cpu.to_dict()["unet"], "value": cpu.to_dict()["value"], "inverse_dynamics": cpu.to_dict()["inverse_dynamics"]}
     batches = Batches(kind, robot, dataset, horizon, trajectory, NoiseSchedule(cpu.diffusion), torch.device("cpu"))
-    network = build_network(kind, robot, horizon, trajectory, config)
+    network = build_network(kind, robot, horizon, trajectory, cpu.to_dict())
     optimiser = torch.optim.Adam(network.parameters(), lr=settings.learning_rate)
     random = np.random.default_rng(0)
     for warm in range(steps + 5):

@@ -188,7 +188,7 @@ class StateMap:
     def __init__(self, robot: RobotSpec, model: mujoco.MjModel):
         joints = [model.joint(component.joint) for component in robot.state]
         quantity = np.array([component.quantity for component in robot.state])
-        self.nq, self.nv = model.nq, model.nv
+        self.nq = model.nq
         self._gather = np.array([j.dofadr[0] + model.nq if q == "velocity" else j.qposadr[0] for j, q in zip(joints, quantity)])
         self._rows = {q: np.flatnonzero(quantity == q) for q in _QUANTITIES}
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import envs
@@ -77,7 +77,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     models = Models.load(args.checkpoints or default_checkpoints(robot.name, "cpu"), robot.name, args.kind)
     config = PlannerConfig(batch=args.batch, scale=args.scale, warm_start=args.warm_start, guide_steps=args.guide_steps, projection=args.method == "projection")
     results = run_episodes(models, args.scenario, config, args.episodes, seed=args.seed)
-    summary = {"robot": robot.name, "scenario": args.scenario, "method": args.method, "kind": args.kind, **summarise(results, robot.episode_steps), "settings": config.__dict__}
+    summary = {"robot": robot.name, "scenario": args.scenario, "method": args.method, "kind": args.kind, **summarise(results, robot.episode_steps), "settings": asdict(config)}
     line = ", ".join(f"{k} {summary[k]}" for k in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts"))
     print(f"{robot.name} {args.scenario} {args.method} {args.kind}: {line}")
     if args.json:

@@ -134,6 +134,7 @@ class Planner:
         self.velocity = [next(i for i, c in enumerate(robot.state) if c.joint == j and c.quantity == "velocity") for j in joints]
         self.position_bound = torch.tensor([robot.state[i].bound for i in self.position])
         self.velocity_bound = torch.tensor([robot.state[i].bound for i in self.velocity])
+        self._action_set = tuple(torch.as_tensor(v, dtype=torch.float32) for v in (robot.actions.matrix, robot.actions.low, robot.actions.high))
         self.generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
         self.previous: list[torch.Tensor | None] = [None] * len(seeds)
         self.last: PlanRecord | None = None
@@ -165,7 +166,7 @@ class Planner:
             return x, unsafe
         shape = (episodes, self.config.batch, x.shape[1], 2)
         metres = (x[..., self.position] * self.position_bound).reshape(shape)
-        moved, inside = project(metres[:, :, 1:], regions_after_first(regions), self.config.iterations)
+        moved, inside = project(metres[:, :, 1:], regions, self.config.iterations)
         shift = torch.cat([torch.zeros_like(moved[:, :, :1]), moved - metres[:, :, 1:]], dim=2)
         x = x.clone()
         x[..., self.position] = ((metres + shift) / self.position_bound).reshape(-1, x.shape[1], 2)
@@ -178,12 +179,10 @@ class Planner:
         return x, inside.any(dim=-1)
 
     def _project_actions(self, normalised: torch.Tensor) -> torch.Tensor:
-        actions = self.robot.actions
-        matrix = torch.as_tensor(actions.matrix, dtype=normalised.dtype)
-        low, high = (torch.as_tensor(v, dtype=normalised.dtype) for v in (actions.low, actions.high))
-        physical = self.normaliser.unnormalise(normalised, "action")
-        projected = torch.linalg.solve(matrix, torch.clamp(physical @ matrix.T, low, high).unsqueeze(-1)).squeeze(-1)
-        return self.normaliser.normalise(projected, "action")
+        """`envs.ActionSet.project` in torch: clip in the set's rotated coordinates."""
+        matrix, low, high = self._action_set
+        rotated = torch.clamp(self.normaliser.unnormalise(normalised, "action") @ matrix.T, low, high)
+        return self.normaliser.normalise(torch.linalg.solve(matrix, rotated.unsqueeze(-1)).squeeze(-1), "action")
 
     def _fix_first_state(self, x: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
         x = x.clone()
@@ -205,7 +204,7 @@ class Planner:
         regions = None
         if any(o["obstacle_mask"].any() for o in observations):
             schedules = [schedule_from_observation(o, self.robot.arena) for o in observations]
-            times = np.tile(np.arange(horizon) * self.robot.control_timestep, (count, 1))
+            times = np.tile(np.arange(1, horizon) * self.robot.control_timestep, (count, 1))  # the first state stays
             regions = Regions.from_schedules(schedules, times, self.robot.radius + config.margin)
         warm = [self.previous[e] for e in episodes]
         if config.warm_start and all(w is not None for w in warm):
@@ -273,7 +272,7 @@ class Planner:
         if regions is None:
             return np.full(physical.shape[:2], np.inf)
         points = torch.as_tensor(physical[:, :, 1:, self.position], dtype=torch.float32)
-        bare = regions_after_first(regions).shrunk(self.robot.radius + self.config.margin)
+        bare = regions.shrunk(self.robot.radius + self.config.margin)
         distance = signed_distance(points, bare).min(dim=-1).values.min(dim=-1).values - self.robot.radius
         return distance.numpy()
 
@@ -286,11 +285,6 @@ class Planner:
 def shift_plans(plans: torch.Tensor) -> torch.Tensor:
     """Warm start: drop each plan's first step (now executed) and repeat its last one."""
     return torch.cat([plans[:, 1:], plans[:, -1:]], dim=1)
-
-
-def regions_after_first(regions: Regions) -> Regions:
-    """The regions from the second plan step on: the first state is the current one and stays."""
-    return Regions(regions.centers[:, 1:], regions.half_sizes, regions.is_box, regions.valid)
 
 
 class Policy:
