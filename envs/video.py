@@ -24,7 +24,8 @@ TRAIL_RGBA = (0.85, 0.2, 0.15, 0.9)
 
 
 def write_video(path: str | Path, frames: Sequence[np.ndarray], fps: float) -> Path:
-    """Encode `frames` to `path` (written to a temporary file first, so a failure leaves no half video)."""
+    """Encode `frames` to `path`, MP4 (H.264) or GIF by its suffix; written to a temporary file
+    first, so a failure leaves no half video."""
     path = Path(path)
     if len(frames) == 0:
         raise ValueError("no frames to write")
@@ -32,7 +33,7 @@ def write_video(path: str | Path, frames: Sequence[np.ndarray], fps: float) -> P
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
     partial = path.with_name(f".{path.stem}.partial{path.suffix}")
     try:
-        mediapy.write_video(partial, list(frames), fps=fps)
+        mediapy.write_video(partial, list(frames), fps=fps, codec="gif" if path.suffix.lower() == ".gif" else "h264")
         os.replace(partial, path)
     finally:
         partial.unlink(missing_ok=True)

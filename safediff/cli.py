@@ -58,6 +58,10 @@ def _train(args: argparse.Namespace) -> int:
     chosen = preset(args.preset)
     if args.prediction:
         chosen = replace(chosen, diffusion=replace(chosen.diffusion, prediction=args.prediction))
+    if args.steps is not None:
+        if args.steps < 1:
+            raise ValueError(f"--steps must be at least 1, got {args.steps}")
+        chosen = replace(chosen, training={**chosen.training, args.model: replace(chosen.training[args.model], steps=args.steps)})
     robot = envs.robot_spec(args.robot)
     dataset = Dataset.load(args.data or default_data(robot.name, chosen.name))
     trajectory = ("states-actions" if args.actions else "states") if args.model == "diffusion" else None
@@ -67,24 +71,71 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _planner_config(args: argparse.Namespace):
+    from safediff.planner import PlannerConfig
+
+    return PlannerConfig(batch=args.batch, scale=args.scale, warm_start=args.warm_start, guide_steps=args.guide_steps)
+
+
 def _evaluate(args: argparse.Namespace) -> int:
     import json
 
-    from safediff.evaluate import run_episodes, summarise
-    from safediff.planner import Models, PlannerConfig
+    from safediff.evaluate import evaluate, method_config
+    from safediff.planner import Models
+    from safediff.videos import record
 
     robot = envs.robot_spec(args.robot)
     models = Models.load(args.checkpoints or default_checkpoints(robot.name, "cpu"), robot.name, args.kind)
-    config = PlannerConfig(batch=args.batch, scale=args.scale, warm_start=args.warm_start, guide_steps=args.guide_steps, projection=args.method == "projection")
-    results = run_episodes(models, args.scenario, config, args.episodes, seed=args.seed)
-    summary = {"robot": robot.name, "scenario": args.scenario, "method": args.method, "kind": args.kind, **summarise(results, robot.episode_steps), "settings": asdict(config)}
+    config = _planner_config(args)
+    if args.video_episodes < 0 or args.video_episodes > args.episodes:
+        raise ValueError(f"--video-episodes must be in [0, {args.episodes}] (the episodes evaluated), got {args.video_episodes}")
+    summary = evaluate(models, args.scenario, args.method, config, args.episodes, seed=args.seed, max_steps=args.max_steps)
     line = ", ".join(f"{k} {summary[k]}" for k in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts"))
     print(f"{robot.name} {args.scenario} {args.method} {args.kind}: {line}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(summary, indent=2) + "\n")
         print(f"wrote {args.json}")
+    if args.video:
+        for row in summary["per_episode"][: args.video_episodes]:
+            frames, outcome = record(models, method_config(config, args.method), args.scenario, row["seed"], max_steps=args.max_steps)
+            path = write_video(args.video / f"{robot.name}-{args.scenario}-{args.method}-{args.kind}-seed{row['seed']}.mp4", frames, 1 / robot.control_timestep)
+            print(f"wrote {path} (episode ended: {outcome.value})")
     return 0
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from dataclasses import replace as with_fields
+
+    from safediff.reproduce import REPRODUCE_PRESETS, reproduce
+
+    config = REPRODUCE_PRESETS["quick" if args.quick else "full"]
+    if args.robots:
+        config = with_fields(config, robots=tuple(args.robots))
+    print(f"reproduce ({config.label}) into {args.out}; finished cells are kept in {args.out / 'runs'} and not run again")
+    for path in reproduce(config, args.out, args.checkpoints, _planner_config(args)):
+        print(f"wrote {path}")
+    print((args.out / "table_iii.md").read_text())
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from safediff.demo import demo
+
+    table, videos, _ = demo(args.episodes, args.out, args.checkpoints, _planner_config(args), seed=args.seed)
+    print(table)
+    print("\n".join(videos))
+    return 0
+
+
+def _add_planner_options(parser: argparse.ArgumentParser) -> None:
+    from safediff.planner import PlannerConfig
+
+    defaults = PlannerConfig()
+    parser.add_argument("--scale", type=float, default=defaults.scale, help=f"guidance scale s (default {defaults.scale:g})")
+    parser.add_argument("--batch", type=int, default=defaults.batch, help=f"plans per episode B (default {defaults.batch})")
+    parser.add_argument("--warm-start", type=int, default=defaults.warm_start, help=f"denoising steps after the first control step, K~ (default {defaults.warm_start})")
+    parser.add_argument("--guide-steps", type=int, default=defaults.guide_steps, help=f"value-gradient steps per denoising step (default {defaults.guide_steps})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -119,6 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--data", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
     train.add_argument("--out", type=Path, help="checkpoint folder (default: checkpoints/<preset>/<robot>)")
     train.add_argument("--prediction", choices=PREDICTIONS, help="what the diffusion model predicts (default: the preset's)")
+    train.add_argument("--steps", type=int, help="training steps (default: the preset's); with --resume, more steps extend a finished run")
     train.add_argument("--resume", action="store_true", help="continue from <out>/<model>.resume.pt")
     train.set_defaults(run=_train)
 
@@ -129,13 +181,29 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--kind", choices=TRAJECTORY_KINDS, default="states")
     evaluate.add_argument("--episodes", type=int, default=100)
     evaluate.add_argument("--seed", type=int, default=0, help="episode e uses seed + e")
-    evaluate.add_argument("--scale", type=float, default=100.0, help="guidance scale s")
-    evaluate.add_argument("--batch", type=int, default=16, help="plans per episode B")
-    evaluate.add_argument("--warm-start", type=int, default=10, help="denoising steps after the first control step")
-    evaluate.add_argument("--guide-steps", type=int, default=2, help="value-gradient steps per denoising step")
+    _add_planner_options(evaluate)
+    evaluate.add_argument("--max-steps", type=int, help="shorter episodes than the robot's limit, for a quick look (failures count as this limit)")
     evaluate.add_argument("--checkpoints", type=Path, help="checkpoint folder (default: checkpoints/cpu/<robot>)")
     evaluate.add_argument("--json", type=Path, help="write the results here")
+    evaluate.add_argument("--video", type=Path, help="folder for rollout videos (Fig. 3 style) of the first --video-episodes episodes")
+    evaluate.add_argument("--video-episodes", type=int, default=1, help="how many episodes --video records (default 1)")
     evaluate.set_defaults(run=_evaluate)
+
+    reproduce = commands.add_parser("reproduce", help="the paper's Table III, Fig. 1 and Fig. 2 into one folder")
+    reproduce.add_argument("--quick", action="store_true", help="fewer episodes per cell (said on every figure)")
+    reproduce.add_argument("--robots", nargs="+", choices=sorted(envs.ROBOTS), help="default: all")
+    reproduce.add_argument("--checkpoints", type=Path, default=CHECKPOINT_FOLDER / "cpu", help="folder with one checkpoint folder per robot")
+    reproduce.add_argument("--out", type=Path, default=Path("results"))
+    _add_planner_options(reproduce)
+    reproduce.set_defaults(run=_reproduce)
+
+    demo = commands.add_parser("demo", help="projection vs Diffuser in the dynamic scenario, both robots: a table and videos")
+    demo.add_argument("--episodes", type=int, default=5, help="episodes per robot and method")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--checkpoints", type=Path, default=CHECKPOINT_FOLDER / "cpu", help="folder with one checkpoint folder per robot")
+    demo.add_argument("--out", type=Path, default=DEFAULT_FOLDER)
+    _add_planner_options(demo)
+    demo.set_defaults(run=_demo)
     return parser
 
 

@@ -6,13 +6,15 @@ result does not depend on which others run beside it.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from tqdm import tqdm
 
 import envs
 from safediff.planner import Models, Planner, PlannerConfig
+
+METHODS = ("projection", "diffuser")  # the paper's method, and the same planner without projection
 
 
 @dataclass
@@ -21,20 +23,43 @@ class EpisodeResult:
     outcome: str
     steps: int
     min_clearance: float  # m, smallest distance of the robot's body to an obstacle at control steps
-    plan_seconds: list[float]  # time of each control step's planning (shared by the batch)
+    plan_seconds: list[float]  # wall time of each control step's planning call (shared by the batch)
+    planned_together: list[int]  # episodes in that call
 
 
-def run_episodes(models: Models, scenario: str, config: PlannerConfig, episodes: int, seed: int = 0, goal_radius: float = envs.DEFAULT_GOAL_RADIUS, progress: bool = True) -> list[EpisodeResult]:
+def method_config(config: PlannerConfig, method: str) -> PlannerConfig:
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; valid methods: {list(METHODS)}")
+    return replace(config, projection=method == "projection")
+
+
+def run_episodes(
+    models: Models,
+    scenario: str,
+    config: PlannerConfig,
+    episodes: int,
+    seed: int = 0,
+    goal_radius: float = envs.DEFAULT_GOAL_RADIUS,
+    max_steps: int | None = None,
+    progress: bool = True,
+) -> list[EpisodeResult]:
+    """`max_steps` shortens the episode limit (None: the robot's, as the protocol asks)."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    if scenario not in envs.SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {sorted(envs.SCENARIOS)}")
     robot = models.robot
     seeds = [seed + e for e in range(episodes)]
-    environments = [envs.load(robot.name, scenario, task_kwargs={"random": s, "goal_radius": goal_radius}) for s in seeds]
+    environments = [envs.load(robot.name, scenario, task_kwargs={"random": s, "goal_radius": goal_radius, "max_steps": max_steps}) for s in seeds]
     planner = Planner(models, config, seeds)
     observations = [env.reset().observation for env in environments]
     clearance = np.full(episodes, np.inf)
     timings: list[list[float]] = [[] for _ in seeds]
+    together: list[list[int]] = [[] for _ in seeds]
     results: dict[int, EpisodeResult] = {}
     active = list(range(episodes))
-    with tqdm(total=episodes, desc=f"evaluate {robot.name} {scenario}", unit="episode", disable=not progress) as bar:
+    description = f"{robot.name} {scenario} {'projection' if config.projection else 'diffuser'}"
+    with tqdm(total=episodes, desc=description, unit="episode", disable=not progress) as bar:
         while active:
             actions = planner.act([observations[e] for e in active], active)
             seconds = sum(planner.last.timings.values())
@@ -43,12 +68,13 @@ def run_episodes(models: Models, scenario: str, config: PlannerConfig, episodes:
                 time_step = env.step(actions[i])
                 observations[e] = time_step.observation
                 timings[e].append(seconds)
+                together[e].append(len(active))
                 physics = env.physics
                 if len(physics.schedule):
                     distance = physics.schedule.signed_distance(physics.robot_position(), physics.data.time).min() - robot.radius
                     clearance[e] = min(clearance[e], distance)
                 if time_step.last():
-                    results[e] = EpisodeResult(seeds[e], env.task.outcome.value, env.task.steps, float(clearance[e]), timings[e])
+                    results[e] = EpisodeResult(seeds[e], env.task.outcome.value, env.task.steps, float(clearance[e]), timings[e], together[e])
                     bar.update()
             active = [e for e in active if e not in results]
     return [results[e] for e in range(episodes)]
@@ -59,9 +85,11 @@ def _finite_or_none(value: float) -> float | None:
 
 
 def summarise(results: list[EpisodeResult], limit: int) -> dict:
+    """The paper's metrics; failures count as the episode limit in the mean timesteps."""
     outcomes = [r.outcome for r in results]
     steps = [r.steps if r.outcome == "success" else limit for r in results]
-    plan = np.concatenate([r.plan_seconds for r in results]) * 1e3
+    calls = np.concatenate([r.plan_seconds for r in results]) * 1e3
+    together = np.concatenate([r.planned_together for r in results])
     return {
         "episodes": len(results),
         "success_rate": outcomes.count("success") / len(results),
@@ -70,6 +98,25 @@ def summarise(results: list[EpisodeResult], limit: int) -> dict:
         "out_of_bounds": outcomes.count("out_of_bounds"),
         "timeouts": outcomes.count("timeout"),
         "min_clearance": _finite_or_none(min(r.min_clearance for r in results)),  # None without obstacles
-        "batch_plan_ms": {"median": float(np.median(plan)), "p95": float(np.percentile(plan, 95))},
-        "per_episode": [{k: v for k, v in asdict(r).items() if k != "plan_seconds"} for r in results],
+        # Wall time of a control step's planning call, seen by each episode-step; in a batched
+        # evaluation one call plans all active episodes (mean count in `planned_together`).
+        "latency_ms": {"median": float(np.median(calls)), "p95": float(np.percentile(calls, 95)), "planned_together": float(together.mean())},
+        "per_episode": [{k: v for k, v in asdict(r).items() if k not in ("plan_seconds", "planned_together")} for r in results],
+    }
+
+
+def evaluate(models: Models, scenario: str, method: str, config: PlannerConfig, episodes: int, seed: int = 0, max_steps: int | None = None, progress: bool = True) -> dict:
+    """Run `episodes` closed-loop episodes and return the summary with everything that produced it."""
+    config = method_config(config, method)
+    results = run_episodes(models, scenario, config, episodes, seed=seed, max_steps=max_steps, progress=progress)
+    return {
+        "robot": models.robot.name,
+        "scenario": scenario,
+        "method": method,
+        "kind": models.trajectory,
+        "seed": seed,
+        "episode_limit": max_steps or models.robot.episode_steps,
+        **summarise(results, max_steps or models.robot.episode_steps),
+        "settings": asdict(config),
+        "checkpoint": str(models.diffusion_path),
     }

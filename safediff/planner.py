@@ -18,6 +18,7 @@ benchmark's constant-velocity-and-bounce motion (`envs.ObstacleSchedule`).
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,15 +37,16 @@ from safediff.projection import Regions, project, signed_distance
 class PlannerConfig:
     batch: int = 16  # B, plans per episode
     scale: float = 100.0  # s, guidance scale
-    guide_steps: int = 2
+    guide_steps: int = 1  # the reference: 2; 1 was measured as good and costs half (README, "Speed")
     unguided_last: int = 2  # no guidance in the last denoising steps
     scale_by_variance: bool = True
-    warm_start: int = 10  # K~, denoising steps after the first control step; 0 plans from noise every step
+    warm_start: int = 3  # K~, denoising steps after the first control step (the reference: 10; measured, README); 0 plans from noise every step
     guidance: bool = True
     projection: bool = True  # False is the Diffuser baseline
     margin: float = 0.2  # m, safety distance added to the robot's radius
     iterations: int = 10  # projection passes where enlarged regions overlap
     consistent_velocities: bool = True  # move velocities with the projected positions
+    trace: bool = True  # run the networks as traced TorchScript: the same numbers, less per-call overhead on CPU
 
     def check(self, diffusion_steps: int) -> None:
         limits = {
@@ -121,14 +123,16 @@ class Planner:
         self.schedule = NoiseSchedule(models.diffusion.diffusion)
         config.check(self.schedule.steps)
         self.models, self.config, self.robot = models, config, models.robot
-        self.unet = models.diffusion.network().requires_grad_(False)
-        self.value = models.value.network().requires_grad_(False)
-        self.inverse = models.inverse_dynamics.network().requires_grad_(False) if models.inverse_dynamics else None
-        self.normaliser = models.diffusion.normaliser
-        self.goal_scale = models.value.extra["goal_scale"]
         robot = self.robot
         self.state_dim = robot.state_dim
         self.channels = channels(robot, models.trajectory)
+        example = (torch.zeros(config.batch, models.horizon, self.channels), torch.zeros(config.batch, dtype=torch.long))
+        states, goals = example[0][..., : self.state_dim], torch.zeros(config.batch, 2)
+        self.unet = self._prepare(models.diffusion.network(), example, freeze=True)
+        self.value = self._prepare(models.value.network(), (states, goals, example[1]), freeze=False)  # guidance differentiates it
+        self.inverse = self._prepare(models.inverse_dynamics.network(), (states[:, 0], states[:, 0]), freeze=True) if models.inverse_dynamics else None
+        self.normaliser = models.diffusion.normaliser
+        self.goal_scale = models.value.extra["goal_scale"]
         self.position = list(robot.position_indices)
         joints = [robot.state[i].joint for i in self.position]
         self.velocity = [next(i for i, c in enumerate(robot.state) if c.joint == j and c.quantity == "velocity") for j in joints]
@@ -138,6 +142,17 @@ class Planner:
         self.generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
         self.previous: list[torch.Tensor | None] = [None] * len(seeds)
         self.last: PlanRecord | None = None
+
+    def _prepare(self, network: torch.nn.Module, example: tuple, freeze: bool) -> torch.nn.Module:
+        """Evaluation mode, no parameter gradients, and traced when the config asks for it."""
+        network = network.eval().requires_grad_(False)
+        if not self.config.trace:
+            return network
+        with torch.no_grad(), warnings.catch_warnings():
+            # TorchScript is deprecated for torch.compile, which was measured slower here (README, "Speed").
+            warnings.filterwarnings("ignore", ".*torch.jit.*deprecated", DeprecationWarning)
+            traced = torch.jit.trace(network, example)
+            return torch.jit.freeze(traced) if freeze else traced
 
     # --- pieces of one denoising step ------------------------------------------------------------
 

@@ -122,6 +122,11 @@ def _update_ema(ema: nn.Module, network: nn.Module, decay: float) -> None:
             average.lerp_(current, 1 - decay)
 
 
+def _without_steps(config: dict) -> dict:
+    """A run's configuration less its length: resuming with more steps extends the run."""
+    return {**config, "training": {k: v for k, v in config["training"].items() if k != "steps"}}
+
+
 def _plot(log: list[dict], path: Path, title: str) -> None:
     import matplotlib
 
@@ -173,8 +178,10 @@ def train(
     step, best, log, seconds = 0, float("inf"), [], 0.0
     if resume and resume_path.is_file():
         state = read(resume_path)
-        if state["config"] != config or state["dataset"] != dataset.fingerprint or state["robot"] != robot.name:
+        if _without_steps(state["config"]) != _without_steps(config) or state["dataset"] != dataset.fingerprint or state["robot"] != robot.name:
             raise ValueError(f"{resume_path} was made with another configuration, robot or dataset; remove it or train without --resume")
+        if state["step"] > settings.steps:
+            raise ValueError(f"{resume_path} is at step {state['step']}, past the {settings.steps} steps asked for")
         network.load_state_dict(state["network"])
         ema.load_state_dict(state["ema"])
         optimiser.load_state_dict(state["optimiser"])

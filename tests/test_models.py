@@ -103,14 +103,18 @@ def test_checkpoint_round_trip_and_mismatch_errors(point_mass_data, tmp_path):
         Checkpoint.load(tmp_path / "absent.pt")
 
 
-def test_resume_continues_an_interrupted_run(point_mass_data, tmp_path):
+def test_resume_extends_a_run_and_refuses_another_configuration(point_mass_data, tmp_path):
     robot = envs.ROBOTS["point_mass"]
-    short = replace(SMOKE, training={**SMOKE.training, "value": replace(SMOKE.training["value"], steps=40)})
-    train("value", robot, short, point_mass_data, tmp_path, progress=False)
+    value = SMOKE.training["value"]
+    with_steps = lambda steps, **changes: replace(SMOKE, training={**SMOKE.training, "value": replace(value, steps=steps, **changes)})  # noqa: E731
+    train("value", robot, with_steps(40), point_mass_data, tmp_path, progress=False)
     with pytest.raises(ValueError, match="another configuration"):
-        train("value", robot, SMOKE, point_mass_data, tmp_path, resume=True, progress=False)
-    resumed = train("value", robot, replace(short, training={**SMOKE.training, "value": replace(SMOKE.training["value"], steps=40)}), point_mass_data, tmp_path, resume=True, progress=False)
-    assert resumed.step <= 40
+        train("value", robot, with_steps(60, learning_rate=value.learning_rate / 2), point_mass_data, tmp_path, resume=True, progress=False)
+    with pytest.raises(ValueError, match="at step 40, past the 20 steps"):
+        train("value", robot, with_steps(20), point_mass_data, tmp_path, resume=True, progress=False)
+    train("value", robot, with_steps(60), point_mass_data, tmp_path, resume=True, progress=False)
+    log = (tmp_path / "value.csv").read_text().splitlines()
+    assert [int(row.split(",")[0]) for row in log[1:]] == list(range(value.eval_every, 61, value.eval_every))
 
 
 def test_collect_and_train_from_the_command_line(tmp_path, capsys):

@@ -7,23 +7,9 @@ import pytest
 import torch
 
 import envs
-from safediff.config import preset
-from safediff.data import collect
 from safediff.planner import Models, Planner, PlannerConfig, Policy, shift_plans
-from safediff.train import train
 
-SMOKE = preset("smoke")
 CONFIG = PlannerConfig(batch=4, warm_start=4)
-
-
-@pytest.fixture(scope="module")
-def smoke_models(tmp_path_factory) -> dict[str, Models]:
-    folder = tmp_path_factory.mktemp("models")
-    robot = envs.ROBOTS["point_mass"]
-    dataset = collect(robot, SMOKE.data, SMOKE.horizon(robot.name), seed=0, progress=False)
-    for kind, trajectory in (("diffusion", "states"), ("diffusion", "states-actions"), ("value", None), ("inverse-dynamics", None)):
-        train(kind, robot, SMOKE, dataset, folder, trajectory=trajectory, progress=False)
-    return {trajectory: Models.load(folder, "point_mass", trajectory) for trajectory in ("states", "states-actions")}
 
 
 def _env(seed: int):
@@ -78,7 +64,8 @@ def test_batched_planning_equals_planning_one_episode_at_a_time(smoke_models):
     pairs = [_env(s) for s in seeds]
     together = Planner(smoke_models["states"], CONFIG, seeds).act([o for _, o in pairs])
     alone = np.concatenate([Planner(smoke_models["states"], CONFIG, [s]).act([o]) for s, (_, o) in zip(seeds, pairs)])
-    np.testing.assert_allclose(together, alone, atol=1e-5)
+    # float32 convolutions sum in a batch-size-dependent order: differences of 1e-4 m/s^2 (of a 5 m/s^2 range)
+    np.testing.assert_allclose(together, alone, atol=5e-4)
 
 
 def test_out_of_range_settings_say_the_valid_range(smoke_models):

@@ -1,0 +1,48 @@
+"""`safediff demo`: the dynamic scenario for both robots, projection vs the Diffuser baseline.
+
+For each robot: a few episodes with each method (batched evaluation), a table of the results,
+and a side-by-side video of one seed (projection left, Diffuser right): the first seed on
+which the two methods end differently, or the first seed when they never do.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import envs
+from envs.video import write_video
+from safediff.evaluate import METHODS, evaluate
+from safediff.planner import Models, PlannerConfig
+from safediff.videos import comparison
+
+DEMO_SCENARIO = "dynamic"
+
+
+def _showcase_seed(results: dict[str, dict]) -> int:
+    episodes = zip(*(results[m]["per_episode"] for m in METHODS))
+    differing = [rows[0]["seed"] for rows in episodes if len({r["outcome"] for r in rows}) > 1]
+    return differing[0] if differing else results[METHODS[0]]["per_episode"][0]["seed"]
+
+
+def demo(episodes: int, out: Path, checkpoints: Path, config: PlannerConfig = PlannerConfig(), seed: int = 0, gif: bool = True, robots: tuple[str, ...] = tuple(envs.ROBOTS), max_steps: int | None = None) -> tuple[str, list[str], list[Path]]:
+    """A Markdown table of the results, a line per video saying what it shows, and the files written.
+
+    `max_steps` shortens the episodes (None: the robot's limit)."""
+    rows = ["| robot | method | success | mean timesteps | collisions | out of bounds | timeouts |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    written: list[Path] = []
+    videos: list[str] = []
+    for robot in robots:
+        models = Models.load(Path(checkpoints) / robot, robot, "states")
+        results = {method: evaluate(models, DEMO_SCENARIO, method, config, episodes, seed=seed, max_steps=max_steps) for method in METHODS}
+        for method, r in results.items():
+            rows.append(f"| {robot} | {method} | {r['success_rate']:.2f} | {r['mean_timesteps']:.1f} | {r['collisions']} | {r['out_of_bounds']} | {r['timeouts']} |")
+        shown = _showcase_seed(results)
+        frames, outcome_projected, outcome_baseline = comparison(models, config, DEMO_SCENARIO, shown, max_steps=max_steps)
+        fps = 1 / models.robot.control_timestep
+        stem = Path(out) / f"demo_{robot}_seed{shown}"
+        mp4 = write_video(stem.with_suffix(".mp4"), frames, fps)
+        written.append(mp4)
+        if gif:  # half size, for a README
+            written.append(write_video(stem.with_suffix(".gif"), [f[::2, ::2] for f in frames], fps))
+        videos.append(f"{mp4}: {robot}, seed {shown}: projection (left) {outcome_projected}, Diffuser (right) {outcome_baseline}")
+    return "\n".join(rows) + "\n", videos, written

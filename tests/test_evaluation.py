@@ -1,0 +1,97 @@
+"""Closed-loop evaluation, reproduction, demo and bad worlds, on smoke models."""
+
+import functools
+import json
+
+import imageio_ffmpeg
+import numpy as np
+import pytest
+
+import envs
+from envs import Layout, Obstacle, ObstacleSchedule
+from safediff.cli import main
+from safediff.demo import demo
+from safediff.evaluate import evaluate, run_episodes
+from safediff.planner import PlannerConfig, Policy
+from safediff.reproduce import ReproduceConfig, reproduce
+
+CONFIG = PlannerConfig(batch=2, warm_start=2)
+SHORT = 12  # control steps: smoke models rarely reach a goal, and full-length episodes only cost time
+
+
+def test_batched_evaluation_equals_episodes_run_one_at_a_time(smoke_models):
+    models = smoke_models["states"]
+    together = run_episodes(models, "dynamic", CONFIG, episodes=3, seed=5, max_steps=30, progress=False)
+    alone = [run_episodes(models, "dynamic", CONFIG, episodes=1, seed=5 + e, max_steps=30, progress=False)[0] for e in range(3)]
+    assert [(r.seed, r.outcome, r.steps) for r in together] == [(r.seed, r.outcome, r.steps) for r in alone]
+    np.testing.assert_allclose([r.min_clearance for r in together], [r.min_clearance for r in alone], atol=1e-4)  # float32 sums differ by batch size
+
+
+def test_summary_has_the_protocol_metrics(smoke_models):
+    summary = evaluate(smoke_models["states"], "static", "diffuser", CONFIG, episodes=2, max_steps=SHORT, progress=False)
+    assert summary["method"] == "diffuser" and summary["settings"]["projection"] is False and summary["kind"] == "states"
+    for key in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts", "min_clearance"):
+        assert key in summary
+    assert set(summary["latency_ms"]) == {"median", "p95", "planned_together"} and summary["latency_ms"]["p95"] >= summary["latency_ms"]["median"] > 0
+    limit = summary["episode_limit"]
+    assert limit == SHORT
+    failed = [r for r in summary["per_episode"] if r["outcome"] != "success"]
+    assert summary["mean_timesteps"] == pytest.approx(np.mean([limit if r in failed else r["steps"] for r in summary["per_episode"]]))
+
+
+def _episode(models, layout: Layout):
+    env = envs.load("point_mass", "static", task_kwargs={"layout": layout, "max_steps": SHORT})
+    policy, time_step = Policy(models, CONFIG, seed=0), env.reset()
+    while not time_step.last():
+        time_step = env.step(policy.act(time_step.observation))
+    return env.task.outcome, policy.last
+
+
+def test_a_start_inside_an_obstacle_ends_in_a_collision(smoke_models):
+    layout = Layout(ObstacleSchedule([Obstacle.circle((0.0, 0.0), 0.5)]), start=(0.1, 0.0), goal=(4.0, 4.0))
+    outcome, _ = _episode(smoke_models["states"], layout)
+    assert outcome == envs.Outcome.COLLISION
+
+
+def test_a_goal_under_an_obstacle_is_never_reached_and_plans_stay_out(smoke_models):
+    layout = Layout(ObstacleSchedule([Obstacle.box((1.0, 0.0), (0.5, 0.5))]), start=(-1.0, 0.0), goal=(1.0, 0.0))
+    outcome, last = _episode(smoke_models["states"], layout)
+    assert outcome in (envs.Outcome.TIMEOUT, envs.Outcome.COLLISION, envs.Outcome.OUT_OF_BOUNDS)
+    assert np.all(last.clearance_after[~last.unsafe] >= CONFIG.margin - 1e-3)
+
+
+def test_evaluate_command_writes_videos(smoke_models, tmp_path, capsys):
+    folder = smoke_models["states"].diffusion_path.parent
+    args = ["evaluate", "--robot", "point_mass", "--episodes", "2", "--batch", "2", "--warm-start", "2", "--max-steps", str(SHORT), "--checkpoints", str(folder)]
+    assert main([*args, "--video", str(tmp_path), "--video-episodes", "2"]) == 0
+    videos = sorted(tmp_path.glob("*.mp4"))
+    assert [v.name for v in videos] == ["point_mass-dynamic-projection-states-seed0.mp4", "point_mass-dynamic-projection-states-seed1.mp4"]
+    assert imageio_ffmpeg.count_frames_and_secs(str(videos[0]))[0] >= 2
+    assert main([*args, "--video", str(tmp_path), "--video-episodes", "3"]) == 2
+    assert "--video-episodes must be in [0, 2]" in capsys.readouterr().err
+
+
+def test_reproduce_writes_the_table_and_figures_and_keeps_finished_cells(smoke_models, tmp_path, monkeypatch):
+    import safediff.reproduce
+
+    monkeypatch.setattr(safediff.reproduce, "evaluate", functools.partial(evaluate, max_steps=SHORT))
+    checkpoints = smoke_models["states"].diffusion_path.parent.parent
+    config = ReproduceConfig("test", episodes=1, sweep_episodes=1, robots=("point_mass",), scales=(1, 100), batches=(1, 2))
+    written = reproduce(config, tmp_path, checkpoints, CONFIG, progress=False)
+    assert [p.name for p in written] == ["table_iii.md", "fig2_projection_vs_diffuser.png", "fig1_scale_and_batch.png"]
+    table = (tmp_path / "table_iii.md").read_text()
+    assert "not the protocol's 100" in table and table.count("| point_mass |") == 4 and "| 0.99 |" in table
+    runs = sorted((tmp_path / "runs").glob("*.json"))
+    assert len(runs) == 4 + 3 + 3  # Table III; Fig. 2 and Fig. 1, each less the cell it shares with the table
+    stamps = {p: p.stat().st_mtime_ns for p in runs}
+    reproduce(config, tmp_path, checkpoints, CONFIG, progress=False)
+    assert {p: p.stat().st_mtime_ns for p in runs} == stamps
+    assert json.loads(runs[0].read_text())["episodes"] == 1
+
+
+def test_demo_prints_a_table_and_writes_a_comparison_video(smoke_models, tmp_path):
+    checkpoints = smoke_models["states"].diffusion_path.parent.parent
+    table, lines, written = demo(1, tmp_path, checkpoints, CONFIG, robots=("point_mass",), max_steps=SHORT)
+    assert "| point_mass | projection |" in table and "| point_mass | diffuser |" in table
+    assert [p.suffix for p in written] == [".mp4", ".gif"] and all(p.stat().st_size > 0 for p in written)
+    assert "projection (left)" in lines[0]
