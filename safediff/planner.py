@@ -258,13 +258,15 @@ class Planner:
         ranked = torch.where(unsafe.all(dim=1, keepdim=True), values, ranked)
         chosen = ranked.argmax(dim=1)
         plans = x.reshape(count, batch, horizon, channels)
-        best = plans[torch.arange(count), chosen]
         if self.models.trajectory == "states-actions":
-            actions = self.normaliser.unnormalise(best[:, 0, self.state_dim :].double(), "action").numpy()
+            first_actions = x[:, 0, self.state_dim :]
         else:
+            # For every plan, not only the chosen ones: a matrix product's rounding depends on its
+            # number of rows, and E rows here against 1 alone would make batched evaluation differ.
             with torch.no_grad():
-                actions = self.normaliser.unnormalise(self.inverse(best[:, 0, : self.state_dim], best[:, 1, : self.state_dim]).double(), "action").numpy()
-        actions = self.robot.actions.project(actions)
+                first_actions = self.inverse(x[:, 0, : self.state_dim], x[:, 1, : self.state_dim])
+        best = first_actions.reshape(count, batch, -1)[torch.arange(count), chosen]
+        actions = self.robot.actions.project(self.normaliser.unnormalise(best.double(), "action").numpy())
         for i, e in enumerate(episodes):
             self.previous[e] = plans[i]
         timings["selection"] += time.perf_counter() - clock

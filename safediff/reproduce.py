@@ -39,6 +39,7 @@ class ReproduceConfig:
     episodes: int  # per Table III and Fig. 2 cell (the paper: 100)
     sweep_episodes: int  # per Fig. 1 cell
     robots: tuple[str, ...] = tuple(envs.ROBOTS)
+    sweep_robots: tuple[str, ...] | None = None  # robots of Fig. 1 (None: `robots`); its sweep is the longest part
     scales: tuple[float, ...] = (1, 10, 100, 1000, 10000)
     batches: tuple[int, ...] = (1, 2, 4, 8, 16)
 
@@ -129,8 +130,9 @@ def _pyplot():
 def figure_1(reproduction: Reproduction, config: ReproduceConfig, path: Path) -> Path:
     """Heat maps of success and mean timesteps over s x B, one row per robot."""
     pyplot = _pyplot()
-    figure, axes = pyplot.subplots(len(config.robots), 2, figsize=(10, 4 * len(config.robots)), squeeze=False)
-    for row, robot in zip(axes, config.robots):
+    robots = config.robots if config.sweep_robots is None else config.sweep_robots
+    figure, axes = pyplot.subplots(len(robots), 2, figsize=(10, 4 * len(robots)), squeeze=False)
+    for row, robot in zip(axes, robots):
         grid = np.array([[reproduction.cell(robot, "empty", episodes=config.sweep_episodes, scale=s, batch=b) for s in config.scales] for b in config.batches])
         for axis, metric, colours, fmt in ((row[0], "success_rate", "viridis", "{:.2f}"), (row[1], "mean_timesteps", "viridis_r", "{:.0f}")):
             values = np.vectorize(lambda r: r[metric])(grid)
@@ -173,7 +175,7 @@ def _save(figure, path: Path) -> Path:
 
 def reproduce(config: ReproduceConfig, out: Path, checkpoints: Path, planner: PlannerConfig = PlannerConfig(), progress: bool = True) -> list[Path]:
     """Table III, then Fig. 2, then Fig. 1 (the longest); returns the files written."""
-    unknown = set(config.robots) - set(envs.ROBOTS)
+    unknown = (set(config.robots) | set(config.sweep_robots or ())) - set(envs.ROBOTS)
     if unknown:
         raise ValueError(f"unknown robots {sorted(unknown)}; valid robots: {sorted(envs.ROBOTS)}")
     reproduction = Reproduction(out, checkpoints, planner, progress)

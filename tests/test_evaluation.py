@@ -21,10 +21,11 @@ SHORT = 12  # control steps: smoke models rarely reach a goal, and full-length e
 
 def test_batched_evaluation_equals_episodes_run_one_at_a_time(smoke_models):
     models = smoke_models["states"]
-    together = run_episodes(models, "dynamic", CONFIG, episodes=3, seed=5, max_steps=30, progress=False)
-    alone = [run_episodes(models, "dynamic", CONFIG, episodes=1, seed=5 + e, max_steps=30, progress=False)[0] for e in range(3)]
+    config = PlannerConfig(batch=16, warm_start=2)  # the default B: kernels choose their summation order by shape
+    together = run_episodes(models, "dynamic", config, episodes=3, seed=5, max_steps=30, progress=False)
+    alone = [run_episodes(models, "dynamic", config, episodes=1, seed=5 + e, max_steps=30, progress=False)[0] for e in range(3)]
     assert [(r.seed, r.outcome, r.steps) for r in together] == [(r.seed, r.outcome, r.steps) for r in alone]
-    np.testing.assert_allclose([r.min_clearance for r in together], [r.min_clearance for r in alone], atol=1e-4)  # float32 sums differ by batch size
+    assert [r.min_clearance for r in together] == [r.min_clearance for r in alone]
 
 
 def test_summary_has_the_protocol_metrics(smoke_models):

@@ -62,10 +62,10 @@ def test_same_seed_same_actions(smoke_models):
 def test_batched_planning_equals_planning_one_episode_at_a_time(smoke_models):
     seeds = [0, 1, 2]
     pairs = [_env(s) for s in seeds]
-    together = Planner(smoke_models["states"], CONFIG, seeds).act([o for _, o in pairs])
-    alone = np.concatenate([Planner(smoke_models["states"], CONFIG, [s]).act([o]) for s, (_, o) in zip(seeds, pairs)])
-    # float32 convolutions sum in a batch-size-dependent order: differences of 1e-4 m/s^2 (of a 5 m/s^2 range)
-    np.testing.assert_allclose(together, alone, atol=5e-4)
+    config = replace(CONFIG, batch=16)  # the default B: kernels choose their summation order by shape
+    together = Planner(smoke_models["states"], config, seeds).act([o for _, o in pairs])
+    alone = np.concatenate([Planner(smoke_models["states"], config, [s]).act([o]) for s, (_, o) in zip(seeds, pairs)])
+    np.testing.assert_array_equal(together, alone)
 
 
 def test_out_of_range_settings_say_the_valid_range(smoke_models):
