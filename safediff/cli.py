@@ -114,7 +114,11 @@ def _reproduce(args: argparse.Namespace) -> int:
         config = with_fields(config, robots=tuple(args.robots))
     if args.sweep_robots:
         config = with_fields(config, sweep_robots=tuple(args.sweep_robots))
-    print(f"reproduce ({config.label}) into {args.out}; finished cells are kept in {args.out / 'runs'} and not run again")
+    if args.sweep_episodes is not None:
+        if args.sweep_episodes < 1:
+            raise ValueError(f"--sweep-episodes must be at least 1, got {args.sweep_episodes}")
+        config = with_fields(config, sweep_episodes=args.sweep_episodes)
+    print(f"reproduce ({config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}) into {args.out}; finished cells are kept in {args.out / 'runs'} and not run again")
     for path in reproduce(config, args.out, args.checkpoints, _planner_config(args)):
         print(f"wrote {path}")
     print((args.out / "table_iii.md").read_text())
@@ -194,6 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce = commands.add_parser("reproduce", help="the paper's Table III, Fig. 1 and Fig. 2 into one folder")
     reproduce.add_argument("--quick", action="store_true", help="fewer episodes per cell (said on every figure)")
     reproduce.add_argument("--robots", nargs="+", choices=sorted(envs.ROBOTS), help="default: all")
+    reproduce.add_argument("--sweep-episodes", type=int, help="episodes per Fig. 1 cell (default: 100, --quick: 10); said on the figure")
     reproduce.add_argument("--sweep-robots", nargs="+", choices=sorted(envs.ROBOTS), help="robots of the Fig. 1 sweep, the longest part (default: --robots)")
     reproduce.add_argument("--checkpoints", type=Path, default=CHECKPOINT_FOLDER / "cpu", help="folder with one checkpoint folder per robot")
     reproduce.add_argument("--out", type=Path, default=Path("results"))

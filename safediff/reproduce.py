@@ -43,12 +43,9 @@ class ReproduceConfig:
     scales: tuple[float, ...] = (1, 10, 100, 1000, 10000)
     batches: tuple[int, ...] = (1, 2, 4, 8, 16)
 
-    @property
-    def label(self) -> str:
-        """Said on every figure and table, so a quick run is never mistaken for the protocol."""
-        if self.episodes == 100 and self.sweep_episodes == 100:
-            return "100 episodes per cell"
-        return f"{self.name}: {self.episodes} episodes per cell (Fig. 1: {self.sweep_episodes}), not the protocol's 100"
+    def label(self, episodes: int) -> str:
+        """Said on the table and every figure, so a shorter run is never mistaken for the protocol."""
+        return f"{episodes} episodes per cell" + ("" if episodes == 100 else f" ({self.name}: fewer than the protocol's 100)")
 
 
 REPRODUCE_PRESETS = {
@@ -100,7 +97,7 @@ class Reproduction:
 
 def table_iii(reproduction: Reproduction, config: ReproduceConfig) -> str:
     rows = [
-        f"Table III ({config.label}); projection, B {reproduction.planner.batch}, s {reproduction.planner.scale:g}, "
+        f"Table III ({config.label(config.episodes)}); projection, B {reproduction.planner.batch}, s {reproduction.planner.scale:g}, "
         f"warm start {reproduction.planner.warm_start}, {reproduction.planner.guide_steps} guide steps. Paper numbers from its Table III.",
         "",
         "| robot | kind | scenario | success | paper | timesteps | paper | collisions | out of bounds | timeouts |",
@@ -142,7 +139,7 @@ def figure_1(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
             axis.set(xticks=range(len(config.scales)), xticklabels=[f"{s:g}" for s in config.scales], yticks=range(len(config.batches)), yticklabels=config.batches)
             axis.set(xlabel="guidance scale s", ylabel="batch size B", title=f"{robot}: {'success rate' if metric == 'success_rate' else 'mean timesteps'}")
             figure.colorbar(image, ax=axis)
-    figure.suptitle(f"Fig. 1: obstacle-free, w/ ID ({config.label})")
+    figure.suptitle(f"Fig. 1: obstacle-free, w/ ID ({config.label(config.sweep_episodes)})")
     return _save(figure, path)
 
 
@@ -161,7 +158,7 @@ def figure_2(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
             axis.set(xticks=range(len(scenarios)), xticklabels=scenarios, ylabel=label, title=robot)
             axis.margins(y=0.15)
             axis.legend(loc="lower right" if metric == "success_rate" else "upper left")
-    figure.suptitle(f"Fig. 2: Diffuser vs projection, w/ ID ({config.label})")
+    figure.suptitle(f"Fig. 2: Diffuser vs projection, w/ ID ({config.label(config.episodes)})")
     return _save(figure, path)
 
 

@@ -81,7 +81,7 @@ def test_reproduce_writes_the_table_and_figures_and_keeps_finished_cells(smoke_m
     written = reproduce(config, tmp_path, checkpoints, CONFIG, progress=False)
     assert [p.name for p in written] == ["table_iii.md", "fig2_projection_vs_diffuser.png", "fig1_scale_and_batch.png"]
     table = (tmp_path / "table_iii.md").read_text()
-    assert "not the protocol's 100" in table and table.count("| point_mass |") == 4 and "| 0.99 |" in table
+    assert "fewer than the protocol's 100" in table and table.count("| point_mass |") == 4 and "| 0.99 |" in table
     runs = sorted((tmp_path / "runs").glob("*.json"))
     assert len(runs) == 4 + 3 + 3  # Table III; Fig. 2 and Fig. 1, each less the cell it shares with the table
     stamps = {p: p.stat().st_mtime_ns for p in runs}
