@@ -151,6 +151,7 @@ class Planner:
         with torch.no_grad(), warnings.catch_warnings():
             # TorchScript is deprecated for torch.compile, which was measured slower here (README, "Speed").
             warnings.filterwarnings("ignore", ".*torch.jit.*deprecated", DeprecationWarning)
+            warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)  # GroupNorm's batch-size check, constant here
             traced = torch.jit.trace(network, example)
             return torch.jit.freeze(traced) if freeze else traced
 
