@@ -119,4 +119,5 @@ def evaluate(models: Models, scenario: str, method: str, config: PlannerConfig, 
         **summarise(results, max_steps or models.robot.episode_steps),
         "settings": asdict(config),
         "checkpoint": str(models.diffusion_path),
+        "models": models.fingerprint,
     }

@@ -17,6 +17,7 @@ benchmark's constant-velocity-and-bounce motion (`envs.ObstacleSchedule`).
 
 from __future__ import annotations
 
+import hashlib
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -87,6 +88,17 @@ class Models:
         return cls(envs.robot_spec(robot), trajectory, diffusion, value, inverse, folder / f"{checkpoint_name('diffusion', trajectory)}.pt")
 
     @property
+    def fingerprint(self) -> str:
+        """Identifies the weights, so results can say which models made them."""
+        digest = hashlib.sha256()
+        for checkpoint in (self.diffusion, self.value, self.inverse_dynamics):
+            if checkpoint is not None:
+                for name, tensor in sorted(checkpoint.weights.items()):
+                    digest.update(name.encode())
+                    digest.update(tensor.detach().cpu().numpy().tobytes())
+        return digest.hexdigest()[:16]
+
+    @property
     def horizon(self) -> int:
         return self.diffusion.horizon
 
@@ -132,6 +144,8 @@ class Planner:
         self.value = self._prepare(models.value.network(), (states, goals, example[1]), freeze=False)  # guidance differentiates it
         self.inverse = self._prepare(models.inverse_dynamics.network(), (states[:, 0], states[:, 0]), freeze=True) if models.inverse_dynamics else None
         self.normaliser = models.diffusion.normaliser
+        # Actions come from the diffusion model (states-actions) or the inverse dynamics, each in its own checkpoint's scaling.
+        self.action_normaliser = (models.inverse_dynamics or models.diffusion).normaliser
         self.goal_scale = models.value.extra["goal_scale"]
         self.position = list(robot.position_indices)
         joints = [robot.state[i].joint for i in self.position]
@@ -197,8 +211,8 @@ class Planner:
     def _project_actions(self, normalised: torch.Tensor) -> torch.Tensor:
         """`envs.ActionSet.project` in torch: clip in the set's rotated coordinates."""
         matrix, low, high = self._action_set
-        rotated = torch.clamp(self.normaliser.unnormalise(normalised, "action") @ matrix.T, low, high)
-        return self.normaliser.normalise(torch.linalg.solve(matrix, rotated.unsqueeze(-1)).squeeze(-1), "action")
+        rotated = torch.clamp(self.action_normaliser.unnormalise(normalised, "action") @ matrix.T, low, high)
+        return self.action_normaliser.normalise(torch.linalg.solve(matrix, rotated.unsqueeze(-1)).squeeze(-1), "action")
 
     def _fix_first_state(self, x: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
         x = x.clone()
@@ -267,7 +281,7 @@ class Planner:
             with torch.no_grad():
                 first_actions = self.inverse(x[:, 0, : self.state_dim], x[:, 1, : self.state_dim])
         best = first_actions.reshape(count, batch, -1)[torch.arange(count), chosen]
-        actions = self.robot.actions.project(self.normaliser.unnormalise(best.double(), "action").numpy())
+        actions = self.robot.actions.project(self.action_normaliser.unnormalise(best.double(), "action").numpy())
         for i, e in enumerate(episodes):
             self.previous[e] = plans[i]
         timings["selection"] += time.perf_counter() - clock
@@ -282,7 +296,7 @@ class Planner:
     def _physical(self, plans: torch.Tensor) -> np.ndarray:
         states = self.normaliser.unnormalise(plans[..., : self.state_dim].double(), "state")
         if self.models.trajectory == "states-actions":
-            states = torch.cat([states, self.normaliser.unnormalise(plans[..., self.state_dim :].double(), "action")], dim=-1)
+            states = torch.cat([states, self.action_normaliser.unnormalise(plans[..., self.state_dim :].double(), "action")], dim=-1)
         return states.numpy()
 
     def _clearance(self, physical: np.ndarray, regions: Regions | None) -> np.ndarray:

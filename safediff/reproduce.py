@@ -1,8 +1,8 @@
 """`safediff reproduce`: the paper's Table III, Fig. 1 and Fig. 2, regenerated into one folder.
 
 Every cell is one closed-loop evaluation (`safediff.evaluate.evaluate`), written to
-`runs/<cell>.json` as soon as it ends. A cell whose JSON already holds the same settings is
-read back instead of run again, so an interrupted reproduction goes on where it stopped and
+`runs/<cell>.json` as soon as it ends. A cell whose JSON already holds the same settings and
+the same models (their weights' fingerprint) is read back instead of run again, so an interrupted reproduction goes on where it stopped and
 cells shared between the table and the figures run once.
 
 - Table III: success and mean timesteps, w/ ID (states) and w/o ID (states-actions), empty
@@ -79,14 +79,14 @@ class Reproduction:
     def cell(self, robot: str, scenario: str, method: str = "projection", kind: str = "states", episodes: int = 100, **planner) -> dict:
         cell = Cell(robot, scenario, method, kind, replace(self.planner, **planner), episodes)
         path = self.runs / f"{cell.name}.json"
-        expected = asdict(replace(cell.planner, projection=method == "projection"))
-        if path.exists():
-            saved = json.loads(path.read_text())
-            if saved.get("settings") == expected and saved.get("episodes") == episodes:
-                return saved
         key = (robot, kind)
         if key not in self._models:
             self._models[key] = Models.load(self.checkpoints / robot, robot, kind)
+        expected = asdict(replace(cell.planner, projection=method == "projection"))
+        if path.exists():
+            saved = json.loads(path.read_text())
+            if saved.get("settings") == expected and saved.get("episodes") == episodes and saved.get("models") == self._models[key].fingerprint:
+                return saved
         summary = evaluate(self._models[key], scenario, method, cell.planner, episodes, progress=self.progress)
         self.runs.mkdir(parents=True, exist_ok=True)
         partial = path.with_suffix(".partial")
