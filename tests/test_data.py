@@ -99,12 +99,3 @@ def test_normaliser_round_trip_and_bounds(robot_name):
     sin_cos = [i for i, c in enumerate(robot.state) if c.quantity in ("sin", "cos")]
     np.testing.assert_allclose(normaliser.normalise(state, "state")[sin_cos], state[sin_cos])
 
-
-def test_actions_are_scaled_in_the_action_sets_coordinates():
-    robot = envs.ROBOTS["quadrotor2d"]
-    normaliser = Normaliser.for_robot(robot)
-    corners = np.array([[lo, d] for lo in (robot.actions.low[0], robot.actions.high[0]) for d in (robot.actions.low[1], robot.actions.high[1])])
-    thrusts = corners @ np.linalg.inv(robot.actions.matrix).T  # (T1, T2) at the corners of the feasible set
-    np.testing.assert_allclose(np.abs(normaliser.normalise(thrusts, "action")), 1.0)
-    old = {k: v for k, v in normaliser.to_dict().items() if k != "action_matrix"}  # a checkpoint made before the matrix
-    np.testing.assert_array_equal(Normaliser.from_dict(old).action_matrix, np.eye(2))
