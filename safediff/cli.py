@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 
 import envs
@@ -105,19 +105,17 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from dataclasses import replace as with_fields
-
     from safediff.reproduce import REPRODUCE_PRESETS, reproduce
 
     config = REPRODUCE_PRESETS["quick" if args.quick else "full"]
     if args.robots:
-        config = with_fields(config, robots=tuple(args.robots))
+        config = replace(config, robots=tuple(args.robots))
     if args.sweep_robots:
-        config = with_fields(config, sweep_robots=tuple(args.sweep_robots))
+        config = replace(config, sweep_robots=tuple(args.sweep_robots))
     if args.sweep_episodes is not None:
         if args.sweep_episodes < 1:
             raise ValueError(f"--sweep-episodes must be at least 1, got {args.sweep_episodes}")
-        config = with_fields(config, sweep_episodes=args.sweep_episodes)
+        config = replace(config, sweep_episodes=args.sweep_episodes)
     print(f"reproduce ({config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}) into {args.out}; finished cells are kept in {args.out / 'runs'} and not run again")
     for path in reproduce(config, args.out, args.checkpoints, _planner_config(args)):
         print(f"wrote {path}")

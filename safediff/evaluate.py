@@ -108,15 +108,16 @@ def summarise(results: list[EpisodeResult], limit: int) -> dict:
 def evaluate(models: Models, scenario: str, method: str, config: PlannerConfig, episodes: int, seed: int = 0, max_steps: int | None = None, progress: bool = True) -> dict:
     """Run `episodes` closed-loop episodes and return the summary with everything that produced it."""
     config = method_config(config, method)
-    results = run_episodes(models, scenario, config, episodes, seed=seed, max_steps=max_steps, progress=progress)
+    limit = max_steps or models.robot.episode_steps
+    results = run_episodes(models, scenario, config, episodes, seed=seed, max_steps=limit, progress=progress)
     return {
         "robot": models.robot.name,
         "scenario": scenario,
         "method": method,
         "kind": models.trajectory,
         "seed": seed,
-        "episode_limit": max_steps or models.robot.episode_steps,
-        **summarise(results, max_steps or models.robot.episode_steps),
+        "episode_limit": limit,
+        **summarise(results, limit),
         "settings": asdict(config),
         "checkpoint": str(models.diffusion_path),
         "models": models.fingerprint,

@@ -17,6 +17,7 @@ benchmark's constant-velocity-and-bounce motion (`envs.ObstacleSchedule`).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import time
 import warnings
@@ -87,7 +88,7 @@ class Models:
         inverse = Checkpoint.load(folder / "inverse-dynamics.pt", kind="inverse-dynamics", robot=robot) if trajectory == "states" else None
         return cls(envs.robot_spec(robot), trajectory, diffusion, value, inverse, folder / f"{checkpoint_name('diffusion', trajectory)}.pt")
 
-    @property
+    @functools.cached_property
     def fingerprint(self) -> str:
         """Identifies the weights, so results can say which models made them."""
         digest = hashlib.sha256()
@@ -152,7 +153,8 @@ class Planner:
         self.velocity = [next(i for i, c in enumerate(robot.state) if c.joint == j and c.quantity == "velocity") for j in joints]
         self.position_bound = torch.tensor([robot.state[i].bound for i in self.position])
         self.velocity_bound = torch.tensor([robot.state[i].bound for i in self.velocity])
-        self._action_set = tuple(torch.as_tensor(v, dtype=torch.float32) for v in (robot.actions.matrix, robot.actions.low, robot.actions.high))
+        matrix = robot.actions.matrix
+        self._action_set = tuple(torch.as_tensor(v, dtype=torch.float32) for v in (matrix, np.linalg.inv(matrix), robot.actions.low, robot.actions.high))
         self.generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
         self.previous: list[torch.Tensor | None] = [None] * len(seeds)
         self.last: PlanRecord | None = None
@@ -210,9 +212,9 @@ class Planner:
 
     def _project_actions(self, normalised: torch.Tensor) -> torch.Tensor:
         """`envs.ActionSet.project` in torch: clip in the set's rotated coordinates."""
-        matrix, low, high = self._action_set
+        matrix, inverse, low, high = self._action_set
         rotated = torch.clamp(self.action_normaliser.unnormalise(normalised, "action") @ matrix.T, low, high)
-        return self.action_normaliser.normalise(torch.linalg.solve(matrix, rotated.unsqueeze(-1)).squeeze(-1), "action")
+        return self.action_normaliser.normalise(rotated @ inverse.T, "action")
 
     def _fix_first_state(self, x: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
         x = x.clone()
