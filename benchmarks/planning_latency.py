@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 import envs
+from safediff.paths import checkpoint_root
 from safediff.planner import Models, Planner, PlannerConfig
 
 
@@ -85,7 +86,7 @@ def evaluation_throughput(models: Models, config: PlannerConfig, episodes: int, 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoints", type=Path, default=Path("checkpoints/cpu"))
+    parser.add_argument("--checkpoints", type=Path, help="folder with one checkpoint folder per robot (default: the shipped models)")
     parser.add_argument("--steps", type=int, default=30)
     parser.add_argument("--episodes", type=int, default=100)
     defaults = PlannerConfig()
@@ -97,7 +98,7 @@ def main() -> None:
     config = PlannerConfig(batch=args.batch, warm_start=args.warm_start, guide_steps=args.guide_steps, trace=not args.eager)
     print(f"torch threads: {torch.get_num_threads()}; B = {config.batch}, warm start {config.warm_start}, {config.guide_steps} guide steps, {'eager' if args.eager else 'traced'}")
     for robot in envs.ROBOTS:
-        models = Models.load(args.checkpoints / robot, robot, "states")
+        models = Models.load(checkpoint_root(args.checkpoints) / robot, robot, "states")
         parts = control_step_parts(models, config, args.steps)
         total = sum(parts.values())
         bare = bare_passes(models, config)

@@ -5,6 +5,10 @@ The flat observation concatenates, in this order: `state` (the robot's state, sp
 (2), `obstacle_size` (2: radius twice, or box half sizes), `obstacle_is_box` (1) and
 `obstacle_mask` (1: whether the slot holds an obstacle), each block slot-major.
 `info` carries `outcome` (None while the episode runs) and the obstacles as arrays.
+
+An episode ends once (terminated, or truncated at the time limit): stepping before `reset` or
+after the end raises `gymnasium.error.ResetNeeded`. The wrapped dm_control environment would
+silently start a new episode instead (and report a reward of None).
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 
 from envs.obstacles import SCENARIOS
 from envs.render import Polyline, Renderer
@@ -34,6 +39,7 @@ class NavigationEnv(gymnasium.Env):
         self._size = (width, height)
         self._renderer: Renderer | None = None
         self._trail: list[np.ndarray] = []
+        self._running = False  # between a reset and the end of its episode
         low, high = self.robot.action_bounds
         self.action_space = spaces.Box(low.astype(np.float64), high.astype(np.float64), dtype=np.float64)
         size = sum(int(np.prod(spec.shape)) for spec in self._env.observation_spec().values())
@@ -62,14 +68,20 @@ class NavigationEnv(gymnasium.Env):
             self._env.task.seed(seed)
         time_step = self._env.reset()
         self._trail = [self._env.physics.robot_position()]
+        self._running = True
         return self._flat(time_step.observation), self._info(time_step.observation)
 
     def step(self, action):
+        if not self._running:
+            outcome = self._env.task.outcome
+            ended = "no episode has started" if outcome is None else f"the episode has ended ({outcome.value})"
+            raise ResetNeeded(f"{ended}; call reset() before step()")
         time_step = self._env.step(action)
         self._trail.append(self._env.physics.robot_position())
         outcome = self._env.task.outcome
         terminated = outcome is not None and outcome.value != "timeout"
         truncated = outcome is not None and outcome.value == "timeout"
+        self._running = not (terminated or truncated)
         return self._flat(time_step.observation), float(time_step.reward), terminated, truncated, self._info(time_step.observation)
 
     def render(self):

@@ -228,19 +228,36 @@ class NavigationTask(base.Task):
         if self.initial_state == "random":
             state = self.robot.random_state(random)
             start = state[list(self.robot.position_indices)]
+        elif layout is not None and layout.start is not None:
+            start = np.asarray(layout.start)
+            state = self.robot.rest_state(start)
         else:
-            start = np.asarray(layout.start) if layout is not None and layout.start is not None else self.scenario.sample_start(random, obstacles)
+            start = self._sample(lambda: self.scenario.sample_start(random, obstacles), "start")
             state = self.robot.rest_state(start)
         if layout is not None and layout.goal is not None:
             goal = np.asarray(layout.goal)
         else:
-            goal = self.scenario.sample_goal(random, obstacles, start, self.goal_radius)
+            goal = self._sample(lambda: self.scenario.sample_goal(random, obstacles, start, self.goal_radius), "goal")
         physics.set_obstacles(obstacles)
         physics.set_robot_state(state)
         physics.set_goal(goal, self.goal_radius)
         self._state = physics.robot_state()
         self.outcome, self.steps = None, 0
         self.applied_action = np.zeros(self.robot.action_dim)
+
+    def _sample(self, draw, what: str) -> np.ndarray:
+        """A start or goal drawn by the scenario's rules; with a layout, a failure is the layout's."""
+        try:
+            return draw()
+        except RuntimeError:
+            if self.layout is None:
+                raise
+            scenario = self.scenario
+            clearance = scenario.start_clearance if what == "start" else scenario.goal_clearance
+            raise ValueError(
+                f"the layout leaves no room for a {what}: none of {scenario.max_tries} random positions keeps {clearance} m from its obstacles "
+                f"(scenario {scenario.name!r}'s rule); give the layout a '{what}', or fewer or smaller obstacles"
+            ) from None
 
     def action_spec(self, physics: NavigationPhysics) -> specs.BoundedArray:
         low, high = self.robot.action_bounds
@@ -300,6 +317,8 @@ def make_environment(
     and goal where it gives them, instead of drawing them from the scenario."""
     if isinstance(layout, (str, Path)):
         layout = Layout.load(layout, robot.arena)
+    if layout is not None:
+        layout.check_clearance(robot.radius if robot_radius is None else robot_radius)
     if pool is None:
         counts = layout.obstacles.is_box if layout is not None else None
         default = scene.ObstaclePool()

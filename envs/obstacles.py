@@ -182,13 +182,40 @@ class Layout:
             entry["goal"] = list(self.goal)
         return entry
 
+    def check_clearance(self, robot_radius: float) -> None:
+        """Refuse a start where a robot of `robot_radius` touches an obstacle (it would collide
+        at the first step), and a goal inside a static obstacle (it could never be reached)."""
+        schedule = self.obstacles
+        if self.start is not None and len(schedule):
+            distance = schedule.signed_distance(np.asarray(self.start), 0.0)
+            if distance.min() <= robot_radius:
+                i = int(np.argmin(distance))
+                where = "inside" if distance[i] <= 0 else f"{distance[i]:.3f} m from"
+                raise ValueError(
+                    f"layout start {list(self.start)} lies {where} obstacle {i} ({schedule.obstacles[i].to_dict()}): the robot (radius {robot_radius} m) "
+                    f"would collide at once; keep the start more than {robot_radius} m from every obstacle"
+                )
+        static = np.flatnonzero(~schedule.moving)
+        if self.goal is not None and len(static):
+            distance = schedule.signed_distance(np.asarray(self.goal), 0.0)[static]
+            if distance.min() <= 0:
+                i = int(static[np.argmin(distance)])
+                raise ValueError(f"layout goal {list(self.goal)} lies inside static obstacle {i} ({schedule.obstacles[i].to_dict()}), where it can never be reached")
+
     @classmethod
     def from_dict(cls, entry: dict, arena: float = 5.0) -> Layout:
+        if not isinstance(entry, dict):
+            raise ValueError(f"a layout is a JSON object with 'obstacles' (and optionally 'start' and 'goal'), got {type(entry).__name__}")
         unknown = set(entry) - {"obstacles", "start", "goal"}
         if unknown:
             raise ValueError(f"layout has unknown fields {sorted(unknown)}; known fields: ['goal', 'obstacles', 'start']")
+        items = entry.get("obstacles", [])
+        if not isinstance(items, list):
+            raise ValueError(f"layout 'obstacles' must be a list of obstacle objects, got {type(items).__name__}")
         obstacles = []
-        for i, item in enumerate(entry.get("obstacles", [])):
+        for i, item in enumerate(items):
+            if not isinstance(item, dict):
+                raise ValueError(f"obstacle {i} must be an object with 'shape', 'center' and 'radius' or 'half_size', got {item!r}")
             try:
                 obstacles.append(Obstacle.from_dict(item))
             except (ValueError, TypeError) as error:

@@ -13,7 +13,7 @@ from typing import Sequence, Union
 import mujoco
 import numpy as np
 
-from envs._gl import BACKEND_HELP
+from envs import _gl
 from envs.navigation import NavigationPhysics
 
 OVERLAY_OFFSET = 0.15  # m toward the camera, so overlays sit on top of the scene
@@ -45,8 +45,8 @@ class Renderer:
     """Renders a `NavigationPhysics` from the robot's camera (top-down or side view)."""
 
     def __init__(self, physics: NavigationPhysics, width: int = 640, height: int = 480, camera: str | None = None, max_geom: int = 10_000):
-        if width % 2 or height % 2:
-            raise ValueError(f"frame size must be even (video encoders need it), got {width}x{height}")
+        if width < 2 or height < 2 or width % 2 or height % 2:
+            raise ValueError(f"frame size must be even and at least 2x2 pixels (video encoders need it), got {width}x{height}")
         self.physics = physics
         model = physics.model.ptr
         self.camera = camera or physics.robot.camera
@@ -55,12 +55,14 @@ class Renderer:
         except KeyError:
             names = [model.camera(i).name for i in range(model.ncam)]
             raise ValueError(f"unknown camera {self.camera!r}; cameras of this scene: {names}") from None
+        if _gl.BACKEND_PROBLEM:
+            raise RuntimeError(f"cannot render: {_gl.BACKEND_PROBLEM}")
         try:
             self._renderer = mujoco.Renderer(model, height, width, max_geom=max_geom)
         except ValueError:
             raise
         except Exception as error:  # the GL backend failed to start
-            raise RuntimeError(f"{BACKEND_HELP} (MuJoCo said: {error})") from error
+            raise RuntimeError(f"cannot render with MUJOCO_GL={_gl.BACKEND}: {error}; {_gl.INSTALL_HELP}") from error
         normal = physics.robot.normal_axis
         self._lift = np.zeros(3)
         self._lift[normal] = OVERLAY_OFFSET * np.sign(model.cam_pos[camera_id, normal])

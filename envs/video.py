@@ -19,7 +19,6 @@ from tqdm import tqdm
 from envs.navigation import Outcome
 from envs.render import Overlay, Polyline, Renderer
 
-DEFAULT_FOLDER = Path("videos")
 TRAIL_RGBA = (0.85, 0.2, 0.15, 0.9)
 
 

@@ -4,4 +4,6 @@ The planner reads the benchmark only through its public interface: the tasks, th
 schedule and the robot specs of `envs`.
 """
 
+import envs  # noqa: F401  (chooses MuJoCo's OpenGL backend before any module imports mujoco)
+
 __version__ = "0.1.0"

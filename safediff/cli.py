@@ -9,22 +9,24 @@ from pathlib import Path
 
 import envs
 from envs.policies import POLICIES, make_policy
-from envs.video import DEFAULT_FOLDER, record_episode, write_video
+from envs.video import record_episode, write_video
+from safediff import paths
 from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
 
-DATA_FOLDER = Path("data")
-CHECKPOINT_FOLDER = Path("checkpoints")
+VIDEO_SUFFIXES = (".mp4", ".gif")
 
 
-def default_data(robot: str, preset_name: str) -> Path:
-    return DATA_FOLDER / f"{robot}-{preset_name}.npz"
-
-
-def default_checkpoints(robot: str, preset_name: str) -> Path:
-    return CHECKPOINT_FOLDER / preset_name / robot
+def _at_least(value: int | None, low: int, option: str, why: str = "") -> None:
+    if value is not None and value < low:
+        raise ValueError(f"{option} must be at least {low}{why}, got {value}")
 
 
 def _video(args: argparse.Namespace) -> int:
+    _at_least(args.steps, 1, "--steps")
+    for option, size in (("--width", args.width), ("--height", args.height)):
+        if size < 2 or size % 2:
+            raise ValueError(f"{option} must be an even number of pixels, at least 2 (video encoders need even sizes), got {size}")
+    paths.check_output_file(args.out, "video", args.overwrite, VIDEO_SUFFIXES)
     task_kwargs = {"random": args.seed}
     if args.layout:
         task_kwargs["layout"] = args.layout
@@ -43,7 +45,7 @@ def _collect(args: argparse.Namespace) -> int:
     chosen = preset(args.preset)
     config = chosen.data if args.episodes is None else replace(chosen.data, trajectories=args.episodes)
     robot = envs.robot_spec(args.robot)
-    out = args.out or default_data(robot.name, chosen.name)
+    out = paths.check_output_file(args.out or paths.default_data(robot.name, chosen.name), "dataset", args.overwrite, (".npz",))
     dataset = collect(robot, config, chosen.horizon(robot.name), seed=args.seed)
     dataset.save(out)
     held_out = int(dataset.test.sum())
@@ -58,15 +60,15 @@ def _train(args: argparse.Namespace) -> int:
     chosen = preset(args.preset)
     if args.prediction:
         chosen = replace(chosen, diffusion=replace(chosen.diffusion, prediction=args.prediction))
+    _at_least(args.steps, 1, "--steps")
     if args.steps is not None:
-        if args.steps < 1:
-            raise ValueError(f"--steps must be at least 1, got {args.steps}")
         chosen = replace(chosen, training={**chosen.training, args.model: replace(chosen.training[args.model], steps=args.steps)})
     robot = envs.robot_spec(args.robot)
-    dataset = Dataset.load(args.data or default_data(robot.name, chosen.name))
+    out = args.out or paths.default_training_folder(robot.name, chosen.name)
+    paths.refuse_shipped(out)
+    dataset = Dataset.load(args.data or paths.default_data(robot.name, chosen.name))
     trajectory = ("states-actions" if args.actions else "states") if args.model == "diffusion" else None
-    out = args.out or default_checkpoints(robot.name, chosen.name)
-    checkpoint = train(args.model, robot, chosen, dataset, out, trajectory=trajectory, resume=args.resume)
+    checkpoint = train(args.model, robot, chosen, dataset, out, trajectory=trajectory, resume=args.resume, overwrite=args.overwrite)
     print(f"best held-out loss {checkpoint.held_out_loss:.5f} at step {checkpoint.step}; checkpoint in {out}")
     return 0
 
@@ -85,10 +87,20 @@ def _evaluate(args: argparse.Namespace) -> int:
     from safediff.videos import record
 
     robot = envs.robot_spec(args.robot)
-    models = Models.load(args.checkpoints or default_checkpoints(robot.name, "cpu"), robot.name, args.kind)
-    config = _planner_config(args)
-    if args.video_episodes < 0 or args.video_episodes > args.episodes:
+    _at_least(args.episodes, 1, "--episodes")
+    if args.max_steps is not None and not 1 <= args.max_steps <= robot.episode_steps:
+        raise ValueError(f"--max-steps must be in [1, {robot.episode_steps}] (it shortens {robot.name}'s {robot.episode_steps}-step episodes), got {args.max_steps}")
+    if not 0 <= args.video_episodes <= args.episodes:
         raise ValueError(f"--video-episodes must be in [0, {args.episodes}] (the episodes evaluated), got {args.video_episodes}")
+    models = Models.load(paths.robot_checkpoints(robot.name, args.checkpoints), robot.name, args.kind)
+    config = _planner_config(args)
+    config.check(models.diffusion.diffusion.steps)
+    if args.json:
+        paths.check_output_file(args.json, "results file", args.overwrite)
+    video_names = [_video_name(robot.name, args, args.seed + e) for e in range(args.video_episodes)] if args.video else []
+    if args.video:
+        paths.check_output_folder(args.video, "video folder")
+        paths.check_replaceable([args.video / name for name in video_names], "--video", args.overwrite)
     summary = evaluate(models, args.scenario, args.method, config, args.episodes, seed=args.seed, max_steps=args.max_steps)
     line = ", ".join(f"{k} {summary[k]}" for k in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts"))
     print(f"{robot.name} {args.scenario} {args.method} {args.kind}: {line}")
@@ -96,12 +108,15 @@ def _evaluate(args: argparse.Namespace) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(summary, indent=2) + "\n")
         print(f"wrote {args.json}")
-    if args.video:
-        for row in summary["per_episode"][: args.video_episodes]:
-            frames, outcome = record(models, method_config(config, args.method), args.scenario, row["seed"], max_steps=args.max_steps)
-            path = write_video(args.video / f"{robot.name}-{args.scenario}-{args.method}-{args.kind}-seed{row['seed']}.mp4", frames, 1 / robot.control_timestep)
-            print(f"wrote {path} (episode ended: {outcome.value})")
+    for row, name in zip(summary["per_episode"], video_names):
+        frames, outcome = record(models, method_config(config, args.method), args.scenario, row["seed"], max_steps=args.max_steps)
+        path = write_video(args.video / name, frames, 1 / robot.control_timestep)
+        print(f"wrote {path} (episode ended: {outcome.value})")
     return 0
+
+
+def _video_name(robot: str, args: argparse.Namespace, seed: int) -> str:
+    return f"{robot}-{args.scenario}-{args.method}-{args.kind}-seed{seed}.mp4"
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -112,12 +127,11 @@ def _reproduce(args: argparse.Namespace) -> int:
         config = replace(config, robots=tuple(args.robots))
     if args.sweep_robots:
         config = replace(config, sweep_robots=tuple(args.sweep_robots))
+    _at_least(args.sweep_episodes, 1, "--sweep-episodes")
     if args.sweep_episodes is not None:
-        if args.sweep_episodes < 1:
-            raise ValueError(f"--sweep-episodes must be at least 1, got {args.sweep_episodes}")
         config = replace(config, sweep_episodes=args.sweep_episodes)
     print(f"reproduce ({config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}) into {args.out}; finished cells are kept in {args.out / 'runs'} and not run again")
-    for path in reproduce(config, args.out, args.checkpoints, _planner_config(args)):
+    for path in reproduce(config, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args), overwrite=args.overwrite):
         print(f"wrote {path}")
     print((args.out / "table_iii.md").read_text())
     return 0
@@ -126,7 +140,8 @@ def _reproduce(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     from safediff.demo import demo
 
-    table, videos, _ = demo(args.episodes, args.out, args.checkpoints, _planner_config(args), seed=args.seed)
+    _at_least(args.episodes, 1, "--episodes")
+    table, videos, _ = demo(args.episodes, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args), seed=args.seed, overwrite=args.overwrite)
     print(table)
     print("\n".join(videos))
     return 0
@@ -142,6 +157,13 @@ def _add_planner_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--guide-steps", type=int, default=defaults.guide_steps, help=f"value-gradient steps per denoising step (default {defaults.guide_steps})")
 
 
+CHECKPOINT_ROOT_HELP = f"folder with one checkpoint folder per robot (default: ${paths.CHECKPOINTS_VARIABLE}, else the shipped models)"
+
+
+def _add_overwrite(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--overwrite", action="store_true", help="replace existing output files (default: refuse, before any work)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="safediff", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
@@ -155,7 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
     video.add_argument("--steps", type=int, help="stop after this many control steps (default: the episode limit)")
     video.add_argument("--width", type=int, default=640)
     video.add_argument("--height", type=int, default=480)
-    video.add_argument("--out", type=Path, default=DEFAULT_FOLDER / "random.mp4")
+    video.add_argument("--out", type=Path, default=paths.RUNS_FOLDER / "videos" / "random.mp4", help="an .mp4 or .gif file (default: %(default)s)")
+    _add_overwrite(video)
     video.set_defaults(run=_video)
 
     collect = commands.add_parser("collect", help="collect offline data from uniformly random actions")
@@ -164,6 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--episodes", type=int, help="trajectories to keep (default: the preset's)")
     collect.add_argument("--seed", type=int, default=0)
     collect.add_argument("--out", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
+    _add_overwrite(collect)
     collect.set_defaults(run=_collect)
 
     train = commands.add_parser("train", help="train a diffusion, value or inverse-dynamics model")
@@ -172,10 +196,11 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--actions", action="store_true", help=f"diffusion over states and actions ({TRAJECTORY_KINDS[1]}, the paper's w/o ID)")
     train.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
     train.add_argument("--data", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
-    train.add_argument("--out", type=Path, help="checkpoint folder (default: checkpoints/<preset>/<robot>)")
+    train.add_argument("--out", type=Path, help=f"checkpoint folder (default: {paths.RUNS_FOLDER}/<preset>/<robot>; the shipped checkpoints are read-only)")
     train.add_argument("--prediction", choices=PREDICTIONS, help="what the diffusion model predicts (default: the preset's)")
     train.add_argument("--steps", type=int, help="training steps (default: the preset's); with --resume, more steps extend a finished run")
     train.add_argument("--resume", action="store_true", help="continue from <out>/<model>.resume.pt")
+    train.add_argument("--overwrite", action="store_true", help="replace another run's model of this kind in --out (default: refuse)")
     train.set_defaults(run=_train)
 
     evaluate = commands.add_parser("evaluate", help="closed-loop evaluation of the planner (episodes batched together)")
@@ -187,10 +212,11 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--seed", type=int, default=0, help="episode e uses seed + e")
     _add_planner_options(evaluate)
     evaluate.add_argument("--max-steps", type=int, help="shorter episodes than the robot's limit, for a quick look (failures count as this limit)")
-    evaluate.add_argument("--checkpoints", type=Path, help="checkpoint folder (default: checkpoints/cpu/<robot>)")
+    evaluate.add_argument("--checkpoints", type=Path, help=f"checkpoint folder (default: ${paths.CHECKPOINTS_VARIABLE}/<robot>, else the shipped models)")
     evaluate.add_argument("--json", type=Path, help="write the results here")
     evaluate.add_argument("--video", type=Path, help="folder for rollout videos (Fig. 3 style) of the first --video-episodes episodes")
     evaluate.add_argument("--video-episodes", type=int, default=1, help="how many episodes --video records (default 1)")
+    _add_overwrite(evaluate)
     evaluate.set_defaults(run=_evaluate)
 
     reproduce = commands.add_parser("reproduce", help="the paper's Table III, Fig. 1 and Fig. 2 into one folder")
@@ -198,16 +224,18 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--robots", nargs="+", choices=sorted(envs.ROBOTS), help="default: all")
     reproduce.add_argument("--sweep-episodes", type=int, help="episodes per Fig. 1 cell (default: 100, --quick: 10); said on the figure")
     reproduce.add_argument("--sweep-robots", nargs="+", choices=sorted(envs.ROBOTS), help="robots of the Fig. 1 sweep, the longest part (default: --robots)")
-    reproduce.add_argument("--checkpoints", type=Path, default=CHECKPOINT_FOLDER / "cpu", help="folder with one checkpoint folder per robot")
-    reproduce.add_argument("--out", type=Path, default=Path("results"))
+    reproduce.add_argument("--checkpoints", type=Path, help=CHECKPOINT_ROOT_HELP)
+    reproduce.add_argument("--out", type=Path, default=paths.RUNS_FOLDER / "reproduce", help="output folder (default: %(default)s; the committed results/ were made with --out results)")
+    reproduce.add_argument("--overwrite", action="store_true", help="replace a table and figures made with other settings in --out (default: refuse)")
     _add_planner_options(reproduce)
     reproduce.set_defaults(run=_reproduce)
 
     demo = commands.add_parser("demo", help="projection vs Diffuser in the dynamic scenario, both robots: a table and videos")
     demo.add_argument("--episodes", type=int, default=5, help="episodes per robot and method")
     demo.add_argument("--seed", type=int, default=0)
-    demo.add_argument("--checkpoints", type=Path, default=CHECKPOINT_FOLDER / "cpu", help="folder with one checkpoint folder per robot")
-    demo.add_argument("--out", type=Path, default=DEFAULT_FOLDER)
+    demo.add_argument("--checkpoints", type=Path, help=CHECKPOINT_ROOT_HELP)
+    demo.add_argument("--out", type=Path, default=paths.RUNS_FOLDER / "demo", help="video folder (default: %(default)s)")
+    _add_overwrite(demo)
     _add_planner_options(demo)
     demo.set_defaults(run=_demo)
     return parser

@@ -43,6 +43,7 @@ class Dataset:
     test: np.ndarray  # (trajectories,) bool, held out
     metadata: dict
     fingerprint: str = ""
+    source: str = ""  # the file it was read from
 
     @property
     def trajectories(self) -> int:
@@ -63,17 +64,60 @@ class Dataset:
 
     @classmethod
     def load(cls, path: str | Path) -> Dataset:
+        """Read and check a dataset file; a damaged or foreign file is refused with what is wrong."""
         path = Path(path)
+        if path.is_dir():
+            raise ValueError(f"dataset {path} is a folder; give the .npz file")
         if not path.is_file():
             raise FileNotFoundError(f"dataset {path} does not exist; make one with `safediff collect`")
         try:
             with np.load(path, allow_pickle=False) as file:
-                arrays = {name: file[name] for name in _ARRAYS}
-                metadata = _literal(str(file["metadata"]))
-        except (ValueError, KeyError, OSError, SyntaxError) as error:
-            raise ValueError(f"dataset {path} is not a safediff dataset or is damaged: {error}") from None
+                missing = [name for name in (*_ARRAYS, "metadata") if name not in file.files]
+                arrays = {name: file[name] for name in _ARRAYS if name in file.files}
+                metadata = _literal(str(file["metadata"])) if "metadata" in file.files else {}
+        except Exception as error:  # numpy, zipfile and zlib raise many kinds for a damaged file
+            raise ValueError(f"dataset {path} cannot be read: it is not a safediff dataset (.npz), or it is truncated or corrupted ({type(error).__name__}: {error})") from None
+        if missing:
+            raise ValueError(f"dataset {path} is not a safediff dataset: it lacks {missing}")
         digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
-        return cls(robot=metadata["robot"], metadata=metadata, fingerprint=digest, **arrays)
+        dataset = cls(robot=str(metadata["robot"]), metadata=metadata, fingerprint=digest, source=str(path), **arrays)
+        problem = dataset.problem()
+        if problem:
+            raise ValueError(f"dataset {path} is damaged: {problem}")
+        return dataset
+
+    def problem(self) -> str | None:
+        """What makes the arrays inconsistent or unusable, or None."""
+        rows, count = len(self.states), len(self.starts)
+        shapes = {"states": (self.states.ndim == 2, "(rows, state_dim)"), "actions": (self.actions.ndim == 2, "(rows, action_dim)"),
+                  "rewards": (self.rewards.ndim == 1, "(rows,)"), "goals": (self.goals.ndim == 2 and self.goals.shape[-1] == 2, "(trajectories, 2)"),
+                  "starts": (self.starts.ndim == 1, "(trajectories,)"), "lengths": (self.lengths.ndim == 1, "(trajectories,)"), "test": (self.test.ndim == 1, "(trajectories,)")}
+        for name, (right, shape) in shapes.items():
+            if not right:
+                return f"{name} has shape {getattr(self, name).shape}, expected {shape}"
+        for name in ("actions", "rewards"):
+            if len(getattr(self, name)) != rows:
+                return f"{name} has {len(getattr(self, name))} rows but states have {rows}"
+        for name in ("goals", "lengths", "test"):
+            if len(getattr(self, name)) != count:
+                return f"{name} has {len(getattr(self, name))} entries but starts have {count} (one per trajectory)"
+        if count == 0:
+            return "it holds no trajectories"
+        if np.any(self.lengths < 1) or self.lengths.sum() != rows or not np.array_equal(self.starts, np.concatenate([[0], np.cumsum(self.lengths)[:-1]])):
+            return f"starts and lengths do not tile the {rows} rows (trajectory i must be rows starts[i] : starts[i] + lengths[i], back to back)"
+        for name in ("states", "actions", "rewards", "goals"):
+            values = getattr(self, name)
+            if not np.issubdtype(values.dtype, np.number) or not np.all(np.isfinite(values)):
+                return f"{name} holds non-finite values (NaN or infinity) or is not numeric"
+        return None
+
+    def check(self, robot: RobotSpec) -> None:
+        """Refuse a dataset of another robot, or one whose rows do not fit the robot's spec."""
+        name = f"dataset {self.source}" if self.source else "dataset"
+        if self.robot != robot.name:
+            raise ValueError(f"{name} is for robot {self.robot!r}, not {robot.name!r}")
+        if self.states.shape[1] != robot.state_dim or self.actions.shape[1] != robot.action_dim:
+            raise ValueError(f"{name} has states of {self.states.shape[1]} and actions of {self.actions.shape[1]} entries; {robot.name} has {robot.state_dim} and {robot.action_dim}")
 
     def windows(self, horizon: int, test: bool) -> np.ndarray:
         """First rows of every window of `horizon` rows inside one trajectory of the split."""

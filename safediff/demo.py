@@ -12,6 +12,7 @@ from pathlib import Path
 import envs
 from envs.video import write_video
 from safediff.evaluate import METHODS, evaluate
+from safediff.paths import check_output_folder, check_replaceable
 from safediff.planner import Models, PlannerConfig
 from safediff.videos import comparison
 
@@ -24,22 +25,40 @@ def _showcase_seed(results: dict[str, dict]) -> int:
     return differing[0] if differing else results[METHODS[0]]["per_episode"][0]["seed"]
 
 
-def demo(episodes: int, out: Path, checkpoints: Path, config: PlannerConfig = PlannerConfig(), seed: int = 0, gif: bool = True, robots: tuple[str, ...] = tuple(envs.ROBOTS), max_steps: int | None = None) -> tuple[str, list[str], list[Path]]:
+def demo(
+    episodes: int,
+    out: Path,
+    checkpoints: Path,
+    config: PlannerConfig = PlannerConfig(),
+    seed: int = 0,
+    gif: bool = True,
+    robots: tuple[str, ...] = tuple(envs.ROBOTS),
+    max_steps: int | None = None,
+    overwrite: bool = False,
+) -> tuple[str, list[str], list[Path]]:
     """A Markdown table of the results, a line per video saying what it shows, and the files written.
 
+    Every input is checked before any episode runs: each robot's models, the planner settings
+    and the output folder, where earlier demo videos are replaced only with `overwrite`.
     `max_steps` shortens the episodes (None: the robot's limit)."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    out = check_output_folder(out, "demo folder")
+    check_replaceable(sorted(p for robot in robots for p in out.glob(f"demo_{robot}_seed*")), "demo", overwrite)
+    loaded = {robot: Models.load(Path(checkpoints) / robot, robot, "states") for robot in robots}
+    for models in loaded.values():
+        config.check(models.diffusion.diffusion.steps)
     rows = ["| robot | method | success | mean timesteps | collisions | out of bounds | timeouts |", "| --- | --- | --- | --- | --- | --- | --- |"]
     written: list[Path] = []
     videos: list[str] = []
-    for robot in robots:
-        models = Models.load(Path(checkpoints) / robot, robot, "states")
+    for robot, models in loaded.items():
         results = {method: evaluate(models, DEMO_SCENARIO, method, config, episodes, seed=seed, max_steps=max_steps) for method in METHODS}
         for method, r in results.items():
             rows.append(f"| {robot} | {method} | {r['success_rate']:.2f} | {r['mean_timesteps']:.1f} | {r['collisions']} | {r['out_of_bounds']} | {r['timeouts']} |")
         shown = _showcase_seed(results)
         frames, outcome_projected, outcome_baseline = comparison(models, config, DEMO_SCENARIO, shown, max_steps=max_steps)
         fps = 1 / models.robot.control_timestep
-        stem = Path(out) / f"demo_{robot}_seed{shown}"
+        stem = out / f"demo_{robot}_seed{shown}"
         mp4 = write_video(stem.with_suffix(".mp4"), frames, fps)
         written.append(mp4)
         if gif:  # half size, for a README

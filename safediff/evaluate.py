@@ -108,7 +108,7 @@ def summarise(results: list[EpisodeResult], limit: int) -> dict:
 def evaluate(models: Models, scenario: str, method: str, config: PlannerConfig, episodes: int, seed: int = 0, max_steps: int | None = None, progress: bool = True) -> dict:
     """Run `episodes` closed-loop episodes and return the summary with everything that produced it."""
     config = method_config(config, method)
-    limit = max_steps or models.robot.episode_steps
+    limit = models.robot.episode_steps if max_steps is None else max_steps
     results = run_episodes(models, scenario, config, episodes, seed=seed, max_steps=limit, progress=progress)
     return {
         "robot": models.robot.name,

@@ -50,6 +50,10 @@ class PlannerConfig:
     consistent_velocities: bool = True  # move velocities with the projected positions
     trace: bool = True  # run the networks as traced TorchScript: the same numbers, less per-call overhead on CPU
 
+    def __post_init__(self) -> None:
+        for name in ("scale", "margin"):  # s = 100 and s = 100.0 are one setting, in results files too
+            object.__setattr__(self, name, float(getattr(self, name)))
+
     def check(self, diffusion_steps: int) -> None:
         limits = {
             "batch": (self.batch, 1, 4096),

@@ -1,9 +1,16 @@
 """`safediff reproduce`: the paper's Table III, Fig. 1 and Fig. 2, regenerated into one folder.
 
 Every cell is one closed-loop evaluation (`safediff.evaluate.evaluate`), written to
-`runs/<cell>.json` as soon as it ends. A cell whose JSON already holds the same settings and
-the same models (their weights' fingerprint) is read back instead of run again, so an interrupted reproduction goes on where it stopped and
-cells shared between the table and the figures run once.
+`runs/<cell>.json` as soon as it ends. A cell's file name ends in a hash of everything that
+changes its numbers (robot, scenario, method, kind, episodes, seed, episode limit, every
+planner setting, the models' weights), and the file holds those settings under `key`: a cell
+already on disk is read back instead of run again, so an interrupted reproduction goes on
+where it stopped, cells shared between the table and the figures run once, and a run with
+other settings adds its own cells beside the others. A damaged cell file is moved aside
+(`.damaged`) with a warning that names it, and the cell runs again.
+
+`reproduce.json` records the settings the table and figures were made with; a folder whose
+table and figures came from other settings is not written into without `overwrite`.
 
 - Table III: success and mean timesteps, w/ ID (states) and w/o ID (states-actions), empty
   and dynamic, with projection, next to the paper's numbers.
@@ -13,7 +20,9 @@ cells shared between the table and the figures run once.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import warnings
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -21,6 +30,7 @@ import numpy as np
 
 import envs
 from safediff.evaluate import METHODS, evaluate
+from safediff.paths import check_output_folder
 from safediff.planner import Models, PlannerConfig
 
 # Paper Table III (obstacle-free / dynamic): success rate and mean timesteps, projection, B 16, s 100.
@@ -42,6 +52,7 @@ class ReproduceConfig:
     sweep_robots: tuple[str, ...] | None = None  # robots of Fig. 1 (None: `robots`); its sweep is the longest part
     scales: tuple[float, ...] = (1, 10, 100, 1000, 10000)
     batches: tuple[int, ...] = (1, 2, 4, 8, 16)
+    max_steps: int | None = None  # shorter episodes than the protocol's (tests); None: the robot's limit
 
     def label(self, episodes: int) -> str:
         """Said on the table and every figure, so a shorter run is never mistaken for the protocol."""
@@ -60,39 +71,58 @@ class Cell:
     scenario: str
     method: str
     kind: str
-    planner: PlannerConfig
+    planner: PlannerConfig  # with `projection` set by the method
     episodes: int
+    episode_limit: int
+    models: str  # fingerprint of the weights
+
+    def key(self) -> dict:
+        """Everything that changes the cell's numbers; stored in its file, hashed into its name."""
+        return {**{k: v for k, v in asdict(self).items() if k != "planner"}, "seed": 0, "settings": asdict(self.planner)}
 
     @property
     def name(self) -> str:
-        return f"{self.robot}-{self.scenario}-{self.method}-{self.kind}-B{self.planner.batch}-s{self.planner.scale:g}-n{self.episodes}"
+        digest = hashlib.sha256(json.dumps(self.key(), sort_keys=True).encode()).hexdigest()[:10]
+        return f"{self.robot}-{self.scenario}-{self.method}-{self.kind}-B{self.planner.batch}-s{self.planner.scale:g}-n{self.episodes}-{digest}"
 
 
 class Reproduction:
-    """Runs (or reads back) cells, keeping the loaded models between them."""
+    """Runs (or reads back) cells with models loaded once, all before the first cell runs."""
 
-    def __init__(self, out: Path, checkpoints: Path, planner: PlannerConfig, progress: bool = True):
-        self.out, self.checkpoints, self.planner, self.progress = Path(out), Path(checkpoints), planner, progress
-        self.runs = self.out / "runs"
-        self._models: dict[tuple[str, str], Models] = {}
+    def __init__(self, out: Path, planner: PlannerConfig, models: dict[tuple[str, str], Models], max_steps: int | None = None, progress: bool = True):
+        self.runs, self.planner, self.models, self.max_steps, self.progress = Path(out) / "runs", planner, models, max_steps, progress
 
     def cell(self, robot: str, scenario: str, method: str = "projection", kind: str = "states", episodes: int = 100, **planner) -> dict:
-        cell = Cell(robot, scenario, method, kind, replace(self.planner, **planner), episodes)
+        models = self.models[(robot, kind)]
+        settings = replace(self.planner, **planner, projection=method == "projection")
+        cell = Cell(robot, scenario, method, kind, settings, episodes, self.max_steps or models.robot.episode_steps, models.fingerprint)
         path = self.runs / f"{cell.name}.json"
-        key = (robot, kind)
-        if key not in self._models:
-            self._models[key] = Models.load(self.checkpoints / robot, robot, kind)
-        expected = asdict(replace(cell.planner, projection=method == "projection"))
-        if path.exists():
-            saved = json.loads(path.read_text())
-            if saved.get("settings") == expected and saved.get("episodes") == episodes and saved.get("models") == self._models[key].fingerprint:
-                return saved
-        summary = evaluate(self._models[key], scenario, method, cell.planner, episodes, progress=self.progress)
+        saved = self._read(path, cell.key())
+        if saved is not None:
+            return saved
+        summary = evaluate(models, scenario, method, settings, episodes, max_steps=self.max_steps, progress=self.progress)
         self.runs.mkdir(parents=True, exist_ok=True)
         partial = path.with_suffix(".partial")
-        partial.write_text(json.dumps(summary, indent=2) + "\n")
+        partial.write_text(json.dumps({"key": cell.key(), **summary}, indent=2) + "\n")
         partial.replace(path)
         return summary
+
+    @staticmethod
+    def _read(path: Path, key: dict) -> dict | None:
+        """The finished cell at `path`, or None; a damaged file (or one of other settings) is moved aside."""
+        if not path.exists():
+            return None
+        try:
+            saved = json.loads(path.read_text())
+            if saved.get("key") == key:
+                return saved
+            problem = "it holds the results of other settings"
+        except (ValueError, UnicodeDecodeError, AttributeError) as error:
+            problem = f"it cannot be read ({error})"
+        aside = path.with_name(f"{path.name}.damaged")
+        path.replace(aside)
+        warnings.warn(f"cell file {path}: {problem}; moved to {aside}, running the cell again", stacklevel=3)
+        return None
 
 
 def table_iii(reproduction: Reproduction, config: ReproduceConfig) -> str:
@@ -170,15 +200,36 @@ def _save(figure, path: Path) -> Path:
     return path
 
 
-def reproduce(config: ReproduceConfig, out: Path, checkpoints: Path, planner: PlannerConfig = PlannerConfig(), progress: bool = True) -> list[Path]:
-    """Table III, then Fig. 2, then Fig. 1 (the longest); returns the files written."""
-    unknown = (set(config.robots) | set(config.sweep_robots or ())) - set(envs.ROBOTS)
+def _manifest(config: ReproduceConfig, planner: PlannerConfig, models: dict[tuple[str, str], Models]) -> dict:
+    manifest = {"reproduce": asdict(config), "planner": asdict(planner), "models": {f"{robot} {kind}": m.fingerprint for (robot, kind), m in sorted(models.items())}}
+    return json.loads(json.dumps(manifest))  # as it reads back from its file
+
+
+def reproduce(config: ReproduceConfig, out: Path, checkpoints: Path, planner: PlannerConfig = PlannerConfig(), progress: bool = True, overwrite: bool = False) -> list[Path]:
+    """Table III, then Fig. 2, then Fig. 1 (the longest); returns the files written.
+
+    Everything is checked before the first cell runs: the robots, every model, the planner
+    settings and the output folder. A table and figures already in `out` from other settings
+    (`reproduce.json` says which) are replaced only with `overwrite`."""
+    sweep_robots = config.robots if config.sweep_robots is None else config.sweep_robots
+    unknown = (set(config.robots) | set(sweep_robots)) - set(envs.ROBOTS)
     if unknown:
         raise ValueError(f"unknown robots {sorted(unknown)}; valid robots: {sorted(envs.ROBOTS)}")
-    reproduction = Reproduction(out, checkpoints, planner, progress)
-    table = Path(out) / "table_iii.md"
-    table.parent.mkdir(parents=True, exist_ok=True)
+    out = check_output_folder(out, "reproduce folder")
+    needed = sorted({(robot, kind) for robot in config.robots for kind in KIND_LABELS} | {(robot, "states") for robot in sweep_robots})
+    models = {(robot, kind): Models.load(Path(checkpoints) / robot, robot, kind) for robot, kind in needed}
+    for loaded in models.values():
+        planner.check(loaded.diffusion.diffusion.steps)
+    table, figure2, figure1, record = (out / name for name in ("table_iii.md", "fig2_projection_vs_diffuser.png", "fig1_scale_and_batch.png", "reproduce.json"))
+    manifest = _manifest(config, planner, models)
+    existing = [str(p) for p in (table, figure2, figure1) if p.exists()]
+    if existing and not overwrite:
+        recorded = json.loads(record.read_text()) if record.is_file() else None
+        if recorded != manifest:
+            said = "no reproduce.json says how they were made" if recorded is None else f"they were made with other settings ({record})"
+            raise ValueError(f"{out} holds {', '.join(existing)} and {said}; pass --overwrite to replace them, or --out another folder")
+    out.mkdir(parents=True, exist_ok=True)
+    record.write_text(json.dumps(manifest, indent=2) + "\n")
+    reproduction = Reproduction(out, planner, models, config.max_steps, progress)
     table.write_text(table_iii(reproduction, config))
-    written = [table, figure_2(reproduction, config, Path(out) / "fig2_projection_vs_diffuser.png")]
-    written.append(figure_1(reproduction, config, Path(out) / "fig1_scale_and_batch.png"))
-    return written
+    return [table, figure_2(reproduction, config, figure2), figure_1(reproduction, config, figure1)]

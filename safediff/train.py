@@ -42,6 +42,7 @@ from safediff.config import MODEL_KINDS, TRAJECTORY_KINDS, Preset
 from safediff.data import Dataset
 from safediff.diffusion import NoiseSchedule
 from safediff.normaliser import Normaliser
+from safediff.paths import check_output_folder, check_replaceable
 
 
 NEAR_GOAL_SPREAD = 1.0  # m, spread of the value model's goals drawn near a window's path
@@ -153,14 +154,23 @@ def train(
     trajectory: str | None = None,
     resume: bool = False,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> Checkpoint:
+    """Train one model into `out`. Files there that this run did not make (another run's
+    checkpoint, curves or resume state) are replaced only with `overwrite`; `resume` continues
+    the run whose `<name>.resume.pt` is there. The shipped checkpoints are never written."""
     if kind not in MODEL_KINDS:
         raise ValueError(f"unknown model kind {kind!r}; valid kinds: {list(MODEL_KINDS)}")
     if kind == "diffusion" and trajectory not in TRAJECTORY_KINDS:
         raise ValueError(f"a diffusion model needs a trajectory kind out of {list(TRAJECTORY_KINDS)}, got {trajectory!r}")
-    if dataset.robot != robot.name:
-        raise ValueError(f"dataset is for robot {dataset.robot!r}, not {robot.name!r}")
+    out = Path(out)
+    dataset.check(robot)
     trajectory = trajectory if kind == "diffusion" else None
+    name = checkpoint_name(kind, trajectory)
+    best_path, resume_path, log_path, plot_path = (out / f"{name}{suffix}" for suffix in (".pt", ".resume.pt", ".csv", ".png"))
+    check_output_folder(out, "checkpoint folder")
+    if not (resume and resume_path.is_file()):
+        check_replaceable([best_path, resume_path, log_path, plot_path], f"training {name} into {out}", overwrite)
     settings = preset.training[kind]
     horizon = preset.horizon(robot.name)
     device = _device()
@@ -173,8 +183,6 @@ def train(
     optimiser = torch.optim.Adam(network.parameters(), lr=settings.learning_rate)
     random = np.random.default_rng(settings.seed)
     held_out = batches.draw(np.random.default_rng(settings.seed + 1), settings.eval_windows, test=True)
-    name = checkpoint_name(kind, trajectory)
-    best_path, resume_path, log_path = out / f"{name}.pt", out / f"{name}.resume.pt", out / f"{name}.csv"
     step, best, log, seconds = 0, float("inf"), [], 0.0
     if resume and resume_path.is_file():
         state = read(resume_path)
@@ -225,5 +233,5 @@ def train(
                 writer.writeheader()
                 writer.writerows(log)
     bar.close()
-    _plot(log, out / f"{name}.png", f"{robot.name} {name}")
+    _plot(log, plot_path, f"{robot.name} {name}")
     return Checkpoint.load(best_path)

@@ -1,0 +1,118 @@
+"""Where safediff reads its models and writes its outputs, and the checks that run before any work.
+
+- Pretrained models ship inside the package, `safediff/checkpoints/<preset>/<robot>/`, so they
+  are found from any working directory and in a non-editable install. They are read-only to
+  every command. `SAFEDIFF_CHECKPOINTS` names another folder of the same shape (one folder per
+  robot) to use instead; a command's `--checkpoints` wins over both.
+- What users make goes under `runs/` of the working directory by default (trained models,
+  demo videos, reproductions) and datasets under `data/`: never into the committed artefacts.
+- Every output path is checked before the work that produces it starts, so a bad path costs
+  seconds, not a finished evaluation: a folder where a file is wanted, a file where a folder
+  is wanted, a location that cannot be written, or a file that exists and may not be replaced.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Iterable
+
+CHECKPOINTS_VARIABLE = "SAFEDIFF_CHECKPOINTS"
+SHIPPED_CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
+SHIPPED_PRESET = "cpu"  # the preset whose models ship with the package
+RUNS_FOLDER = Path("runs")
+DATA_FOLDER = Path("data")
+
+
+def default_data(robot: str, preset_name: str) -> Path:
+    return DATA_FOLDER / f"{robot}-{preset_name}.npz"
+
+
+def default_training_folder(robot: str, preset_name: str) -> Path:
+    """Where `safediff train` writes by default; `evaluate --checkpoints` reads it back."""
+    return RUNS_FOLDER / preset_name / robot
+
+
+def checkpoint_root(root: str | Path | None = None) -> Path:
+    """The folder holding one checkpoint folder per robot: `root` if given, else
+    `$SAFEDIFF_CHECKPOINTS`, else the models shipped with the package."""
+    if root is not None:
+        return _existing_folder(Path(root), "checkpoint folder", "given on the command line")
+    if os.environ.get(CHECKPOINTS_VARIABLE):
+        return _existing_folder(Path(os.environ[CHECKPOINTS_VARIABLE]), "checkpoint folder", f"from ${CHECKPOINTS_VARIABLE}")
+    return _existing_folder(SHIPPED_CHECKPOINTS / SHIPPED_PRESET, "shipped checkpoint folder", "inside the installed package")
+
+
+def robot_checkpoints(robot: str, folder: str | Path | None = None, root: str | Path | None = None) -> Path:
+    """A robot's checkpoint folder: `folder` itself, else `<checkpoint_root(root)>/<robot>`."""
+    if folder is not None:
+        return _existing_folder(Path(folder), "checkpoint folder", "given on the command line")
+    return _existing_folder(checkpoint_root(root) / robot, f"checkpoint folder for {robot!r}", "")
+
+
+def _existing_folder(folder: Path, what: str, origin: str) -> Path:
+    if folder.is_dir():
+        return folder
+    where = f"{folder}" + ("" if folder.is_absolute() else f" (relative to the working directory {Path.cwd()})")
+    kind = "is a file, not a folder" if folder.exists() else "does not exist"
+    raise FileNotFoundError(
+        f"{what} {where}{', ' + origin if origin else ''} {kind}; pass --checkpoints FOLDER, or set "
+        f"${CHECKPOINTS_VARIABLE} to a folder with one checkpoint folder per robot (the shipped ones are in {SHIPPED_CHECKPOINTS / SHIPPED_PRESET})"
+    )
+
+
+def is_shipped(path: str | Path) -> bool:
+    """Whether `path` lies in the package's shipped checkpoints."""
+    resolved = Path(path).resolve()
+    return resolved == SHIPPED_CHECKPOINTS or SHIPPED_CHECKPOINTS in resolved.parents
+
+
+def refuse_shipped(path: str | Path) -> None:
+    if is_shipped(path):
+        raise ValueError(
+            f"{path} is inside the shipped checkpoints ({SHIPPED_CHECKPOINTS}), which no command writes; "
+            f"train into another folder (the default is {RUNS_FOLDER}/<preset>/<robot>) and point --checkpoints at it"
+        )
+
+
+def _writable_from(path: Path) -> None:
+    """The nearest existing ancestor of `path` must be a folder this process can write in."""
+    ancestor = path.parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise ValueError(f"cannot write {path}: {ancestor} is a file, not a folder")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise ValueError(f"cannot write {path}: no permission to write in {ancestor}")
+
+
+def check_output_file(path: str | Path, what: str, overwrite: bool = True, suffixes: Iterable[str] = ()) -> Path:
+    """Refuse a file output that would fail or replace something: call before the work."""
+    path = Path(path)
+    suffixes = tuple(suffixes)
+    if path.is_dir():
+        raise ValueError(f"{what} {path} is a folder; give a file name")
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise ValueError(f"{what} {path} must end in one of {list(suffixes)}")
+    if path.exists() and not overwrite:
+        raise ValueError(f"{what} {path} exists; pass --overwrite to replace it, or give another path")
+    refuse_shipped(path)
+    _writable_from(path)
+    return path
+
+
+def check_output_folder(path: str | Path, what: str) -> Path:
+    """Refuse a folder output that exists as a file or cannot be made: call before the work."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{what} {path} is a file; give a folder")
+    refuse_shipped(path)
+    _writable_from(path / "file")
+    return path
+
+
+def check_replaceable(paths: Iterable[Path], what: str, overwrite: bool) -> None:
+    """Refuse to start work that would replace existing files, unless asked to."""
+    existing = [str(p) for p in paths if p.exists()]
+    if existing and not overwrite:
+        raise ValueError(f"{what} would replace {', '.join(existing)}; pass --overwrite to replace, or choose another output")
