@@ -20,6 +20,7 @@ from typing import Iterable
 CHECKPOINTS_VARIABLE = "SAFEDIFF_CHECKPOINTS"
 SHIPPED_CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 SHIPPED_PRESET = "cpu"  # the preset whose models ship with the package
+READ_ONLY_MARKER = "READ-ONLY"  # a folder holding this file, and all below it, is never written
 RUNS_FOLDER = Path("runs")
 DATA_FOLDER = Path("data")
 
@@ -62,15 +63,16 @@ def _existing_folder(folder: Path, what: str, origin: str) -> Path:
 
 
 def is_shipped(path: str | Path) -> bool:
-    """Whether `path` lies in the package's shipped checkpoints."""
+    """Whether `path` lies in the shipped checkpoints: the installed package's, or any folder
+    marked read-only (the repository's own copy, whichever copy is installed)."""
     resolved = Path(path).resolve()
-    return resolved == SHIPPED_CHECKPOINTS or SHIPPED_CHECKPOINTS in resolved.parents
+    return any(folder == SHIPPED_CHECKPOINTS or (folder / READ_ONLY_MARKER).is_file() for folder in (resolved, *resolved.parents))
 
 
 def refuse_shipped(path: str | Path) -> None:
     if is_shipped(path):
         raise ValueError(
-            f"{path} is inside the shipped checkpoints ({SHIPPED_CHECKPOINTS}), which no command writes; "
+            f"{path} is inside the shipped checkpoints, which no command writes; "
             f"train into another folder (the default is {RUNS_FOLDER}/<preset>/<robot>) and point --checkpoints at it"
         )
 

@@ -86,6 +86,13 @@ def test_the_shipped_checkpoints_are_read_only_even_with_overwrite(data_file, ca
     assert {p: p.stat().st_mtime_ns for p in shipped.iterdir()} == before
 
 
+def test_a_copy_of_the_shipped_checkpoints_is_read_only_too(data_file, tmp_path):
+    (tmp_path / paths.READ_ONLY_MARKER).write_text("shipped")
+    with pytest.raises(ValueError, match="shipped checkpoints"):
+        train("value", envs.ROBOTS["point_mass"], SMOKE, Dataset.load(data_file), tmp_path / "cpu" / "point_mass", overwrite=True, progress=False)
+    assert not (tmp_path / "cpu").exists()
+
+
 # --- output paths, checked before the work ------------------------------------------------
 
 
