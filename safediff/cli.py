@@ -197,7 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
     train.add_argument("--data", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
     train.add_argument("--out", type=Path, help=f"checkpoint folder (default: {paths.RUNS_FOLDER}/<preset>/<robot>; the shipped checkpoints are read-only)")
-    train.add_argument("--prediction", choices=PREDICTIONS, help="what the diffusion model predicts (default: the preset's)")
+    train.add_argument("--prediction", choices=PREDICTIONS, help="what the diffusion model predicts (default: the preset's); an x0 model has the file name of an epsilon one, so give it its own --out")
     train.add_argument("--steps", type=int, help="training steps (default: the preset's); with --resume, more steps extend a finished run")
     train.add_argument("--resume", action="store_true", help="continue from <out>/<model>.resume.pt")
     train.add_argument("--overwrite", action="store_true", help="replace another run's model of this kind in --out (default: refuse)")
