@@ -20,7 +20,8 @@ import torch
 
 import envs
 from safediff.paths import checkpoint_root
-from safediff.planner import Models, Planner, PlannerConfig
+from safediff.checkpoint import Models
+from safediff.planning import Planner, PlannerConfig
 
 
 def control_step_parts(models: Models, config: PlannerConfig, steps: int) -> dict[str, float]:

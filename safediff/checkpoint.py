@@ -8,6 +8,8 @@ expects and says what does not match.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -120,3 +122,41 @@ def atomic_save(entry: dict, path: str | Path) -> Path:
     finally:
         partial.unlink(missing_ok=True)
     return path
+
+
+@dataclass
+class Models:
+    """The networks a planner needs, loaded and checked together from one checkpoint folder."""
+
+    robot: envs.RobotSpec
+    trajectory: str
+    diffusion: Checkpoint
+    value: Checkpoint
+    inverse_dynamics: Checkpoint | None
+    diffusion_path: Path
+
+    @classmethod
+    def load(cls, folder: str | Path, robot: str, trajectory: str = "states") -> Models:
+        if trajectory not in TRAJECTORY_KINDS:
+            raise ValueError(f"unknown trajectory kind {trajectory!r}; valid kinds: {list(TRAJECTORY_KINDS)}")
+        folder = Path(folder)
+        diffusion_path = folder / f"{checkpoint_name('diffusion', trajectory)}.pt"
+        diffusion = Checkpoint.load(diffusion_path, kind="diffusion", robot=robot, trajectory=trajectory)
+        value = Checkpoint.load(folder / "value.pt", kind="value", robot=robot, horizon=diffusion.horizon)
+        inverse = Checkpoint.load(folder / "inverse-dynamics.pt", kind="inverse-dynamics", robot=robot) if trajectory == "states" else None
+        return cls(envs.robot_spec(robot), trajectory, diffusion, value, inverse, diffusion_path)
+
+    @functools.cached_property
+    def fingerprint(self) -> str:
+        """Identifies the weights, so results can say which models made them."""
+        digest = hashlib.sha256()
+        for checkpoint in (self.diffusion, self.value, self.inverse_dynamics):
+            if checkpoint is not None:
+                for name, tensor in sorted(checkpoint.weights.items()):
+                    digest.update(name.encode())
+                    digest.update(tensor.detach().cpu().numpy().tobytes())
+        return digest.hexdigest()[:16]
+
+    @property
+    def horizon(self) -> int:
+        return self.diffusion.horizon

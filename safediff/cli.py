@@ -12,6 +12,7 @@ from envs.policies import POLICIES, make_policy
 from envs.video import record_episode, write_video
 from safediff import paths
 from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
+from safediff.planning.config import METHODS
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
@@ -74,7 +75,7 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _planner_config(args: argparse.Namespace):
-    from safediff.planner import PlannerConfig
+    from safediff.planning import PlannerConfig
 
     return PlannerConfig(batch=args.batch, scale=args.scale, warm_start=args.warm_start, guide_steps=args.guide_steps)
 
@@ -83,7 +84,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     import json
 
     from safediff.evaluate import evaluate, method_config
-    from safediff.planner import Models
+    from safediff.checkpoint import Models
     from safediff.videos import record
 
     robot = envs.robot_spec(args.robot)
@@ -148,7 +149,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _add_planner_options(parser: argparse.ArgumentParser) -> None:
-    from safediff.planner import PlannerConfig
+    from safediff.planning import PlannerConfig
 
     defaults = PlannerConfig()
     parser.add_argument("--scale", type=float, default=defaults.scale, help=f"guidance scale s (default {defaults.scale:g})")
@@ -206,7 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = commands.add_parser("evaluate", help="closed-loop evaluation of the planner (episodes batched together)")
     evaluate.add_argument("--robot", choices=sorted(envs.ROBOTS), required=True)
     evaluate.add_argument("--scenario", choices=sorted(envs.SCENARIOS), default="dynamic")
-    evaluate.add_argument("--method", choices=["projection", "diffuser"], default="projection")
+    evaluate.add_argument("--method", choices=METHODS, default=METHODS[0])
     evaluate.add_argument("--kind", choices=TRAJECTORY_KINDS, default="states")
     evaluate.add_argument("--episodes", type=int, default=100)
     evaluate.add_argument("--seed", type=int, default=0, help="episode e uses seed + e")

@@ -11,18 +11,20 @@ from pathlib import Path
 
 import envs
 from envs.video import write_video
-from safediff.evaluate import METHODS, evaluate
+from safediff.evaluate import evaluate
 from safediff.paths import check_output_folder, check_replaceable
-from safediff.planner import Models, PlannerConfig
+from safediff.checkpoint import Models
+from safediff.planning import PlannerConfig
 from safediff.videos import comparison
 
 DEMO_SCENARIO = "dynamic"
+DEMO_METHODS = ("projection", "diffuser")  # left and right of the video
 
 
 def _showcase_seed(results: dict[str, dict]) -> int:
-    episodes = zip(*(results[m]["per_episode"] for m in METHODS))
+    episodes = zip(*(results[m]["per_episode"] for m in DEMO_METHODS))
     differing = [rows[0]["seed"] for rows in episodes if len({r["outcome"] for r in rows}) > 1]
-    return differing[0] if differing else results[METHODS[0]]["per_episode"][0]["seed"]
+    return differing[0] if differing else results[DEMO_METHODS[0]]["per_episode"][0]["seed"]
 
 
 def demo(
@@ -52,7 +54,7 @@ def demo(
     written: list[Path] = []
     videos: list[str] = []
     for robot, models in loaded.items():
-        results = {method: evaluate(models, DEMO_SCENARIO, method, config, episodes, seed=seed, max_steps=max_steps) for method in METHODS}
+        results = {method: evaluate(models, DEMO_SCENARIO, method, config, episodes, seed=seed, max_steps=max_steps) for method in DEMO_METHODS}
         for method, r in results.items():
             rows.append(f"| {robot} | {method} | {r['success_rate']:.2f} | {r['mean_timesteps']:.1f} | {r['collisions']} | {r['out_of_bounds']} | {r['timeouts']} |")
         shown = _showcase_seed(results)

@@ -67,3 +67,12 @@ class NoiseSchedule:
         """Mean and log variance of q(x_k-1 | x_k, x_0)."""
         mean = self._at(self.posterior_x0, steps, xk) * x0 + self._at(self.posterior_xk, steps, xk) * xk
         return mean, self._at(self.posterior_log_variance, steps, xk)
+
+    def step(self, xk: torch.Tensor, steps: torch.Tensor, output: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """One reverse step from the network's `output`: the mean and log variance of x_k-1."""
+        return self.posterior(self.predicted_x0(xk, steps, output), xk, steps)
+
+    @staticmethod
+    def sample(mean: torch.Tensor, log_variance: torch.Tensor, noise: torch.Tensor | None) -> torch.Tensor:
+        """x_k-1 from its mean and log variance; `noise` None at the last step (x_0 is the mean)."""
+        return mean if noise is None else mean + (0.5 * log_variance).exp() * noise

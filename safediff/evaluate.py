@@ -12,9 +12,8 @@ import numpy as np
 from tqdm import tqdm
 
 import envs
-from safediff.planner import Models, Planner, PlannerConfig
-
-METHODS = ("projection", "diffuser")  # the paper's method, and the same planner without projection
+from safediff.checkpoint import Models
+from safediff.planning import METHODS, Planner, PlannerConfig
 
 
 @dataclass
@@ -30,7 +29,7 @@ class EpisodeResult:
 def method_config(config: PlannerConfig, method: str) -> PlannerConfig:
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; valid methods: {list(METHODS)}")
-    return replace(config, projection=method == "projection")
+    return replace(config, method=method)
 
 
 def run_episodes(
@@ -58,7 +57,7 @@ def run_episodes(
     together: list[list[int]] = [[] for _ in seeds]
     results: dict[int, EpisodeResult] = {}
     active = list(range(episodes))
-    description = f"{robot.name} {scenario} {'projection' if config.projection else 'diffuser'}"
+    description = f"{robot.name} {scenario} {config.method}"
     with tqdm(total=episodes, desc=description, unit="episode", disable=not progress) as bar:
         while active:
             actions = planner.act([observations[e] for e in active], active)

@@ -29,9 +29,10 @@ from pathlib import Path
 import numpy as np
 
 import envs
-from safediff.evaluate import METHODS, evaluate
+from safediff.evaluate import evaluate
 from safediff.paths import check_output_folder
-from safediff.planner import Models, PlannerConfig
+from safediff.checkpoint import Models
+from safediff.planning import PlannerConfig
 
 # Paper Table III (obstacle-free / dynamic): success rate and mean timesteps, projection, B 16, s 100.
 PAPER_TABLE_III = {
@@ -94,7 +95,7 @@ class Reproduction:
 
     def cell(self, robot: str, scenario: str, method: str = "projection", kind: str = "states", episodes: int = 100, **planner) -> dict:
         models = self.models[(robot, kind)]
-        settings = replace(self.planner, **planner, projection=method == "projection")
+        settings = replace(self.planner, **planner, method=method)
         cell = Cell(robot, scenario, method, kind, settings, episodes, self.max_steps or models.robot.episode_steps, models.fingerprint)
         path = self.runs / f"{cell.name}.json"
         saved = self._read(path, cell.key())
@@ -179,7 +180,7 @@ def figure_2(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
     scenarios = ("static", "dynamic")
     figure, axes = pyplot.subplots(len(config.robots), 2, figsize=(10, 3.5 * len(config.robots)), squeeze=False)
     for row, robot in zip(axes, config.robots):
-        results = {(m, s): reproduction.cell(robot, s, method=m, episodes=config.episodes) for m in METHODS for s in scenarios}
+        results = {(m, s): reproduction.cell(robot, s, method=m, episodes=config.episodes) for m in ("diffuser", "projection") for s in scenarios}
         for axis, metric, label in ((row[0], "collisions", f"collisions in {config.episodes} episodes"), (row[1], "success_rate", "success rate")):
             for offset, method in zip((-0.2, 0.2), ("diffuser", "projection")):
                 heights = [results[(method, s)][metric] for s in scenarios]

@@ -12,7 +12,8 @@ import numpy as np
 import envs
 from envs.render import Markers, Polyline
 from envs.video import record_episode, write_video
-from safediff.planner import Models, PlannerConfig, Policy
+from safediff.checkpoint import Models
+from safediff.planning import PlannerConfig, Policy
 
 PLAN_RGBA = (0.2, 0.4, 0.9, 0.45)
 CHOSEN_RGBA = (0.9, 0.1, 0.1, 0.95)
@@ -47,8 +48,8 @@ def side_by_side(left: list[np.ndarray], right: list[np.ndarray]) -> list[np.nda
 
 def comparison(models: Models, config: PlannerConfig, scenario: str, seed: int, width: int = 480, height: int = 360, max_steps: int | None = None) -> tuple[list[np.ndarray], str, str]:
     """Frames of projection (left) and the Diffuser baseline (right) on the same seed, and their outcomes."""
-    projected, outcome_projected = record(models, replace(config, projection=True), scenario, seed, width, height, max_steps)
-    baseline, outcome_baseline = record(models, replace(config, projection=False), scenario, seed, width, height, max_steps)
+    projected, outcome_projected = record(models, replace(config, method="projection"), scenario, seed, width, height, max_steps)
+    baseline, outcome_baseline = record(models, replace(config, method="diffuser"), scenario, seed, width, height, max_steps)
     return side_by_side(projected, baseline), outcome_projected.value, outcome_baseline.value
 
 

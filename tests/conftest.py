@@ -5,7 +5,7 @@ import pytest
 import envs
 from safediff.config import preset
 from safediff.data import collect
-from safediff.planner import Models
+from safediff.checkpoint import Models
 from safediff.train import train
 
 

@@ -11,7 +11,7 @@ from envs import Layout, Obstacle, ObstacleSchedule
 from safediff.cli import main
 from safediff.demo import demo
 from safediff.evaluate import evaluate, run_episodes
-from safediff.planner import PlannerConfig, Policy
+from safediff.planning import PlannerConfig, Policy
 from safediff.reproduce import ReproduceConfig, reproduce
 
 CONFIG = PlannerConfig(batch=2, warm_start=2)
@@ -29,7 +29,7 @@ def test_batched_evaluation_equals_episodes_run_one_at_a_time(smoke_models):
 
 def test_summary_has_the_protocol_metrics(smoke_models):
     summary = evaluate(smoke_models["states"], "static", "diffuser", CONFIG, episodes=2, max_steps=SHORT, progress=False)
-    assert summary["method"] == "diffuser" and summary["settings"]["projection"] is False and summary["kind"] == "states"
+    assert summary["method"] == "diffuser" and summary["settings"]["method"] == "diffuser" and summary["kind"] == "states"
     for key in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts", "min_clearance"):
         assert key in summary
     assert set(summary["latency_ms"]) == {"median", "p95", "planned_together"} and summary["latency_ms"]["p95"] >= summary["latency_ms"]["median"] > 0

@@ -20,7 +20,8 @@ from safediff import paths
 from safediff.cli import main
 from safediff.config import preset
 from safediff.data import Dataset, collect
-from safediff.planner import Models, PlannerConfig
+from safediff.checkpoint import Models
+from safediff.planning import PlannerConfig
 from safediff.reproduce import Reproduction
 from safediff.train import train
 

@@ -7,7 +7,9 @@ import pytest
 import torch
 
 import envs
-from safediff.planner import Models, Planner, PlannerConfig, Policy, shift_plans
+from safediff.checkpoint import Models
+from safediff.planning import Planner, PlannerConfig, Policy
+from safediff.planning.denoising import shift_plans
 
 CONFIG = PlannerConfig(batch=4, warm_start=4)
 
@@ -35,7 +37,7 @@ def test_plans_start_at_the_current_state_and_respect_the_margin(smoke_models, t
 
 def test_the_diffuser_baseline_does_not_project(smoke_models):
     env, observation = _env(2)
-    policy = Policy(smoke_models["states"], replace(CONFIG, projection=False), seed=0)
+    policy = Policy(smoke_models["states"], replace(CONFIG, method="diffuser"), seed=0)
     policy.act(observation)
     np.testing.assert_array_equal(policy.last.clearance_before, policy.last.clearance_after)
 

@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from envs import Obstacle, ObstacleSchedule
-from safediff.projection import Regions, project, signed_distance
+from safediff.planning.regions import Regions, project, signed_distance
 
 
 @st.composite

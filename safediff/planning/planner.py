@@ -1,0 +1,173 @@
+"""Safe receding-horizon planning with a trajectory diffusion model (paper Algorithm 2), batched.
+
+At every control step, for every episode at once, B plans are denoised. `Planner.act` reads
+as the algorithm: start from noise (or warm-start from the last plans), then at every noise
+level denoise (the U-Net and the noise schedule), guide (the value gradient), sample, fix the
+first state to the current one, and run the method's safety stages; finally select a plan
+and decode its first action. Each stage is a small object of its own module and is timed by
+name (`PlanRecord.timings`).
+
+The planner reads the benchmark only through observations and the robot's spec: the
+obstacles' future comes from their current positions, velocities and sizes, with the
+benchmark's constant-velocity-and-bounce motion (`envs.ObstacleSchedule`).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from safediff.checkpoint import Models, channels
+from safediff.diffusion import NoiseSchedule
+from safediff.planning.config import PlannerConfig
+from safediff.planning.denoising import Denoiser, EpisodeNoise, WarmStart
+from safediff.planning.guidance import ValueGuidance
+from safediff.planning.projection import ActionSetProjection, ProjectPositions
+from safediff.planning.regions import Regions, regions_ahead, signed_distance
+from safediff.planning.selection import FirstAction, select
+from safediff.planning.step import ControlStep
+from safediff.planning.timing import StageTimer
+
+
+@dataclass
+class PlanRecord:
+    """What the last control step planned, per active episode, in physical units."""
+
+    plans: np.ndarray  # (E, B, H, channels): states, then actions for the states-actions kind
+    values: np.ndarray  # (E, B) predicted value of each plan
+    chosen: np.ndarray  # (E,) index of the executed plan
+    unsafe: np.ndarray  # (E, B) plans that the safety stages could not make safe
+    clearance_before: np.ndarray  # (E, B) min distance of planned positions to obstacles before the last safety stages, m
+    clearance_after: np.ndarray  # (E, B) the same after them
+    timings: dict[str, float] = field(default_factory=dict)  # seconds per stage of the control step
+
+
+def prepare(network: torch.nn.Module, example: tuple, trace: bool, freeze: bool) -> torch.nn.Module:
+    """Evaluation mode, no parameter gradients, and traced TorchScript when `trace`."""
+    network = network.eval().requires_grad_(False)
+    if not trace:
+        return network
+    with torch.no_grad(), warnings.catch_warnings():
+        # TorchScript is deprecated for torch.compile, which was measured slower here (README, "Speed").
+        warnings.filterwarnings("ignore", ".*torch.jit.*deprecated", DeprecationWarning)
+        warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)  # GroupNorm's batch-size check, constant here
+        traced = torch.jit.trace(network, example)
+        return torch.jit.freeze(traced) if freeze else traced
+
+
+class Planner:
+    """Plans for E episodes at once; `act(observations, episodes)` gives one action each."""
+
+    def __init__(self, models: Models, config: PlannerConfig = PlannerConfig(), seeds: list[int] = (0,)):
+        self.schedule = NoiseSchedule(models.diffusion.diffusion)
+        config.check(self.schedule.steps)
+        self.models, self.config, self.robot = models, config, models.robot
+        self.state_dim, self.channels = self.robot.state_dim, channels(self.robot, models.trajectory)
+        self.shape = (config.batch, models.horizon, self.channels)
+        plans, steps = torch.zeros(self.shape), torch.zeros(config.batch, dtype=torch.long)
+        states, goals = plans[..., : self.state_dim], torch.zeros(config.batch, 2)
+        self.unet = prepare(models.diffusion.network(), (plans, steps), config.trace, freeze=True)
+        self.value = prepare(models.value.network(), (states, goals, steps), config.trace, freeze=False)  # guidance differentiates it
+        inverse = models.inverse_dynamics and prepare(models.inverse_dynamics.network(), (states[:, 0], states[:, 0]), config.trace, freeze=True)
+        self.normaliser = models.diffusion.normaliser
+        # Actions come from the diffusion model (states-actions) or the inverse dynamics, each in its own checkpoint's scaling.
+        action_normaliser = (models.inverse_dynamics or models.diffusion).normaliser
+        self.goal_scale = models.value.extra["goal_scale"]
+
+        self.noise = EpisodeNoise(seeds)
+        self.warm_start = WarmStart(self.schedule, config.warm_start, len(seeds))
+        self.denoiser = Denoiser(self.unet, self.schedule)
+        self.guidance = ValueGuidance(self.value, self.state_dim, config)
+        action_set = ActionSetProjection(self.robot, action_normaliser) if models.trajectory == "states-actions" else None
+        self.safety = {"diffuser": [], "projection": [ProjectPositions(self.robot, config, self.normaliser, action_set)]}[config.method]
+        self.first_action = FirstAction(self.robot, inverse, action_normaliser)
+        self.position = list(self.robot.position_indices)
+        self.last: PlanRecord | None = None
+
+    def _control_step(self, observations: list, episodes: list[int]) -> ControlStep:
+        batch = self.config.batch
+        states = torch.as_tensor(self.normaliser.normalise(np.stack([o["state"] for o in observations]), "state"), dtype=torch.float32)
+        goals = torch.as_tensor(np.stack([o["goal"] for o in observations]) * self.goal_scale, dtype=torch.float32)
+        regions = regions_ahead(observations, self.robot.arena, self.robot.control_timestep, self.models.horizon, self.robot.radius + self.config.margin)
+        return ControlStep(episodes, batch, states.repeat_interleave(batch, 0), goals.repeat_interleave(batch, 0), regions, torch.zeros(len(episodes), batch, dtype=torch.bool))
+
+    def act(self, observations: list, episodes: list[int] | None = None) -> np.ndarray:
+        """Actions (E, action_dim) for the observations of `episodes` (default: all, in order)."""
+        episodes = list(range(len(self.noise))) if episodes is None else list(episodes)
+        timer = StageTimer()
+        with timer("initialise"):
+            step = self._control_step(observations, episodes)
+            x, levels = self.warm_start.initial(episodes, self.noise.draw(episodes, self.shape))
+            x = step.fix_first_state(x)
+        before_safety = x
+        for level in reversed(range(levels)):
+            with timer("denoise"):
+                mean, log_variance = self.denoiser(x, torch.full((x.shape[0],), level))
+            if self.guidance.active(level):
+                with timer("guide"):
+                    mean = self.guidance(mean, log_variance, level, step)
+            with timer("sample"):
+                noise = self.noise.draw(episodes, self.shape) if level else None
+                x = before_safety = step.fix_first_state(self.schedule.sample(mean, log_variance, noise))
+            for stage in self.safety:
+                with timer(stage.name):
+                    x = stage(x, step)
+        with timer("select"):
+            with torch.no_grad():
+                values = self.value(x[..., : self.state_dim], step.goals, torch.zeros(x.shape[0], dtype=torch.long)).reshape(step.count, -1)
+            chosen = select(values, step.unsafe)
+        with timer("decode"):
+            actions = self.first_action(x, chosen)
+        plans = x.reshape(step.count, *self.shape)
+        self.warm_start.remember(episodes, plans)
+        self.last = self._record(plans, before_safety.reshape(plans.shape), values, chosen, step, timer.seconds)
+        return actions
+
+    def reset(self, episodes: list[int] | None = None) -> None:
+        """Forget the warm-start plans (a new episode)."""
+        self.warm_start.forget(episodes)
+
+    # --- the record of a control step --------------------------------------------------------
+
+    def _record(self, plans, before, values, chosen, step: ControlStep, timings: dict[str, float]) -> PlanRecord:
+        physical = self._physical(plans)
+        clearance = lambda p: self._clearance(self._physical(p), step.regions)  # noqa: E731
+        return PlanRecord(physical, values.numpy(), chosen.numpy(), step.unsafe.numpy(), clearance(before), clearance(plans), timings)
+
+    def _physical(self, plans: torch.Tensor) -> np.ndarray:
+        states = self.normaliser.unnormalise(plans[..., : self.state_dim].double(), "state")
+        if self.models.trajectory == "states-actions":
+            action_normaliser = self.first_action.normaliser
+            states = torch.cat([states, action_normaliser.unnormalise(plans[..., self.state_dim :].double(), "action")], dim=-1)
+        return states.numpy()
+
+    def _clearance(self, physical: np.ndarray, regions: Regions | None) -> np.ndarray:
+        """Smallest distance from the robot's planned body (t >= 1) to a bare obstacle, per plan."""
+        if regions is None:
+            return np.full(physical.shape[:2], np.inf)
+        points = torch.as_tensor(physical[:, :, 1:, self.position], dtype=torch.float32)
+        bare = regions.shrunk(self.robot.radius + self.config.margin)
+        return (signed_distance(points, bare).min(dim=-1).values.min(dim=-1).values - self.robot.radius).numpy()
+
+
+class Policy:
+    """One episode's planner, for use from Python: `policy.act(observation) -> action`.
+
+    `policy.last` holds the last batch of plans, the chosen index and the timings.
+    """
+
+    def __init__(self, models: Models, config: PlannerConfig = PlannerConfig(), seed: int = 0):
+        self.planner = Planner(models, config, [seed])
+
+    def act(self, observation) -> np.ndarray:
+        return self.planner.act([observation])[0]
+
+    def reset(self) -> None:
+        self.planner.reset()
+
+    @property
+    def last(self) -> PlanRecord | None:
+        return self.planner.last

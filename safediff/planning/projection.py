@@ -1,0 +1,65 @@
+"""The paper's safety stage: every planned position moved out of the unsafe regions (Algorithm 1).
+
+It works in metres, so circles stay circles whatever the scaling of the axes. The velocities
+move with the positions (central differences of the shift), and a state-action plan's actions
+are projected onto the action set, so the projected plan stays as consistent as it was.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from envs import RobotSpec
+from safediff.normaliser import Normaliser
+from safediff.planning.config import PlannerConfig
+from safediff.planning.regions import project
+from safediff.planning.step import ControlStep
+
+
+class ActionSetProjection:
+    """`envs.ActionSet.project` in torch, on normalised actions: a clip in the set's rotated coordinates."""
+
+    def __init__(self, robot: RobotSpec, normaliser: Normaliser):
+        matrix = robot.actions.matrix
+        self.normaliser = normaliser
+        self.matrix, self.inverse, self.low, self.high = (torch.as_tensor(v, dtype=torch.float32) for v in (matrix, np.linalg.inv(matrix), robot.actions.low, robot.actions.high))
+
+    def __call__(self, normalised: torch.Tensor) -> torch.Tensor:
+        rotated = torch.clamp(self.normaliser.unnormalise(normalised, "action") @ self.matrix.T, self.low, self.high)
+        return self.normaliser.normalise(rotated @ self.inverse.T, "action")
+
+
+class ProjectPositions:
+    name = "project"
+
+    def __init__(self, robot: RobotSpec, config: PlannerConfig, normaliser: Normaliser, actions: ActionSetProjection | None):
+        self.robot, self.config, self.actions = robot, config, actions
+        self.state_dim = robot.state_dim
+        self.position = list(robot.position_indices)
+        joints = [robot.state[i].joint for i in self.position]
+        self.velocity = [next(i for i, c in enumerate(robot.state) if c.joint == j and c.quantity == "velocity") for j in joints]
+        self.position_bound = torch.tensor([robot.state[i].bound for i in self.position])
+        self.velocity_bound = torch.tensor([robot.state[i].bound for i in self.velocity])
+
+    def __call__(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
+        """Plans (E*B, H, C) with positions outside every region; marks the plans it could not fix in `step.unsafe`."""
+        step.unsafe = torch.zeros(step.count, step.batch, dtype=torch.bool)
+        if self.actions is not None:
+            x = x.clone()
+            x[..., self.state_dim :] = self.actions(x[..., self.state_dim :])
+        if step.regions is None:
+            return x
+        horizon = x.shape[1]
+        metres = (x[..., self.position] * self.position_bound).reshape(step.count, step.batch, horizon, 2)
+        moved, inside = project(metres[:, :, 1:], step.regions, self.config.iterations)
+        shift = torch.cat([torch.zeros_like(moved[:, :, :1]), moved - metres[:, :, 1:]], dim=2)
+        x = x.clone()
+        x[..., self.position] = ((metres + shift) / self.position_bound).reshape(-1, horizon, 2)
+        if self.config.consistent_velocities:
+            padded = torch.cat([shift, shift[:, :, -1:]], dim=2)
+            velocity_shift = (padded[:, :, 2:] - padded[:, :, :-2]) / (2 * self.robot.control_timestep)
+            velocity_shift = torch.cat([torch.zeros_like(shift[:, :, :1]), velocity_shift], dim=2)
+            x[..., self.velocity] = x[..., self.velocity] + (velocity_shift / self.velocity_bound).reshape(-1, horizon, 2)
+        step.unsafe = inside.any(dim=-1)
+        return x

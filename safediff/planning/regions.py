@@ -1,0 +1,123 @@
+"""Unsafe regions over a plan's horizon, and positions projected out of them (paper Algorithm 1).
+
+Unsafe regions are the obstacles at the times the plan reaches them, enlarged by the robot's
+radius and a safety margin: a circle grows by that distance; a box grows by it on every side
+(a slightly larger set than the rounded box, so safe too). Positions are in metres: the
+planner maps normalised plans to metres, projects, and maps back, so the projection is exact
+whatever the scaling of the two axes.
+
+Each position inside a region moves to the nearest point just outside it (radially for a
+circle, through the nearest face for a box; a point exactly at a circle's centre leaves
+along +x, so there is no NaN). Where enlarged regions overlap, leaving one can land inside
+another, so the projection repeats, each time out of the deepest region a position is in,
+until no position is inside any region or `iterations` is spent; the positions that remain
+inside are reported, and the planner treats their plans as unsafe. With disjoint regions one
+pass is enough, as in the paper.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from envs import Obstacle, ObstacleSchedule
+
+OUTSIDE = 1e-4  # m beyond the boundary, so a projected position is strictly outside
+
+
+@dataclass
+class Regions:
+    """Enlarged unsafe regions over a horizon for E episodes, padded to M regions each."""
+
+    centers: torch.Tensor  # (E, H, M, 2) m
+    half_sizes: torch.Tensor  # (E, M, 2) m; a circle's radius twice
+    is_box: torch.Tensor  # (E, M) bool
+    valid: torch.Tensor  # (E, M) bool, False for padding
+
+    @classmethod
+    def from_schedules(cls, schedules: list[ObstacleSchedule], times: np.ndarray, inflation: float, dtype=torch.float32) -> Regions:
+        """`times` (E, H): the absolute times of each episode's plan steps."""
+        count = max([len(s) for s in schedules] + [1])
+        episodes, horizon = times.shape
+        centers = np.zeros((episodes, horizon, count, 2))
+        half_sizes = np.ones((episodes, count, 2))
+        is_box = np.zeros((episodes, count), dtype=bool)
+        valid = np.zeros((episodes, count), dtype=bool)
+        for e, schedule in enumerate(schedules):
+            n = len(schedule)
+            centers[e, :, :n] = schedule.positions(times[e])
+            half_sizes[e, :n] = schedule.sizes + inflation
+            is_box[e, :n] = schedule.is_box
+            valid[e, :n] = True
+        as_tensor = lambda a: torch.as_tensor(a, dtype=dtype)  # noqa: E731
+        return cls(as_tensor(centers), as_tensor(half_sizes), torch.as_tensor(is_box), torch.as_tensor(valid))
+
+    def shrunk(self, by: float) -> Regions:
+        """The same regions less `by` on every side (the bare obstacles, when `by` is the inflation)."""
+        return Regions(self.centers, self.half_sizes - by, self.is_box, self.valid)
+
+
+def schedule_from_observation(observation, arena: float) -> ObstacleSchedule:
+    """The obstacles' future from what the robot sees now (time 0 is now)."""
+    mask = observation["obstacle_mask"] > 0
+    obstacles = [
+        Obstacle("box" if is_box else "circle", tuple(p), tuple(s), tuple(v))
+        for p, s, v, is_box in zip(
+            observation["obstacle_position"][mask], observation["obstacle_size"][mask], observation["obstacle_velocity"][mask], observation["obstacle_is_box"][mask] > 0
+        )
+    ]
+    return ObstacleSchedule(obstacles, arena)
+
+
+def regions_ahead(observations: list, arena: float, dt: float, horizon: int, inflation: float) -> Regions | None:
+    """The enlarged obstacles at plan steps 1..H-1 of every episode (step 0 is now and stays), or None without obstacles."""
+    if not any(o["obstacle_mask"].any() for o in observations):
+        return None
+    schedules = [schedule_from_observation(o, arena) for o in observations]
+    return Regions.from_schedules(schedules, np.tile(np.arange(1, horizon) * dt, (len(observations), 1)), inflation)
+
+
+def signed_distance(points: torch.Tensor, regions: Regions) -> torch.Tensor:
+    """Distance from `points` (E, B, H, 2) to every region's boundary, (E, B, H, M); negative inside."""
+    offset = points[..., None, :] - regions.centers[:, None]
+    half = regions.half_sizes[:, None, None]
+    circle = offset.norm(dim=-1) - half[..., 0]
+    excess = offset.abs() - half
+    box = excess.clamp(min=0).norm(dim=-1) + excess.max(dim=-1).values.clamp(max=0)
+    distance = torch.where(regions.is_box[:, None, None], box, circle)
+    return distance.masked_fill(~regions.valid[:, None, None], float("inf"))
+
+
+def _gather(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """values (E, B, H, M, 2), index (E, B, H) -> (E, B, H, 2)."""
+    return values.gather(-2, index[..., None, None].expand(*index.shape, 1, 2)).squeeze(-2)
+
+
+def _project_once(points: torch.Tensor, regions: Regions, distance: torch.Tensor) -> torch.Tensor:
+    deepest = distance.argmin(dim=-1)  # (E, B, H)
+    inside = distance.gather(-1, deepest[..., None]).squeeze(-1) < 0
+    centers = regions.centers[:, None].expand(*points.shape[:3], *regions.centers.shape[2:])
+    center = _gather(centers, deepest)
+    half = _gather(regions.half_sizes[:, None, None].expand(*points.shape[:3], *regions.half_sizes.shape[1:]), deepest)
+    is_box = regions.is_box[:, None, None].expand(*points.shape[:3], -1).gather(-1, deepest[..., None]).squeeze(-1)
+    offset = points - center
+    norm = offset.norm(dim=-1, keepdim=True)
+    direction = torch.where(norm > 1e-12, offset / norm.clamp(min=1e-12), torch.tensor([1.0, 0.0], dtype=points.dtype))
+    out_of_circle = direction * (half[..., :1] + OUTSIDE)
+    face = (half - offset.abs()).argmin(dim=-1, keepdim=True)  # the nearest face's axis
+    side = torch.where(offset >= 0, 1.0, -1.0).to(points.dtype)
+    through_face = offset.scatter(-1, face, (side * (half + OUTSIDE)).gather(-1, face))
+    moved = center + torch.where(is_box[..., None], through_face, out_of_circle)
+    return torch.where(inside[..., None], moved, points)
+
+
+def project(points: torch.Tensor, regions: Regions, iterations: int = 10) -> tuple[torch.Tensor, torch.Tensor]:
+    """Positions (E, B, H, 2) moved out of every region; and which ones are still inside, (E, B, H)."""
+    for _ in range(iterations):
+        distance = signed_distance(points, regions)
+        if not bool((distance < 0).any()):
+            return points, torch.zeros(points.shape[:3], dtype=torch.bool)
+        points = _project_once(points, regions, distance)
+    return points, signed_distance(points, regions).min(dim=-1).values < 0

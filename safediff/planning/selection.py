@@ -1,0 +1,36 @@
+"""Which plan an episode executes, and the action that starts it."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from envs import RobotSpec
+from safediff.normaliser import Normaliser
+
+
+def select(values: torch.Tensor, unsafe: torch.Tensor) -> torch.Tensor:
+    """Per episode, the plan of highest value among the safe ones; among all when none is safe. (E, B) -> (E,)."""
+    ranked = values.masked_fill(unsafe, float("-inf"))
+    return torch.where(unsafe.all(dim=1, keepdim=True), values, ranked).argmax(dim=1)
+
+
+class FirstAction:
+    """The action between a plan's first two states: its own (w/o ID) or the inverse dynamics' (w/ ID)."""
+
+    def __init__(self, robot: RobotSpec, inverse: torch.nn.Module | None, normaliser: Normaliser):
+        self.robot, self.inverse, self.normaliser = robot, inverse, normaliser
+        self.state_dim = robot.state_dim
+
+    def __call__(self, x: torch.Tensor, chosen: torch.Tensor) -> np.ndarray:
+        """Physical actions (E, action_dim), inside the action set, of the chosen plans of x (E*B, H, C)."""
+        if self.inverse is None:
+            first = x[:, 0, self.state_dim :]
+        else:
+            # For every plan, not only the chosen ones: a matrix product's rounding depends on its
+            # number of rows, and E rows here against 1 alone would make batched evaluation differ.
+            with torch.no_grad():
+                first = self.inverse(x[:, 0, : self.state_dim], x[:, 1, : self.state_dim])
+        count = chosen.shape[0]
+        best = first.reshape(count, -1, first.shape[-1])[torch.arange(count), chosen]
+        return self.robot.actions.project(self.normaliser.unnormalise(best.double(), "action").numpy())

@@ -1,0 +1,31 @@
+"""What the stages of one control step share."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from safediff.planning.regions import Regions
+
+
+@dataclass
+class ControlStep:
+    """One control step of E episodes with B plans each; plans are rows e * B + b, normalised."""
+
+    episodes: list[int]
+    batch: int
+    states: torch.Tensor  # (E*B, state_dim) each plan's current state, normalised
+    goals: torch.Tensor  # (E*B, 2) in the value model's goal units
+    regions: Regions | None  # enlarged obstacles at plan steps 1..H-1, in metres; None without obstacles
+    unsafe: torch.Tensor  # (E, B) plans the last safety stage could not make safe
+
+    @property
+    def count(self) -> int:
+        return len(self.episodes)
+
+    def fix_first_state(self, x: torch.Tensor) -> torch.Tensor:
+        """Every plan starts at its episode's current state (Algorithm 2)."""
+        x = x.clone()
+        x[:, 0, : self.states.shape[-1]] = self.states
+        return x
