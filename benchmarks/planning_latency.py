@@ -21,7 +21,8 @@ import torch
 import envs
 from safediff.paths import checkpoint_root
 from safediff.checkpoint import Models
-from safediff.planning import Planner, PlannerConfig
+from safediff.planning import METHODS, Planner, PlannerConfig
+from safediff.planning.config import NEEDS_DYNAMICS
 
 
 def control_step_parts(models: Models, config: PlannerConfig, steps: int) -> dict[str, float]:
@@ -95,11 +96,12 @@ def main() -> None:
     parser.add_argument("--warm-start", type=int, default=defaults.warm_start)
     parser.add_argument("--guide-steps", type=int, default=defaults.guide_steps)
     parser.add_argument("--eager", action="store_true", help="plain PyTorch modules instead of traced TorchScript")
+    parser.add_argument("--method", choices=METHODS, default=METHODS[0])
     args = parser.parse_args()
-    config = PlannerConfig(batch=args.batch, warm_start=args.warm_start, guide_steps=args.guide_steps, trace=not args.eager)
-    print(f"torch threads: {torch.get_num_threads()}; B = {config.batch}, warm start {config.warm_start}, {config.guide_steps} guide steps, {'eager' if args.eager else 'traced'}")
+    config = PlannerConfig(method=args.method, batch=args.batch, warm_start=args.warm_start, guide_steps=args.guide_steps, trace=not args.eager)
+    print(f"torch threads: {torch.get_num_threads()}; method {config.method}, B = {config.batch}, warm start {config.warm_start}, {config.guide_steps} guide steps, {'eager' if args.eager else 'traced'}")
     for robot in envs.ROBOTS:
-        models = Models.load(checkpoint_root(args.checkpoints) / robot, robot, "states")
+        models = Models.load(checkpoint_root(args.checkpoints) / robot, robot, "states", dynamics=args.method in NEEDS_DYNAMICS)
         parts = control_step_parts(models, config, args.steps)
         total = sum(parts.values())
         bare = bare_passes(models, config)

@@ -18,15 +18,15 @@ import torch
 from torch import nn
 
 import envs
-from safediff.config import MODEL_KINDS, TRAJECTORY_KINDS, DiffusionConfig, InverseDynamicsConfig, UNetConfig, ValueConfig
+from safediff.config import MODEL_KINDS, TRAJECTORY_KINDS, DiffusionConfig, DynamicsConfig, InverseDynamicsConfig, UNetConfig, ValueConfig
 from safediff.normaliser import Normaliser
-from safediff.networks import InverseDynamics, TemporalUNet, ValueNetwork
+from safediff.networks import ForwardDynamics, InverseDynamics, TemporalUNet, ValueNetwork
 
 FORMAT = "safediff-checkpoint/1"
 
 
 def checkpoint_name(kind: str, trajectory: str | None = None) -> str:
-    """File stem of a model: diffusion-states, diffusion-states-actions, value, inverse-dynamics."""
+    """File stem of a model: diffusion-states, diffusion-states-actions, value, inverse-dynamics, dynamics."""
     return f"diffusion-{trajectory}" if kind == "diffusion" else kind
 
 
@@ -42,6 +42,8 @@ def build_network(kind: str, robot: envs.RobotSpec, horizon: int, trajectory: st
         return ValueNetwork(robot.state_dim, horizon, ValueConfig(UNetConfig(**_tuples(value["encoder"])), value["hidden"]))
     if kind == "inverse-dynamics":
         return InverseDynamics(robot.state_dim, robot.action_dim, InverseDynamicsConfig(tuple(config["inverse_dynamics"]["hidden"])))
+    if kind == "dynamics":
+        return ForwardDynamics(robot.state_dim, robot.action_dim, DynamicsConfig(tuple(config["dynamics"]["hidden"])))
     raise ValueError(f"unknown model kind {kind!r}; valid kinds: {list(MODEL_KINDS)}")
 
 
@@ -134,9 +136,11 @@ class Models:
     value: Checkpoint
     inverse_dynamics: Checkpoint | None
     diffusion_path: Path
+    dynamics: Checkpoint | None = None  # the forward model, for methods that roll plans out
 
     @classmethod
-    def load(cls, folder: str | Path, robot: str, trajectory: str = "states") -> Models:
+    def load(cls, folder: str | Path, robot: str, trajectory: str = "states", dynamics: bool = False) -> Models:
+        """The models of one trajectory kind; `dynamics` also loads the forward model (`safediff train dynamics`)."""
         if trajectory not in TRAJECTORY_KINDS:
             raise ValueError(f"unknown trajectory kind {trajectory!r}; valid kinds: {list(TRAJECTORY_KINDS)}")
         folder = Path(folder)
@@ -144,13 +148,14 @@ class Models:
         diffusion = Checkpoint.load(diffusion_path, kind="diffusion", robot=robot, trajectory=trajectory)
         value = Checkpoint.load(folder / "value.pt", kind="value", robot=robot, horizon=diffusion.horizon)
         inverse = Checkpoint.load(folder / "inverse-dynamics.pt", kind="inverse-dynamics", robot=robot) if trajectory == "states" else None
-        return cls(envs.robot_spec(robot), trajectory, diffusion, value, inverse, diffusion_path)
+        forward = Checkpoint.load(folder / "dynamics.pt", kind="dynamics", robot=robot) if dynamics else None
+        return cls(envs.robot_spec(robot), trajectory, diffusion, value, inverse, diffusion_path, forward)
 
     @functools.cached_property
     def fingerprint(self) -> str:
         """Identifies the weights, so results can say which models made them."""
         digest = hashlib.sha256()
-        for checkpoint in (self.diffusion, self.value, self.inverse_dynamics):
+        for checkpoint in (self.diffusion, self.value, self.inverse_dynamics, self.dynamics):
             if checkpoint is not None:
                 for name, tensor in sorted(checkpoint.weights.items()):
                     digest.update(name.encode())

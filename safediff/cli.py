@@ -12,7 +12,7 @@ from envs.policies import POLICIES, make_policy
 from envs.video import record_episode, write_video
 from safediff import paths
 from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
-from safediff.planning.config import METHODS
+from safediff.planning.config import METHODS, NEEDS_DYNAMICS
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
@@ -93,7 +93,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise ValueError(f"--max-steps must be in [1, {robot.episode_steps}] (it shortens {robot.name}'s {robot.episode_steps}-step episodes), got {args.max_steps}")
     if not 0 <= args.video_episodes <= args.episodes:
         raise ValueError(f"--video-episodes must be in [0, {args.episodes}] (the episodes evaluated), got {args.video_episodes}")
-    models = Models.load(paths.robot_checkpoints(robot.name, args.checkpoints), robot.name, args.kind)
+    models = Models.load(paths.robot_checkpoints(robot.name, args.checkpoints), robot.name, args.kind, dynamics=args.method in NEEDS_DYNAMICS)
     config = _planner_config(args)
     config.check(models.diffusion.diffusion.steps)
     if args.json:
@@ -191,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_overwrite(collect)
     collect.set_defaults(run=_collect)
 
-    train = commands.add_parser("train", help="train a diffusion, value or inverse-dynamics model")
+    train = commands.add_parser("train", help="train a diffusion, value, inverse-dynamics or forward dynamics model")
     train.add_argument("model", choices=MODEL_KINDS)
     train.add_argument("--robot", choices=sorted(envs.ROBOTS), required=True)
     train.add_argument("--actions", action="store_true", help=f"diffusion over states and actions ({TRAJECTORY_KINDS[1]}, the paper's w/o ID)")

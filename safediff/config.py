@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 TRAJECTORY_KINDS = ("states", "states-actions")  # the paper's "w/ ID" and "w/o ID"
-MODEL_KINDS = ("diffusion", "value", "inverse-dynamics")
+MODEL_KINDS = ("diffusion", "value", "inverse-dynamics", "dynamics")
 PREDICTIONS = ("epsilon", "x0")
 
 
@@ -47,6 +47,14 @@ class InverseDynamicsConfig:
 
 
 @dataclass(frozen=True)
+class DynamicsConfig:
+    """The forward model s_t+1 = s_t + f(s_t, a_t), learned from the same offline data; the
+    `feasible` method rolls plans out through it, one call per plan step, so it is kept small."""
+
+    hidden: tuple[int, ...] = (256, 256)
+
+
+@dataclass(frozen=True)
 class DiffusionConfig:
     steps: int = 20  # K, paper Table II
     prediction: str = "epsilon"  # what the network predicts: "epsilon" (measured to plan better) or "x0" (the reference)
@@ -76,6 +84,7 @@ class Preset:
     inverse_dynamics: InverseDynamicsConfig
     diffusion: DiffusionConfig
     training: dict[str, TrainConfig]  # per model kind
+    dynamics: DynamicsConfig = DynamicsConfig()
 
     def horizon(self, robot: str) -> int:
         if robot not in self.horizons:
@@ -98,6 +107,7 @@ PRESETS: dict[str, Preset] = {
         inverse_dynamics=InverseDynamicsConfig(hidden=(64, 64)),
         diffusion=DiffusionConfig(),
         training={kind: TrainConfig(steps=60, batch=32, learning_rate=2e-3, ema_every=1, eval_every=20, eval_windows=128) for kind in MODEL_KINDS},
+        dynamics=DynamicsConfig(hidden=(64, 64)),
     ),
     "cpu": Preset(
         name="cpu",
@@ -111,6 +121,7 @@ PRESETS: dict[str, Preset] = {
             "diffusion": TrainConfig(steps=10_000, batch=128, learning_rate=5e-4, eval_every=500),
             "value": TrainConfig(steps=8_000, batch=128, learning_rate=5e-4, eval_every=500),
             "inverse-dynamics": TrainConfig(steps=5_000, batch=256, learning_rate=1e-3, eval_every=500),
+            "dynamics": TrainConfig(steps=5_000, batch=256, learning_rate=1e-3, eval_every=500),
         },
     ),
     "paper": Preset(

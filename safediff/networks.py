@@ -13,7 +13,7 @@ import math
 import torch
 from torch import nn
 
-from safediff.config import InverseDynamicsConfig, UNetConfig, ValueConfig
+from safediff.config import DynamicsConfig, InverseDynamicsConfig, UNetConfig, ValueConfig
 
 
 class SinusoidalEmbedding(nn.Module):
@@ -139,14 +139,29 @@ class InverseDynamics(nn.Module):
 
     def __init__(self, state_dim: int, action_dim: int, config: InverseDynamicsConfig):
         super().__init__()
-        layers, previous = [], 2 * state_dim
-        for width in config.hidden:
-            layers += [nn.Linear(previous, width), nn.ReLU()]
-            previous = width
-        self.net = nn.Sequential(*layers, nn.Linear(previous, action_dim))
+        self.net = _mlp(2 * state_dim, config.hidden, action_dim)
 
     def forward(self, state: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([state, next_state], dim=-1))
+
+
+def _mlp(inputs: int, hidden: tuple[int, ...], outputs: int) -> nn.Sequential:
+    layers, previous = [], inputs
+    for width in hidden:
+        layers += [nn.Linear(previous, width), nn.ReLU()]
+        previous = width
+    return nn.Sequential(*layers, nn.Linear(previous, outputs))
+
+
+class ForwardDynamics(nn.Module):
+    """s_t+1 = s_t + f(s_t, a_t), in normalised units: the change is what the network learns."""
+
+    def __init__(self, state_dim: int, action_dim: int, config: DynamicsConfig):
+        super().__init__()
+        self.net = _mlp(state_dim + action_dim, config.hidden, state_dim)
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return state + self.net(torch.cat([state, action], dim=-1))
 
 
 def parameter_count(module: nn.Module) -> int:

@@ -17,6 +17,7 @@
   arena, and a network fitted to them by squared error was measured to be imprecise near
   the goal (RMSE 0.08 where the values themselves average 0.085), which is where it matters.
 - inverse-dynamics: a_t from (s_t, s_t+1) of consecutive rows.
+- dynamics: s_t+1 from (s_t, a_t) of consecutive rows, the forward model.
 
 Every `eval_every` steps the EMA weights are scored on fixed held-out windows; the best are
 kept in `<name>.pt`, and `<name>.resume.pt` holds what `--resume` needs. Both are written
@@ -45,6 +46,7 @@ from safediff.normaliser import Normaliser
 from safediff.paths import check_output_folder, check_replaceable
 
 
+TRANSITION_KINDS = ("inverse-dynamics", "dynamics")  # models of one transition (s_t, a_t, s_t+1)
 NEAR_GOAL_SPREAD = 1.0  # m, spread of the value model's goals drawn near a window's path
 VALUE_TARGET = "-sqrt(mean_t |p_t - g|^2) / arena"  # a strictly increasing function of R_g for a fixed H
 
@@ -58,7 +60,7 @@ class Batches:
         self.states = torch.as_tensor(normaliser.normalise(dataset.states.astype(np.float64), "state"), dtype=torch.float32, device=device)
         self.actions = torch.as_tensor(normaliser.normalise(dataset.actions.astype(np.float64), "action"), dtype=torch.float32, device=device)
         self.positions = torch.as_tensor(dataset.states[:, list(robot.position_indices)], dtype=torch.float32, device=device)
-        length = 2 if kind == "inverse-dynamics" else horizon
+        length = 2 if kind in TRANSITION_KINDS else horizon
         self.train_windows = dataset.windows(length, test=False)
         self.test_windows = dataset.windows(length, test=True)
         if len(self.train_windows) == 0 or len(self.test_windows) == 0:
@@ -68,7 +70,7 @@ class Batches:
         windows = self.test_windows if test else self.train_windows
         first = torch.as_tensor(random.choice(windows, size=size), device=self.device)
         generator = torch.Generator().manual_seed(int(random.integers(2**62)))
-        if self.kind == "inverse-dynamics":
+        if self.kind in TRANSITION_KINDS:
             return {"state": self.states[first], "next_state": self.states[first + 1], "action": self.actions[first]}
         rows = first[:, None] + torch.arange(self.horizon, device=self.device)
         batch = {"steps": torch.randint(0, self.schedule.steps, (size,), generator=generator).to(self.device)}
@@ -100,6 +102,8 @@ class Batches:
     def loss(self, network: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         if self.kind == "inverse-dynamics":
             return ((network(batch["state"], batch["next_state"]) - batch["action"]) ** 2).mean()
+        if self.kind == "dynamics":
+            return ((network(batch["state"], batch["action"]) - batch["next_state"]) ** 2).mean()
         if self.kind == "value":
             noisy = self.schedule.noise(batch["states"], batch["steps"], batch["noise"])
             return ((network(noisy, batch["goal"], batch["steps"]) - batch["target"]) ** 2).mean()
@@ -175,6 +179,8 @@ def train(
     horizon = preset.horizon(robot.name)
     device = _device()
     config = {"preset": preset.name, "unet": asdict(preset.unet), "value": asdict(preset.value), "inverse_dynamics": asdict(preset.inverse_dynamics), "diffusion": asdict(preset.diffusion), "training": asdict(settings)}
+    if kind == "dynamics":  # only here, so that runs of the other kinds resume as before
+        config["dynamics"] = asdict(preset.dynamics)
     schedule = NoiseSchedule(preset.diffusion)
     batches = Batches(kind, robot, dataset, horizon, trajectory, schedule, device)
     torch.manual_seed(settings.seed)

@@ -1,6 +1,7 @@
 """Closed-loop evaluation, reproduction, demo and bad worlds, on smoke models."""
 
 import json
+from dataclasses import replace
 
 import imageio_ffmpeg
 import numpy as np
@@ -78,7 +79,7 @@ def test_reproduce_writes_the_table_and_figures_and_keeps_finished_cells(smoke_m
     reproduce(config, tmp_path, checkpoints, CONFIG, progress=False)
     assert {p: p.stat().st_mtime_ns for p in runs} == stamps
     saved = json.loads(runs[0].read_text())
-    assert saved["episodes"] == 1 and saved["key"]["episode_limit"] == SHORT and saved["key"]["models"] == smoke_models["states"].fingerprint
+    assert saved["episodes"] == 1 and saved["key"]["episode_limit"] == SHORT and saved["key"]["models"] == replace(smoke_models["states"], dynamics=None).fingerprint
 
 
 def test_demo_prints_a_table_and_writes_a_comparison_video(smoke_models, tmp_path):

@@ -84,6 +84,21 @@ def test_inverse_dynamics_recovers_held_out_point_mass_actions(point_mass_data, 
     assert error.mean() < 0.05, f"mean error {error.mean():.4f} m/s^2"
 
 
+def test_forward_dynamics_recovers_held_out_point_mass_transitions(point_mass_data, tmp_path):
+    robot = envs.ROBOTS["point_mass"]
+    quick = replace(SMOKE, training={**SMOKE.training, "dynamics": TrainConfig(steps=1500, batch=256, learning_rate=2e-3, ema_decay=0.99, ema_every=1, eval_every=500, eval_windows=512)})
+    network = train("dynamics", robot, quick, point_mass_data, tmp_path, progress=False).network()
+    first = point_mass_data.windows(2, test=True)
+    normaliser = Normaliser.for_robot(robot)
+    states = torch.as_tensor(normaliser.normalise(point_mass_data.states.astype(np.float64), "state"), dtype=torch.float32)
+    actions = torch.as_tensor(normaliser.normalise(point_mass_data.actions.astype(np.float64), "action"), dtype=torch.float32)
+    with torch.no_grad():
+        predicted = normaliser.unnormalise(network(states[first], actions[first]).numpy().astype(np.float64), "state")
+    error = np.abs(predicted - point_mass_data.states[first + 1])
+    # One step moves a position by at most 0.1 * 5 + 0.5 * 5 * 0.1^2 = 0.525 m and a velocity by 0.5 m/s.
+    assert error.mean() < 0.01, f"mean error {error.mean():.4f} (m, m/s)"
+
+
 def test_checkpoint_round_trip_and_mismatch_errors(point_mass_data, tmp_path):
     checkpoint = train("value", envs.ROBOTS["point_mass"], SMOKE, point_mass_data, tmp_path, progress=False)
     path = tmp_path / "value.pt"
@@ -121,9 +136,9 @@ def test_collect_and_train_from_the_command_line(tmp_path, capsys):
     data = tmp_path / "quad.npz"
     assert main(["collect", "--robot", "quadrotor2d", "--preset", "smoke", "--episodes", "80", "--seed", "1", "--out", str(data)]) == 0
     assert Dataset.load(data).trajectories == 80
-    for model in (["diffusion"], ["diffusion", "--actions"], ["value"], ["inverse-dynamics"]):
+    for model in (["diffusion"], ["diffusion", "--actions"], ["value"], ["inverse-dynamics"], ["dynamics"]):
         assert main(["train", *model, "--robot", "quadrotor2d", "--preset", "smoke", "--data", str(data), "--out", str(tmp_path / "ck")]) == 0
     names = {p.name for p in (tmp_path / "ck").glob("*.pt")}
-    assert {"diffusion-states.pt", "diffusion-states-actions.pt", "value.pt", "inverse-dynamics.pt"} <= names
+    assert {"diffusion-states.pt", "diffusion-states-actions.pt", "value.pt", "inverse-dynamics.pt", "dynamics.pt"} <= names
     assert main(["train", "value", "--robot", "point_mass", "--preset", "smoke", "--data", str(data), "--out", str(tmp_path / "x")]) == 2
     assert "quadrotor2d" in capsys.readouterr().err

@@ -3,7 +3,10 @@
 A method is a choice of the stages that follow every denoising step (`safediff.planning.planner`):
 - `diffuser`: none, the Diffuser baseline;
 - `projection`: the paper's projection of the plan's positions out of the unsafe regions, with
-  the velocities moved along and a state-action plan's actions projected onto the action set.
+  the velocities moved along and a state-action plan's actions projected onto the action set;
+- `feasible`: the projection, then the plan made one the robot can follow (feasible actions
+  rolled out through the learned forward model), checked at and between its steps
+  (`safediff.planning.feasibility`).
 """
 
 from __future__ import annotations
@@ -12,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-METHODS = ("projection", "diffuser")  # the paper's method first: the default
+METHODS = ("projection", "diffuser", "feasible")  # the paper's method first: the default
+NEEDS_DYNAMICS = ("feasible",)  # methods that roll plans out through the forward model
 
 
 @dataclass(frozen=True)
@@ -28,6 +32,8 @@ class PlannerConfig:
     margin: float = 0.2  # m, safety distance added to the robot's radius
     iterations: int = 10  # projection passes where enlarged regions overlap
     consistent_velocities: bool = True  # move velocities with the projected positions
+    feasible_levels: int = 1  # `feasible`: make plans feasible in the last this many denoising levels
+    feasible_passes: int = 1  # `feasible`: rollouts per level (more alternate with the projection; measured worse, README)
     trace: bool = True  # run the networks as traced TorchScript: the same numbers, less per-call overhead on CPU
 
     def __post_init__(self) -> None:
@@ -43,6 +49,8 @@ class PlannerConfig:
             "warm_start": (self.warm_start, 0, diffusion_steps),
             "unguided_last": (self.unguided_last, 0, diffusion_steps),
             "iterations": (self.iterations, 1, 1000),
+            "feasible_levels": (self.feasible_levels, 1, diffusion_steps),
+            "feasible_passes": (self.feasible_passes, 1, 100),
         }
         for name, (value, low, high) in limits.items():
             if not (low <= value <= high):

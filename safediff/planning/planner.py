@@ -24,9 +24,10 @@ from safediff.checkpoint import Models, channels
 from safediff.diffusion import NoiseSchedule
 from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import Denoiser, EpisodeNoise, WarmStart
+from safediff.planning.feasibility import MakeFeasible
 from safediff.planning.guidance import ValueGuidance
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
-from safediff.planning.regions import Regions, regions_ahead, signed_distance
+from safediff.planning.regions import Regions, regions_over_plan, signed_distance
 from safediff.planning.selection import FirstAction, select
 from safediff.planning.step import ControlStep
 from safediff.planning.timing import StageTimer
@@ -81,17 +82,32 @@ class Planner:
         self.warm_start = WarmStart(self.schedule, config.warm_start, len(seeds))
         self.denoiser = Denoiser(self.unet, self.schedule)
         self.guidance = ValueGuidance(self.value, self.state_dim, config)
-        action_set = ActionSetProjection(self.robot, action_normaliser) if models.trajectory == "states-actions" else None
-        self.safety = {"diffuser": [], "projection": [ProjectPositions(self.robot, config, self.normaliser, action_set)]}[config.method]
+        action_set = ActionSetProjection(self.robot, action_normaliser)
+        projection = ProjectPositions(self.robot, config, self.normaliser, action_set if models.trajectory == "states-actions" else None)
+        if config.method == "diffuser":
+            self.safety = []
+        elif config.method == "projection":
+            self.safety = [projection]
+        else:
+            self.safety = [projection, self._feasibility(models, inverse, action_set, projection)]
         self.first_action = FirstAction(self.robot, inverse, action_normaliser)
         self.position = list(self.robot.position_indices)
         self.last: PlanRecord | None = None
+
+    def _feasibility(self, models: Models, inverse, action_set: ActionSetProjection, projection: ProjectPositions) -> MakeFeasible:
+        if models.dynamics is None:
+            raise ValueError(f"method {self.config.method!r} needs a forward dynamics model: train one with `safediff train dynamics` and load the models with dynamics=True")
+        if not models.dynamics.normaliser.matches(self.normaliser):
+            raise ValueError("the forward dynamics model was trained with another normalisation than the diffusion model")
+        states, actions = torch.zeros(self.config.batch, self.state_dim), torch.zeros(self.config.batch, self.robot.action_dim)
+        dynamics = prepare(models.dynamics.network(), (states, actions), self.config.trace, freeze=True)
+        return MakeFeasible(self.robot, self.config, dynamics, inverse, action_set, projection)
 
     def _control_step(self, observations: list, episodes: list[int]) -> ControlStep:
         batch = self.config.batch
         states = torch.as_tensor(self.normaliser.normalise(np.stack([o["state"] for o in observations]), "state"), dtype=torch.float32)
         goals = torch.as_tensor(np.stack([o["goal"] for o in observations]) * self.goal_scale, dtype=torch.float32)
-        regions = regions_ahead(observations, self.robot.arena, self.robot.control_timestep, self.models.horizon, self.robot.radius + self.config.margin)
+        regions = regions_over_plan(observations, self.robot.arena, self.robot.control_timestep, self.models.horizon, self.robot.radius + self.config.margin)
         return ControlStep(episodes, batch, states.repeat_interleave(batch, 0), goals.repeat_interleave(batch, 0), regions, torch.zeros(len(episodes), batch, dtype=torch.bool))
 
     def act(self, observations: list, episodes: list[int] | None = None) -> np.ndarray:
@@ -113,14 +129,15 @@ class Planner:
                 noise = self.noise.draw(episodes, self.shape) if level else None
                 x = before_safety = step.fix_first_state(self.schedule.sample(mean, log_variance, noise))
             for stage in self.safety:
-                with timer(stage.name):
-                    x = stage(x, step)
+                if stage.active(level):
+                    with timer(stage.name):
+                        x = stage(x, step)
         with timer("select"):
             with torch.no_grad():
                 values = self.value(x[..., : self.state_dim], step.goals, torch.zeros(x.shape[0], dtype=torch.long)).reshape(step.count, -1)
-            chosen = select(values, step.unsafe)
+            chosen = select(values, step.unsafe, step.safe_steps)
         with timer("decode"):
-            actions = self.first_action(x, chosen)
+            actions = self.first_action(x, chosen, step.first_actions)
         plans = x.reshape(step.count, *self.shape)
         self.warm_start.remember(episodes, plans)
         self.last = self._record(plans, before_safety.reshape(plans.shape), values, chosen, step, timer.seconds)
@@ -149,7 +166,7 @@ class Planner:
         if regions is None:
             return np.full(physical.shape[:2], np.inf)
         points = torch.as_tensor(physical[:, :, 1:, self.position], dtype=torch.float32)
-        bare = regions.shrunk(self.robot.radius + self.config.margin)
+        bare = regions.ahead().shrunk(self.robot.radius + self.config.margin)
         return (signed_distance(points, bare).min(dim=-1).values.min(dim=-1).values - self.robot.radius).numpy()
 
 

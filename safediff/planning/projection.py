@@ -42,6 +42,13 @@ class ProjectPositions:
         self.position_bound = torch.tensor([robot.state[i].bound for i in self.position])
         self.velocity_bound = torch.tensor([robot.state[i].bound for i in self.velocity])
 
+    def active(self, level: int) -> bool:
+        return True
+
+    def metres(self, x: torch.Tensor) -> torch.Tensor:
+        """The planned positions (N, H, 2) in metres."""
+        return x[..., self.position] * self.position_bound
+
     def __call__(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
         """Plans (E*B, H, C) with positions outside every region; marks the plans it could not fix in `step.unsafe`."""
         step.unsafe = torch.zeros(step.count, step.batch, dtype=torch.bool)
@@ -51,8 +58,8 @@ class ProjectPositions:
         if step.regions is None:
             return x
         horizon = x.shape[1]
-        metres = (x[..., self.position] * self.position_bound).reshape(step.count, step.batch, horizon, 2)
-        moved, inside = project(metres[:, :, 1:], step.regions, self.config.iterations)
+        metres = self.metres(x).reshape(step.count, step.batch, horizon, 2)
+        moved, inside = project(metres[:, :, 1:], step.regions.ahead(), self.config.iterations)
         shift = torch.cat([torch.zeros_like(moved[:, :, :1]), moved - metres[:, :, 1:]], dim=2)
         x = x.clone()
         x[..., self.position] = ((metres + shift) / self.position_bound).reshape(-1, horizon, 2)

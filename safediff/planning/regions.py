@@ -54,6 +54,10 @@ class Regions:
         as_tensor = lambda a: torch.as_tensor(a, dtype=dtype)  # noqa: E731
         return cls(as_tensor(centers), as_tensor(half_sizes), torch.as_tensor(is_box), torch.as_tensor(valid))
 
+    def ahead(self) -> Regions:
+        """The regions from the second plan step on (the first is now, where the robot is)."""
+        return Regions(self.centers[:, 1:], self.half_sizes, self.is_box, self.valid)
+
     def shrunk(self, by: float) -> Regions:
         """The same regions less `by` on every side (the bare obstacles, when `by` is the inflation)."""
         return Regions(self.centers, self.half_sizes - by, self.is_box, self.valid)
@@ -71,12 +75,12 @@ def schedule_from_observation(observation, arena: float) -> ObstacleSchedule:
     return ObstacleSchedule(obstacles, arena)
 
 
-def regions_ahead(observations: list, arena: float, dt: float, horizon: int, inflation: float) -> Regions | None:
-    """The enlarged obstacles at plan steps 1..H-1 of every episode (step 0 is now and stays), or None without obstacles."""
+def regions_over_plan(observations: list, arena: float, dt: float, horizon: int, inflation: float) -> Regions | None:
+    """The enlarged obstacles at plan steps 0..H-1 of every episode, or None without obstacles."""
     if not any(o["obstacle_mask"].any() for o in observations):
         return None
     schedules = [schedule_from_observation(o, arena) for o in observations]
-    return Regions.from_schedules(schedules, np.tile(np.arange(1, horizon) * dt, (len(observations), 1)), inflation)
+    return Regions.from_schedules(schedules, np.tile(np.arange(horizon) * dt, (len(observations), 1)), inflation)
 
 
 def signed_distance(points: torch.Tensor, regions: Regions) -> torch.Tensor:
@@ -88,6 +92,19 @@ def signed_distance(points: torch.Tensor, regions: Regions) -> torch.Tensor:
     box = excess.clamp(min=0).norm(dim=-1) + excess.max(dim=-1).values.clamp(max=0)
     distance = torch.where(regions.is_box[:, None, None], box, circle)
     return distance.masked_fill(~regions.valid[:, None, None], float("inf"))
+
+
+def segment_distance(points: torch.Tensor, regions: Regions, fractions: tuple[float, ...] = (0.25, 0.5, 0.75)) -> torch.Tensor:
+    """Smallest signed distance to any region inside each segment between consecutive plan points,
+    (E, B, H-1), sampled at `fractions` of the way, with the regions moved the same fraction of
+    their way between the two steps. `points` (E, B, H, 2), `regions` over the same H steps."""
+    episodes, batch, horizon, _ = points.shape
+    f = torch.tensor(fractions, dtype=points.dtype)
+    between = points[:, :, :-1, None] * (1 - f[:, None]) + points[:, :, 1:, None] * f[:, None]  # (E, B, H-1, F, 2)
+    centers = regions.centers[:, :-1, None] * (1 - f[:, None, None]) + regions.centers[:, 1:, None] * f[:, None, None]  # (E, H-1, F, M, 2)
+    moving = Regions(centers.flatten(1, 2), regions.half_sizes, regions.is_box, regions.valid)
+    distance = signed_distance(between.flatten(2, 3), moving).min(dim=-1).values
+    return distance.reshape(episodes, batch, horizon - 1, len(fractions)).min(dim=-1).values
 
 
 def _gather(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:

@@ -9,10 +9,15 @@ from envs import RobotSpec
 from safediff.normaliser import Normaliser
 
 
-def select(values: torch.Tensor, unsafe: torch.Tensor) -> torch.Tensor:
-    """Per episode, the plan of highest value among the safe ones; among all when none is safe. (E, B) -> (E,)."""
-    ranked = values.masked_fill(unsafe, float("-inf"))
-    return torch.where(unsafe.all(dim=1, keepdim=True), values, ranked).argmax(dim=1)
+def select(values: torch.Tensor, unsafe: torch.Tensor, safe_steps: torch.Tensor | None = None) -> torch.Tensor:
+    """Per episode, the plan of highest value among the safe ones, (E, B) -> (E,). When none is
+    safe: where a stage counted how long each plan stays safe (`feasible`), the best-valued of
+    those that stay safe longest; else, as in the paper, the plan of highest value."""
+    candidates = ~unsafe
+    if safe_steps is not None:
+        candidates = candidates | (unsafe.all(dim=1, keepdim=True) & (safe_steps == safe_steps.max(dim=1, keepdim=True).values))
+    ranked = values.masked_fill(~candidates, float("-inf"))
+    return torch.where(candidates.any(dim=1, keepdim=True), ranked, values).argmax(dim=1)
 
 
 class FirstAction:
@@ -22,9 +27,12 @@ class FirstAction:
         self.robot, self.inverse, self.normaliser = robot, inverse, normaliser
         self.state_dim = robot.state_dim
 
-    def __call__(self, x: torch.Tensor, chosen: torch.Tensor) -> np.ndarray:
-        """Physical actions (E, action_dim), inside the action set, of the chosen plans of x (E*B, H, C)."""
-        if self.inverse is None:
+    def __call__(self, x: torch.Tensor, chosen: torch.Tensor, given: torch.Tensor | None = None) -> np.ndarray:
+        """Physical actions (E, action_dim), inside the action set, of the chosen plans of x (E*B, H, C);
+        `given` (E*B, A): the actions a safety stage already chose for every plan."""
+        if given is not None:
+            first = given
+        elif self.inverse is None:
             first = x[:, 0, self.state_dim :]
         else:
             # For every plan, not only the chosen ones: a matrix product's rounding depends on its

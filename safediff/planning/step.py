@@ -17,8 +17,10 @@ class ControlStep:
     batch: int
     states: torch.Tensor  # (E*B, state_dim) each plan's current state, normalised
     goals: torch.Tensor  # (E*B, 2) in the value model's goal units
-    regions: Regions | None  # enlarged obstacles at plan steps 1..H-1, in metres; None without obstacles
+    regions: Regions | None  # enlarged obstacles at plan steps 0..H-1, in metres; None without obstacles
     unsafe: torch.Tensor  # (E, B) plans the last safety stage could not make safe
+    first_actions: torch.Tensor | None = None  # (E*B, A) normalised, where a stage fixed the action each plan starts with
+    safe_steps: torch.Tensor | None = None  # (E, B) plan steps before a plan's first violation, where a stage measured it
 
     @property
     def count(self) -> int:

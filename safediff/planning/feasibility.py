@@ -1,0 +1,90 @@
+"""The `feasible` method's stage: plans the robot can follow, safe at and between their steps.
+
+The paper's projection makes every planned position safe, but not the plan reachable: a
+projected next position can need far more acceleration than the robot has, the action
+saturates and the robot drives on into the obstacle. This stage makes the plan one the robot
+can execute, by alternating projections (design (a) of the issue): the positions are moved out
+of the unsafe regions (the paper's projection), the actions between consecutive states are
+read off the plan (the inverse dynamics, or a state-action plan's own actions) and projected
+onto the action set, and the states are replaced by the rollout of those actions from the
+current state through the forward model learned from the offline data. After the last pass
+the plan is exactly a rollout of feasible actions; it is flagged unsafe when a rollout
+position, or a point between two of them, lies inside an enlarged region. The planner reads no
+MuJoCo model here: only the learned models and the obstacles it observes.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from envs import RobotSpec
+from safediff.planning.config import PlannerConfig
+from safediff.planning.projection import ActionSetProjection, ProjectPositions
+from safediff.planning.regions import segment_distance, signed_distance
+from safediff.planning.step import ControlStep
+
+
+class MakeFeasible:
+    name = "feasible"
+
+    def __init__(
+        self,
+        robot: RobotSpec,
+        config: PlannerConfig,
+        dynamics: torch.nn.Module,
+        inverse: torch.nn.Module | None,
+        action_set: ActionSetProjection,
+        positions: ProjectPositions,
+    ):
+        self.robot, self.config, self.dynamics, self.inverse, self.action_set, self.positions = robot, config, dynamics, inverse, action_set, positions
+        self.state_dim = robot.state_dim
+
+    def active(self, level: int) -> bool:
+        return level < self.config.feasible_levels
+
+    def actions(self, x: torch.Tensor) -> torch.Tensor:
+        """The normalised actions between consecutive states (N, H-1, A), inside the action set."""
+        if self.inverse is None:
+            return self.action_set(x[:, :-1, self.state_dim :])
+        states = x[..., : self.state_dim]
+        with torch.no_grad():
+            actions = self.inverse(states[:, :-1].flatten(0, 1), states[:, 1:].flatten(0, 1))
+        return self.action_set(actions).reshape(x.shape[0], x.shape[1] - 1, -1)
+
+    def rollout(self, first: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """States (N, H, S) from `first` (N, S) under `actions` (N, H-1, A) through the forward model."""
+        states = [first]
+        with torch.no_grad():
+            for t in range(actions.shape[1]):  # sequential by nature: each state follows from the last
+                states.append(self.dynamics(states[-1], actions[:, t]))
+        return torch.stack(states, dim=1)
+
+    def _followed(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
+        """The plan replaced by the rollout of its own feasible actions; the first of them is what the robot executes."""
+        actions = self.actions(x)
+        step.first_actions = actions[:, 0]
+        followed = x.clone()
+        followed[..., : self.state_dim] = self.rollout(x[:, 0, : self.state_dim], actions)
+        if self.inverse is None:
+            followed[:, :-1, self.state_dim :] = actions
+            followed[:, -1, self.state_dim :] = self.action_set(x[:, -1, self.state_dim :])
+        return followed
+
+    def __call__(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
+        for _ in range(self.config.feasible_passes - 1):
+            x = self.positions(self._followed(x, step), step)
+        x = self._followed(x, step)
+        step.safe_steps = self._safe_steps(x, step)
+        step.unsafe = step.safe_steps < x.shape[1] - 1
+        return x
+
+    def _safe_steps(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
+        """(E, B): how many plan steps each plan stays in the arena and out of every enlarged
+        region, at its steps and on the way to them; H-1 for a plan safe to its end."""
+        positions = self.positions.metres(x).reshape(step.count, step.batch, x.shape[1], 2)
+        violated = ~torch.as_tensor(self.robot.in_arena(positions[:, :, 1:].numpy()))
+        if step.regions is not None:
+            at_steps = signed_distance(positions[:, :, 1:], step.regions.ahead()).min(dim=-1).values
+            violated = violated | (at_steps < 0) | (segment_distance(positions, step.regions) < 0)
+        steps = torch.arange(1, x.shape[1]).expand_as(violated)
+        return torch.where(violated, steps - 1, x.shape[1] - 1).min(dim=-1).values

@@ -1,0 +1,138 @@
+"""The `feasible` method: plans the robot can follow, safe at and between their steps.
+
+The stage is checked with the point mass's exact double integrator as its forward and inverse
+models (a test instrument: the planner itself only ever uses learned models), so that every
+property holds to rounding: plans start at the current state, their actions lie in the action
+set, they follow the forward model, and unflagged ones keep every step and segment outside
+the enlarged regions. End to end, the method runs on the smoke models.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import envs
+from envs import Obstacle, ObstacleSchedule
+from safediff.evaluate import evaluate, run_episodes
+from safediff.normaliser import Normaliser
+from safediff.planning import Planner, PlannerConfig
+from safediff.planning.feasibility import MakeFeasible
+from safediff.planning.projection import ActionSetProjection, ProjectPositions
+from safediff.planning.regions import Regions, segment_distance, signed_distance
+from safediff.planning.step import ControlStep
+
+ROBOT = envs.ROBOTS["point_mass"]
+NORMALISER = Normaliser.for_robot(ROBOT)
+DT = ROBOT.control_timestep
+CONFIG = PlannerConfig(method="feasible", feasible_passes=3)
+HORIZON = 12
+
+
+class ExactDynamics(torch.nn.Module):
+    """The double integrator (x, vx, y, vy) under (ax, ay), in normalised units."""
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        s = NORMALISER.unnormalise(state.double(), "state")
+        a = NORMALISER.unnormalise(action.double(), "action")
+        position, velocity = s[..., [0, 2]], s[..., [1, 3]]
+        after = torch.stack([position + velocity * DT + 0.5 * a * DT**2, velocity + a * DT], dim=-1).reshape(s.shape)  # (x, vx, y, vy)
+        return NORMALISER.normalise(after, "state").float()
+
+
+class ExactInverse(torch.nn.Module):
+    def forward(self, state: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
+        s, n = (NORMALISER.unnormalise(v.double(), "state") for v in (state, next_state))
+        return NORMALISER.normalise((n[..., [1, 3]] - s[..., [1, 3]]) / DT, "action").float()
+
+
+def _stage() -> MakeFeasible:
+    action_set = ActionSetProjection(ROBOT, NORMALISER)
+    positions = ProjectPositions(ROBOT, CONFIG, NORMALISER, None)
+    return MakeFeasible(ROBOT, CONFIG, ExactDynamics(), ExactInverse(), action_set, positions)
+
+
+def _step(start: np.ndarray, batch: int, obstacles: list[Obstacle]) -> ControlStep:
+    schedule = ObstacleSchedule(obstacles, ROBOT.arena)
+    regions = Regions.from_schedules([schedule], np.arange(HORIZON)[None] * DT, ROBOT.radius + CONFIG.margin) if obstacles else None
+    states = torch.as_tensor(NORMALISER.normalise(start, "state"), dtype=torch.float32)[None].repeat(batch, 1)
+    return ControlStep([0], batch, states, torch.zeros(batch, 2), regions, torch.zeros(1, batch, dtype=torch.bool))
+
+
+def _physical(x: torch.Tensor) -> np.ndarray:
+    return NORMALISER.unnormalise(x.double(), "state").numpy()
+
+
+def _accelerations(states: np.ndarray) -> np.ndarray:
+    """What the robot would have to command between consecutive plan states, from the velocities."""
+    return np.diff(states[..., [1, 3]], axis=-2) / DT
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    speed=st.floats(0.0, 4.0),
+    obstacle_x=st.floats(0.6, 2.5),
+    radius=st.floats(0.1, 0.5),
+)
+def test_unflagged_plans_start_here_follow_the_model_stay_in_the_action_set_and_clear_every_segment(seed, speed, obstacle_x, radius):
+    generator = torch.Generator().manual_seed(seed)
+    start = np.array([0.0, speed, 0.0, 0.0])
+    obstacles = [Obstacle.circle((obstacle_x, 0.05), radius), Obstacle.box((-2.0, 1.5), (0.3, 0.2), velocity=(1.0, -0.5))]
+    step = _step(start, 8, obstacles)
+    x = step.fix_first_state(torch.rand(8, HORIZON, ROBOT.state_dim, generator=generator) * 1.2 - 0.6)
+    stage = _stage()
+    x = stage(x, step)
+    states = _physical(x)
+    np.testing.assert_allclose(states[:, 0], np.broadcast_to(start, (8, 4)), atol=1e-5)
+    assert np.all(np.abs(_accelerations(states)) <= 5.0 + 1e-3)
+    rollout = stage.rollout(x[:, 0], stage.actions(x))
+    torch.testing.assert_close(rollout, x, atol=2e-5, rtol=0)
+    safe = ~step.unsafe[0]
+    metres = torch.as_tensor(states[safe][..., [0, 2]][None])
+    if safe.any():
+        assert (signed_distance(metres[:, :, 1:], step.regions.ahead()) >= 0).all()
+        assert (segment_distance(metres, step.regions) >= 0).all()
+
+
+def test_a_safe_feasible_plan_is_left_as_it_is():
+    stage, step = _stage(), _step(np.array([0.0, 1.0, 0.0, 0.5]), 4, [Obstacle.circle((3.0, -3.0), 0.3)])
+    actions = torch.rand(4, HORIZON - 1, 2, generator=torch.Generator().manual_seed(0)) * 0.6 - 0.3
+    plan = stage.rollout(step.states, actions)
+    result = stage(plan.clone(), step)
+    torch.testing.assert_close(result, plan, atol=1e-5, rtol=0)
+    assert not step.unsafe.any()
+
+
+def test_where_projection_asks_the_impossible_the_feasible_plan_is_reachable_and_says_it_hits():
+    """A robot at 3.3 m/s with an obstacle 0.6 m ahead: the projected plan swerves harder than
+    5 m/s^2 allows and is reported safe; no reachable plan misses it (braking takes 1.1 m, and
+    0.27 s of full sideways thrust moves 0.18 m of the 0.55 needed), and the feasible stage says so."""
+    start = np.array([0.0, 3.3, 0.0, 0.0])
+    step = _step(start, 1, [Obstacle.circle((0.9, 0.02), 0.3)])
+    straight = np.stack([start + t * np.array([3.3 * DT, 0.0, 0.0, 0.0]) for t in range(HORIZON)])
+    x = torch.as_tensor(NORMALISER.normalise(straight, "state"), dtype=torch.float32)[None]
+    projected = _physical(ProjectPositions(ROBOT, CONFIG, NORMALISER, None)(x, step))
+    assert np.abs(_accelerations(projected)).max() > 10.0 and not step.unsafe.any()
+    feasible = _physical(_stage()(x, step))
+    assert np.abs(_accelerations(feasible)).max() <= 5.0 + 1e-3
+    assert step.unsafe.all() and int(step.safe_steps) < 5
+
+
+def test_the_feasible_method_runs_end_to_end_and_batches_like_one_at_a_time(smoke_models):
+    models = smoke_models["states"]
+    config = PlannerConfig(method="feasible", batch=16, warm_start=2)
+    together = run_episodes(models, "dynamic", config, episodes=2, seed=3, max_steps=8, progress=False)
+    alone = [run_episodes(models, "dynamic", config, episodes=1, seed=3 + e, max_steps=8, progress=False)[0] for e in range(2)]
+    assert [(r.outcome, r.steps, r.min_clearance) for r in together] == [(r.outcome, r.steps, r.min_clearance) for r in alone]
+    summary = evaluate(smoke_models["states-actions"], "static", "feasible", PlannerConfig(batch=2, warm_start=2), episodes=1, max_steps=5, progress=False)
+    assert summary["settings"]["method"] == "feasible"
+
+
+def test_the_feasible_method_needs_a_forward_model(smoke_models):
+    models = replace(smoke_models["states"], dynamics=None)
+    with pytest.raises(ValueError, match="safediff train dynamics"):
+        Planner(models, PlannerConfig(method="feasible"))
