@@ -65,6 +65,7 @@ class NavigationPhysics(dm_mujoco.Physics):
         self._plane = list(robot.plane)
         self.set_obstacles(ObstacleSchedule(arena=robot.arena))
         self.goal = np.zeros(2)
+        self.substep_clearance = np.inf
 
     # --- robot state -----------------------------------------------------------------------
 
@@ -150,22 +151,30 @@ class NavigationPhysics(dm_mujoco.Physics):
     # --- stepping ----------------------------------------------------------------------------
 
     def step(self, nstep: int = 1) -> None:
-        """Advance `nstep` substeps, moving obstacles before each and checking contacts at each."""
+        """Advance `nstep` substeps, moving obstacles before each and checking contacts at each.
+
+        `substep_clearance` is then the smallest distance of the robot's bounding circle to an
+        obstacle over these substeps (m; inf without obstacles), a measurement, not a rule."""
         model, data = self.model.ptr, self.data.ptr
+        self.substep_clearance = np.inf
         with self.check_invalid_state():
             if len(self.schedule) == 0:
                 mujoco.mj_step(model, data, nstep)
             else:
                 times = data.time + model.opt.timestep * np.arange(nstep + 1)
                 track = self._embed(self.schedule.positions(times)) if self._moving else None
+                qpos = np.empty((nstep, model.nq))
                 for substep in range(nstep):
                     if track is not None:
                         data.mocap_pos[self._obstacle_mocaps] = track[substep]
                     mujoco.mj_step(model, data)
+                    qpos[substep] = data.qpos
                     if data.ncon:
                         self._note_contacts()
                 if track is not None:
                     data.mocap_pos[self._obstacle_mocaps] = track[nstep]
+                positions = self.state_map.state(qpos, np.zeros((nstep, model.nv)))[:, list(self.robot.position_indices)]
+                self.substep_clearance = float(self.schedule.signed_distance(positions, times[1:]).min()) - self.robot.radius
             mujoco.mj_forward(model, data)
             if data.ncon:
                 self._note_contacts()

@@ -22,8 +22,12 @@ class EpisodeResult:
     outcome: str
     steps: int
     min_clearance: float  # m, smallest distance of the robot's body to an obstacle at control steps
+    min_clearance_substeps: float  # m, the same over every physics substep
+    tracking_error_median: float  # m, distance of the position reached to the chosen plan's next one
+    tracking_error_max: float
     plan_seconds: list[float]  # wall time of each control step's planning call (shared by the batch)
     planned_together: list[int]  # episodes in that call
+    tracking_errors: list[float]
 
 
 def method_config(config: PlannerConfig, method: str) -> PlannerConfig:
@@ -52,7 +56,8 @@ def run_episodes(
     environments = [envs.load(robot.name, scenario, task_kwargs={"random": s, "goal_radius": goal_radius, "max_steps": max_steps}) for s in seeds]
     planner = Planner(models, config, seeds)
     observations = [env.reset().observation for env in environments]
-    clearance = np.full(episodes, np.inf)
+    clearance, substep_clearance = np.full(episodes, np.inf), np.full(episodes, np.inf)
+    tracking: list[list[float]] = [[] for _ in seeds]
     timings: list[list[float]] = [[] for _ in seeds]
     together: list[list[int]] = [[] for _ in seeds]
     results: dict[int, EpisodeResult] = {}
@@ -62,6 +67,8 @@ def run_episodes(
         while active:
             actions = planner.act([observations[e] for e in active], active)
             seconds = sum(planner.last.timings.values())
+            last = planner.last
+            planned_next = last.plans[np.arange(len(active)), last.chosen, 1][:, list(robot.position_indices)]
             for i, e in enumerate(active):
                 env = environments[e]
                 time_step = env.step(actions[i])
@@ -69,11 +76,17 @@ def run_episodes(
                 timings[e].append(seconds)
                 together[e].append(len(active))
                 physics = env.physics
+                position = physics.robot_position()
+                tracking[e].append(float(np.linalg.norm(position - planned_next[i])))
                 if len(physics.schedule):
-                    distance = physics.schedule.signed_distance(physics.robot_position(), physics.data.time).min() - robot.radius
+                    distance = physics.schedule.signed_distance(position, physics.data.time).min() - robot.radius
                     clearance[e] = min(clearance[e], distance)
+                    substep_clearance[e] = min(substep_clearance[e], physics.substep_clearance)
                 if time_step.last():
-                    results[e] = EpisodeResult(seeds[e], env.task.outcome.value, env.task.steps, float(clearance[e]), timings[e], together[e])
+                    results[e] = EpisodeResult(
+                        seeds[e], env.task.outcome.value, env.task.steps, float(clearance[e]), float(substep_clearance[e]),
+                        float(np.median(tracking[e])), float(np.max(tracking[e])), timings[e], together[e], tracking[e],
+                    )
                     bar.update()
             active = [e for e in active if e not in results]
     return [results[e] for e in range(episodes)]
@@ -97,10 +110,12 @@ def summarise(results: list[EpisodeResult], limit: int) -> dict:
         "out_of_bounds": outcomes.count("out_of_bounds"),
         "timeouts": outcomes.count("timeout"),
         "min_clearance": _finite_or_none(min(r.min_clearance for r in results)),  # None without obstacles
+        "min_clearance_substeps": _finite_or_none(min(r.min_clearance_substeps for r in results)),
+        "tracking_error_m": {"median": float(np.median(np.concatenate([r.tracking_errors for r in results]))), "max": max(r.tracking_error_max for r in results)},
         # Wall time of a control step's planning call, seen by each episode-step; in a batched
         # evaluation one call plans all active episodes (mean count in `planned_together`).
         "latency_ms": {"median": float(np.median(calls)), "p95": float(np.percentile(calls, 95)), "planned_together": float(together.mean())},
-        "per_episode": [{k: v for k, v in asdict(r).items() if k not in ("plan_seconds", "planned_together")} for r in results],
+        "per_episode": [{k: _finite_or_none(v) if isinstance(v, float) else v for k, v in asdict(r).items() if k not in ("plan_seconds", "planned_together", "tracking_errors")} for r in results],
     }
 
 

@@ -31,8 +31,11 @@ def test_batched_evaluation_equals_episodes_run_one_at_a_time(smoke_models):
 def test_summary_has_the_protocol_metrics(smoke_models):
     summary = evaluate(smoke_models["states"], "static", "diffuser", CONFIG, episodes=2, max_steps=SHORT, progress=False)
     assert summary["method"] == "diffuser" and summary["settings"]["method"] == "diffuser" and summary["kind"] == "states"
-    for key in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts", "min_clearance"):
+    for key in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts", "min_clearance", "min_clearance_substeps"):
         assert key in summary
+    assert summary["min_clearance_substeps"] <= summary["min_clearance"]
+    rows = summary["per_episode"]
+    assert summary["tracking_error_m"]["max"] == max(r["tracking_error_max"] for r in rows) >= summary["tracking_error_m"]["median"] > 0
     assert set(summary["latency_ms"]) == {"median", "p95", "planned_together"} and summary["latency_ms"]["p95"] >= summary["latency_ms"]["median"] > 0
     limit = summary["episode_limit"]
     assert limit == SHORT

@@ -86,3 +86,15 @@ def test_default_episode_limits():
     assert envs.ROBOTS["quadrotor2d"].episode_steps == 200
     env = envs.load("point_mass", "empty", task_kwargs={"random": 0})
     assert env.task.max_steps == 100
+
+
+def test_the_closest_approach_between_control_steps_is_measured():
+    """At 4 m/s the point mass passes 0.3 m from a circle's centre at x = 0.2, halfway between two
+    control steps (x = 0 and 0.4): the substeps see the 0.15 m clearance the control steps miss."""
+    env = _env("point_mass", [Obstacle.circle((0.2, 0.3), 0.1)], start=(0.0, 0.0))
+    env.reset()
+    env.physics.set_robot_state(np.array([0.0, 4.0, 0.0, 0.0]))
+    env.step(np.zeros(2))
+    at_control_step = env.physics.schedule.signed_distance(env.physics.robot_position(), env.physics.data.time).min() - 0.05
+    assert env.physics.substep_clearance == pytest.approx(0.3 - 0.1 - 0.05, abs=1e-9)
+    assert at_control_step > 0.2
