@@ -136,3 +136,20 @@ def test_the_feasible_method_needs_a_forward_model(smoke_models):
     models = replace(smoke_models["states"], dynamics=None)
     with pytest.raises(ValueError, match="safediff train dynamics"):
         Planner(models, PlannerConfig(method="feasible"))
+
+
+def test_when_every_plan_is_hit_an_evasive_manoeuvre_takes_the_worst_ones_place():
+    """A box closes in at 2.5 m/s on a robot at rest whose plans all stay put: each is flagged,
+    and a sideways manoeuvre (5 m/s^2 for 0.5 s) clears the box, so it replaces one of them."""
+    start = np.array([0.0, 0.0, 0.0, 0.0])
+    step = _step(start, 4, [Obstacle.box((1.5, 0.0), (0.2, 0.2), velocity=(-2.5, 0.0))])
+    still = torch.as_tensor(NORMALISER.normalise(np.tile(start, (4, HORIZON, 1)), "state"), dtype=torch.float32)
+    stage = _stage()
+    unchanged = stage.rollout(still[:, 0], stage.actions(still))
+    assert stage._safe_steps(unchanged, step).max() < HORIZON - 1
+    x = stage(still.clone(), step)
+    assert int(step.safe_steps.max()) == HORIZON - 1 and int((~step.unsafe).sum()) == 1
+    escaped = int(torch.nonzero(~step.unsafe[0])[0])
+    states = _physical(x[escaped])
+    assert abs(states[-1, 2]) > 0.45 and np.all(np.abs(_accelerations(states)) <= 5.0 + 1e-3)
+    torch.testing.assert_close(step.first_actions[escaped], stage.actions(x[escaped : escaped + 1])[0, 0], atol=1e-6, rtol=0)

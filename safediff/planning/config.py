@@ -33,6 +33,7 @@ class PlannerConfig:
     iterations: int = 10  # projection passes where enlarged regions overlap
     consistent_velocities: bool = True  # move velocities with the projected positions
     feasible_levels: int = 1  # `feasible`: make plans feasible in the last this many denoising levels
+    evade_steps: int = 5  # `feasible`: steps of an evasive manoeuvre before it returns to the action set's centre
     feasible_passes: int = 1  # `feasible`: rollouts per level (more alternate with the projection; measured worse, README)
     trace: bool = True  # run the networks as traced TorchScript: the same numbers, less per-call overhead on CPU
 
@@ -51,6 +52,7 @@ class PlannerConfig:
             "iterations": (self.iterations, 1, 1000),
             "feasible_levels": (self.feasible_levels, 1, diffusion_steps),
             "feasible_passes": (self.feasible_passes, 1, 100),
+            "evade_steps": (self.evade_steps, 0, 1000),
         }
         for name, (value, low, high) in limits.items():
             if not (low <= value <= high):

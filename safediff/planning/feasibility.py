@@ -9,12 +9,19 @@ read off the plan (the inverse dynamics, or a state-action plan's own actions) a
 onto the action set, and the states are replaced by the rollout of those actions from the
 current state through the forward model learned from the offline data. After the last pass
 the plan is exactly a rollout of feasible actions; it is flagged unsafe when a rollout
-position, or a point between two of them, lies inside an enlarged region. The planner reads no
+position, or a point between two of them, lies inside an enlarged region or outside the arena.
+Where every plan of an episode is flagged (a fast obstacle closing in, and no sampled plan
+escapes it), sixteen evasive manoeuvres are rolled out as well: full and half thrust in each of
+the action set's eight directions for `evade_steps` steps, then its centre; the one that stays
+safe longest replaces the episode's worst plan when it outlasts them all. The planner reads no
 MuJoCo model here: only the learned models and the obstacles it observes.
 """
 
 from __future__ import annotations
 
+import itertools
+
+import numpy as np
 import torch
 
 from envs import RobotSpec
@@ -38,6 +45,13 @@ class MakeFeasible:
     ):
         self.robot, self.config, self.dynamics, self.inverse, self.action_set, self.positions = robot, config, dynamics, inverse, action_set, positions
         self.state_dim = robot.state_dim
+        actions = robot.actions
+        centre, half = (actions.high + actions.low) / 2, (actions.high - actions.low) / 2
+        directions = [d for d in itertools.product((-1.0, 0.0, 1.0), repeat=actions.dim) if any(d)]
+        rotated = np.array([centre + size * np.array(d) * half for size in (1.0, 0.5) for d in directions])
+        physical = torch.as_tensor(rotated @ np.linalg.inv(actions.matrix).T)
+        self.manoeuvres = action_set.normaliser.normalise(physical, "action").float()  # (M, A)
+        self.centre = action_set.normaliser.normalise(torch.as_tensor(actions.centre), "action").float()
 
     def active(self, level: int) -> bool:
         return level < self.config.feasible_levels
@@ -75,13 +89,42 @@ class MakeFeasible:
             x = self.positions(self._followed(x, step), step)
         x = self._followed(x, step)
         step.safe_steps = self._safe_steps(x, step)
+        x = self._evade(x, step)
         step.unsafe = step.safe_steps < x.shape[1] - 1
         return x
 
+    def _evade(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
+        """Where every plan is flagged, the evasive manoeuvre that stays safe longest replaces the
+        worst plan if it outlasts every plan."""
+        horizon = x.shape[1]
+        if step.regions is None or not bool((step.safe_steps < horizon - 1).all(dim=1).any()):
+            return x
+        count, manoeuvres = step.count, len(self.manoeuvres)
+        held = torch.arange(horizon - 1)[:, None] < self.config.evade_steps
+        actions = torch.where(held, self.manoeuvres[:, None], self.centre).repeat(count, 1, 1)  # (E*M, H-1, A)
+        first = step.states.reshape(count, step.batch, -1)[:, 0].repeat_interleave(manoeuvres, 0)
+        candidates = x.new_zeros(count * manoeuvres, horizon, x.shape[2])
+        candidates[..., : self.state_dim] = self.rollout(first, actions)
+        if self.inverse is None:
+            candidates[:, :-1, self.state_dim :], candidates[:, -1, self.state_dim :] = actions, self.centre
+        lasting = self._safe_steps(candidates, step)  # (E, M)
+        best = lasting.argmax(dim=1)
+        replace = (step.safe_steps < horizon - 1).all(dim=1) & (lasting.max(dim=1).values > step.safe_steps.max(dim=1).values)
+        episodes = torch.nonzero(replace).flatten()
+        rows = episodes * step.batch + step.safe_steps[episodes].argmin(dim=1)
+        chosen = episodes * manoeuvres + best[episodes]
+        x = x.clone()
+        x[rows] = candidates[chosen]
+        step.first_actions = step.first_actions.clone()
+        step.first_actions[rows] = actions[chosen, 0]
+        step.safe_steps = step.safe_steps.clone()
+        step.safe_steps.view(-1)[rows] = lasting.view(-1)[chosen]
+        return x
+
     def _safe_steps(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
-        """(E, B): how many plan steps each plan stays in the arena and out of every enlarged
-        region, at its steps and on the way to them; H-1 for a plan safe to its end."""
-        positions = self.positions.metres(x).reshape(step.count, step.batch, x.shape[1], 2)
+        """(E, N): how many plan steps each of an episode's N plans stays in the arena and out of
+        every enlarged region, at its steps and on the way to them; H-1 for a plan safe to its end."""
+        positions = self.positions.metres(x).reshape(step.count, -1, x.shape[1], 2)
         violated = ~torch.as_tensor(self.robot.in_arena(positions[:, :, 1:].numpy()))
         if step.regions is not None:
             at_steps = signed_distance(positions[:, :, 1:], step.regions.ahead()).min(dim=-1).values
