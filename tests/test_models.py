@@ -71,13 +71,18 @@ def test_training_loss_falls_on_smoke(kind, trajectory, prediction, point_mass_d
     assert (tmp_path / f"{'diffusion-' + trajectory if trajectory else kind}.png").stat().st_size > 0
 
 
-def test_inverse_dynamics_recovers_held_out_point_mass_actions(point_mass_data, tmp_path):
+def _held_out_transition_model(kind: str, data, folder):
+    """A transition model trained briefly on the point mass, and the held-out transitions, normalised."""
     robot = envs.ROBOTS["point_mass"]
-    quick = replace(SMOKE, training={**SMOKE.training, "inverse-dynamics": TrainConfig(steps=1500, batch=256, learning_rate=2e-3, ema_decay=0.99, ema_every=1, eval_every=500, eval_windows=512)})
-    network = train("inverse-dynamics", robot, quick, point_mass_data, tmp_path, progress=False).network()
-    first = point_mass_data.windows(2, test=True)
+    quick = replace(SMOKE, training={**SMOKE.training, kind: TrainConfig(steps=1500, batch=256, learning_rate=2e-3, ema_decay=0.99, ema_every=1, eval_every=500, eval_windows=512)})
+    network = train(kind, robot, quick, data, folder, progress=False).network()
     normaliser = Normaliser.for_robot(robot)
-    states = torch.as_tensor(normaliser.normalise(point_mass_data.states.astype(np.float64), "state"), dtype=torch.float32)
+    states, actions = (torch.as_tensor(normaliser.normalise(v.astype(np.float64), which), dtype=torch.float32) for v, which in ((data.states, "state"), (data.actions, "action")))
+    return network, normaliser, data.windows(2, test=True), states, actions
+
+
+def test_inverse_dynamics_recovers_held_out_point_mass_actions(point_mass_data, tmp_path):
+    network, normaliser, first, states, _ = _held_out_transition_model("inverse-dynamics", point_mass_data, tmp_path)
     with torch.no_grad():
         predicted = normaliser.unnormalise(network(states[first], states[first + 1]).numpy().astype(np.float64), "action")
     error = np.abs(predicted - point_mass_data.actions[first])
@@ -85,13 +90,7 @@ def test_inverse_dynamics_recovers_held_out_point_mass_actions(point_mass_data, 
 
 
 def test_forward_dynamics_recovers_held_out_point_mass_transitions(point_mass_data, tmp_path):
-    robot = envs.ROBOTS["point_mass"]
-    quick = replace(SMOKE, training={**SMOKE.training, "dynamics": TrainConfig(steps=1500, batch=256, learning_rate=2e-3, ema_decay=0.99, ema_every=1, eval_every=500, eval_windows=512)})
-    network = train("dynamics", robot, quick, point_mass_data, tmp_path, progress=False).network()
-    first = point_mass_data.windows(2, test=True)
-    normaliser = Normaliser.for_robot(robot)
-    states = torch.as_tensor(normaliser.normalise(point_mass_data.states.astype(np.float64), "state"), dtype=torch.float32)
-    actions = torch.as_tensor(normaliser.normalise(point_mass_data.actions.astype(np.float64), "action"), dtype=torch.float32)
+    network, normaliser, first, states, actions = _held_out_transition_model("dynamics", point_mass_data, tmp_path)
     with torch.no_grad():
         predicted = normaliser.unnormalise(network(states[first], actions[first]).numpy().astype(np.float64), "state")
     error = np.abs(predicted - point_mass_data.states[first + 1])
