@@ -8,7 +8,9 @@ of the unsafe regions (the paper's projection), the actions between consecutive 
 read off the plan (the inverse dynamics, or a state-action plan's own actions) and projected
 onto the action set, and the states are replaced by the rollout of those actions from the
 current state through the forward model learned from the offline data. After the last pass
-the plan is exactly a rollout of feasible actions; it is flagged unsafe when a rollout
+the plan is exactly a rollout of feasible actions (the next control step still warm-starts
+from the projected denoised plans: rollouts lie off the diffusion model's distribution, and
+warm-starting from them was measured worse); it is flagged unsafe when a rollout
 position, or a point between two of them, lies inside an enlarged region or outside the arena.
 Where every plan of an episode is flagged (a fast obstacle closing in, and no sampled plan
 escapes it), sixteen evasive manoeuvres are rolled out as well: full and half thrust in each of
@@ -85,6 +87,7 @@ class MakeFeasible:
         return followed
 
     def __call__(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
+        step.warm_start_from = x
         for _ in range(self.config.feasible_passes - 1):
             x = self.positions(self._followed(x, step), step)
         x = self._followed(x, step)

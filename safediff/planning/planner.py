@@ -139,7 +139,7 @@ class Planner:
         with timer("decode"):
             actions = self.first_action(x, chosen, step.first_actions)
         plans = x.reshape(step.count, *self.shape)
-        self.warm_start.remember(episodes, plans)
+        self.warm_start.remember(episodes, plans if step.warm_start_from is None else step.warm_start_from.reshape(plans.shape))
         self.last = self._record(plans, before_safety.reshape(plans.shape), values, chosen, step, timer.seconds)
         return actions
 
