@@ -25,6 +25,7 @@ class EpisodeResult:
     min_clearance_substeps: float  # m, the same over every physics substep
     tracking_error_median: float  # m, distance of the position reached to the chosen plan's next one
     tracking_error_max: float
+    fallback_steps: int  # control steps at which no plan was safe
     plan_seconds: list[float]  # wall time of each control step's planning call (shared by the batch)
     planned_together: list[int]  # episodes in that call
     tracking_errors: list[float]
@@ -58,6 +59,7 @@ def run_episodes(
     observations = [env.reset().observation for env in environments]
     clearance, substep_clearance = np.full(episodes, np.inf), np.full(episodes, np.inf)
     tracking: list[list[float]] = [[] for _ in seeds]
+    fallbacks = np.zeros(episodes, dtype=int)
     timings: list[list[float]] = [[] for _ in seeds]
     together: list[list[int]] = [[] for _ in seeds]
     results: dict[int, EpisodeResult] = {}
@@ -78,6 +80,7 @@ def run_episodes(
                 physics = env.physics
                 position = physics.robot_position()
                 tracking[e].append(float(np.linalg.norm(position - planned_next[i])))
+                fallbacks[e] += int(last.fallback[i])
                 if len(physics.schedule):
                     distance = physics.schedule.signed_distance(position, physics.data.time).min() - robot.radius
                     clearance[e] = min(clearance[e], distance)
@@ -85,7 +88,7 @@ def run_episodes(
                 if time_step.last():
                     results[e] = EpisodeResult(
                         seeds[e], env.task.outcome.value, env.task.steps, float(clearance[e]), float(substep_clearance[e]),
-                        float(np.median(tracking[e])), float(np.max(tracking[e])), timings[e], together[e], tracking[e],
+                        float(np.median(tracking[e])), float(np.max(tracking[e])), int(fallbacks[e]), timings[e], together[e], tracking[e],
                     )
                     bar.update()
             active = [e for e in active if e not in results]
@@ -111,6 +114,7 @@ def summarise(results: list[EpisodeResult], limit: int) -> dict:
         "timeouts": outcomes.count("timeout"),
         "min_clearance": _finite_or_none(min(r.min_clearance for r in results)),  # None without obstacles
         "min_clearance_substeps": _finite_or_none(min(r.min_clearance_substeps for r in results)),
+        "fallback_steps": int(sum(r.fallback_steps for r in results)),  # control steps, all episodes, at which no plan was safe
         "tracking_error_m": {"median": float(np.median(np.concatenate([r.tracking_errors for r in results]))), "max": max(r.tracking_error_max for r in results)},
         # Wall time of a control step's planning call, seen by each episode-step; in a batched
         # evaluation one call plans all active episodes (mean count in `planned_together`).

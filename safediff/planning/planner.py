@@ -41,6 +41,7 @@ class PlanRecord:
     values: np.ndarray  # (E, B) predicted value of each plan
     chosen: np.ndarray  # (E,) index of the executed plan
     unsafe: np.ndarray  # (E, B) plans that the safety stages could not make safe
+    fallback: np.ndarray  # (E,) no plan was safe: the executed one came from the fallback (selection.select)
     clearance_before: np.ndarray  # (E, B) min distance of planned positions to obstacles before the last safety stages, m
     clearance_after: np.ndarray  # (E, B) the same after them
     timings: dict[str, float] = field(default_factory=dict)  # seconds per stage of the control step
@@ -152,7 +153,8 @@ class Planner:
     def _record(self, plans, before, values, chosen, step: ControlStep, timings: dict[str, float]) -> PlanRecord:
         physical = self._physical(plans)
         clearance = lambda p: self._clearance(self._physical(p), step.regions)  # noqa: E731
-        return PlanRecord(physical, values.numpy(), chosen.numpy(), step.unsafe.numpy(), clearance(before), clearance(plans), timings)
+        unsafe = step.unsafe.numpy()
+        return PlanRecord(physical, values.numpy(), chosen.numpy(), unsafe, unsafe.all(axis=1), clearance(before), clearance(plans), timings)
 
     def _physical(self, plans: torch.Tensor) -> np.ndarray:
         states = self.normaliser.unnormalise(plans[..., : self.state_dim].double(), "state")
