@@ -23,12 +23,23 @@ class EpisodeResult:
     steps: int
     min_clearance: float  # m, smallest distance of the robot's body to an obstacle at control steps
     min_clearance_substeps: float  # m, the same over every physics substep
-    tracking_error_median: float  # m, distance of the position reached to the chosen plan's next one
-    tracking_error_max: float
     fallback_steps: int  # control steps at which no plan was safe
+    tracking_errors: list[float]  # m per control step, distance of the position reached to the chosen plan's next one
     plan_seconds: list[float]  # wall time of each control step's planning call (shared by the batch)
     planned_together: list[int]  # episodes in that call
-    tracking_errors: list[float]
+
+    def row(self) -> dict:
+        """The episode's line of a summary: its numbers, without the per-step lists."""
+        return {
+            "seed": self.seed,
+            "outcome": self.outcome,
+            "steps": self.steps,
+            "min_clearance": _finite_or_none(self.min_clearance),
+            "min_clearance_substeps": _finite_or_none(self.min_clearance_substeps),
+            "tracking_error_median": float(np.median(self.tracking_errors)),
+            "tracking_error_max": float(np.max(self.tracking_errors)),
+            "fallback_steps": self.fallback_steps,
+        }
 
 
 def method_config(config: PlannerConfig, method: str) -> PlannerConfig:
@@ -68,8 +79,8 @@ def run_episodes(
     with tqdm(total=episodes, desc=description, unit="episode", disable=not progress) as bar:
         while active:
             actions = planner.act([observations[e] for e in active], active)
-            seconds = sum(planner.last.timings.values())
             last = planner.last
+            seconds = sum(last.timings.values())
             planned_next = last.plans[np.arange(len(active)), last.chosen, 1][:, list(robot.position_indices)]
             for i, e in enumerate(active):
                 env = environments[e]
@@ -87,8 +98,7 @@ def run_episodes(
                     substep_clearance[e] = min(substep_clearance[e], physics.substep_clearance)
                 if time_step.last():
                     results[e] = EpisodeResult(
-                        seeds[e], env.task.outcome.value, env.task.steps, float(clearance[e]), float(substep_clearance[e]),
-                        float(np.median(tracking[e])), float(np.max(tracking[e])), int(fallbacks[e]), timings[e], together[e], tracking[e],
+                        seeds[e], env.task.outcome.value, env.task.steps, float(clearance[e]), float(substep_clearance[e]), int(fallbacks[e]), tracking[e], timings[e], together[e]
                     )
                     bar.update()
             active = [e for e in active if e not in results]
@@ -115,11 +125,11 @@ def summarise(results: list[EpisodeResult], limit: int) -> dict:
         "min_clearance": _finite_or_none(min(r.min_clearance for r in results)),  # None without obstacles
         "min_clearance_substeps": _finite_or_none(min(r.min_clearance_substeps for r in results)),
         "fallback_steps": int(sum(r.fallback_steps for r in results)),  # control steps, all episodes, at which no plan was safe
-        "tracking_error_m": {"median": float(np.median(np.concatenate([r.tracking_errors for r in results]))), "max": max(r.tracking_error_max for r in results)},
+        "tracking_error_m": {"median": float(np.median(np.concatenate([r.tracking_errors for r in results]))), "max": float(max(max(r.tracking_errors) for r in results))},
         # Wall time of a control step's planning call, seen by each episode-step; in a batched
         # evaluation one call plans all active episodes (mean count in `planned_together`).
         "latency_ms": {"median": float(np.median(calls)), "p95": float(np.percentile(calls, 95)), "planned_together": float(together.mean())},
-        "per_episode": [{k: _finite_or_none(v) if isinstance(v, float) else v for k, v in asdict(r).items() if k not in ("plan_seconds", "planned_together", "tracking_errors")} for r in results],
+        "per_episode": [r.row() for r in results],
     }
 
 

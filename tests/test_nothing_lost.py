@@ -35,11 +35,9 @@ def data_file(tmp_path_factory):
     return collect(envs.ROBOTS["point_mass"], SMOKE.data, SMOKE.horizon("point_mass"), seed=0, progress=False).save(path)
 
 
-def _no_work(monkeypatch, module: str, name: str) -> list:
-    """Replace `module.name` with a recorder, so a test can assert the work never started."""
-    calls = []
-    monkeypatch.setattr(f"{module}.{name}", lambda *a, **k: calls.append(a) or pytest.fail(f"{name} ran"))
-    return calls
+def _no_work(monkeypatch, module: str, name: str) -> None:
+    """Replace `module.name` with a function that fails the test: the work must never start."""
+    monkeypatch.setattr(f"{module}.{name}", lambda *a, **k: pytest.fail(f"{name} ran"))
 
 
 # --- shipped and trained models ----------------------------------------------------------

@@ -76,7 +76,7 @@ class Planner:
         inverse = models.inverse_dynamics and prepare(models.inverse_dynamics.network(), (states[:, 0], states[:, 0]), config.trace, freeze=True)
         self.normaliser = models.diffusion.normaliser
         # Actions come from the diffusion model (states-actions) or the inverse dynamics, each in its own checkpoint's scaling.
-        action_normaliser = (models.inverse_dynamics or models.diffusion).normaliser
+        self.action_normaliser = action_normaliser = (models.inverse_dynamics or models.diffusion).normaliser
         self.goal_scale = models.value.extra["goal_scale"]
 
         self.noise = EpisodeNoise(seeds)
@@ -159,8 +159,7 @@ class Planner:
     def _physical(self, plans: torch.Tensor) -> np.ndarray:
         states = self.normaliser.unnormalise(plans[..., : self.state_dim].double(), "state")
         if self.models.trajectory == "states-actions":
-            action_normaliser = self.first_action.normaliser
-            states = torch.cat([states, action_normaliser.unnormalise(plans[..., self.state_dim :].double(), "action")], dim=-1)
+            states = torch.cat([states, self.action_normaliser.unnormalise(plans[..., self.state_dim :].double(), "action")], dim=-1)
         return states.numpy()
 
     def _clearance(self, physical: np.ndarray, regions: Regions | None) -> np.ndarray:
