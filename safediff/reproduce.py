@@ -79,7 +79,7 @@ class Cell:
 
     def key(self) -> dict:
         """Everything that changes the cell's numbers; stored in its file, hashed into its name."""
-        return {**{k: v for k, v in asdict(self).items() if k != "planner"}, "seed": 0, "settings": asdict(self.planner)}
+        return {**{k: v for k, v in asdict(self).items() if k != "planner"}, "seed": 0, "settings": self.planner.key()}
 
     @property
     def name(self) -> str:

@@ -337,3 +337,24 @@ def test_a_layout_with_no_room_for_a_start_blames_the_layout():
     env = envs.load("point_mass", "static", task_kwargs={"layout": Layout(ObstacleSchedule(crowded), goal=(4.9, 4.9)), "random": 0})
     with pytest.raises(ValueError, match="the layout leaves no room for a start.*give the layout a 'start'"):
         env.reset()
+
+
+def test_every_committed_cell_is_found_again_by_its_key():
+    """A setting added for one method must not rename (and so rerun) every committed result."""
+    from pathlib import Path
+
+    from safediff.reproduce import Cell
+
+    cells = sorted((Path(__file__).parent.parent / "results" / "runs").glob("*.json"))
+    assert cells, "results/runs holds the committed cells"
+    for path in cells:
+        key = json.loads(path.read_text())["key"]
+        cell = Cell(key["robot"], key["scenario"], key["method"], key["kind"], PlannerConfig(**key["settings"]), key["episodes"], key["episode_limit"], key["models"])
+        assert cell.key() == key and path.name == f"{cell.name}.json"
+
+
+def test_a_methods_own_setting_enters_only_its_own_cells_key():
+    for method, setting in (("feasible", {"evade_steps": 3}), ("cbf", {"barrier_rate": 0.5}), ("mppi", {"samples": 64}), ("oracle", {"samples": 64})):
+        own = PlannerConfig(method=method)
+        assert replace(own, **setting).key() != own.key()
+        assert replace(PlannerConfig(), **setting).key() == PlannerConfig().key()  # the projection's cells keep their names

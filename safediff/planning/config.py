@@ -1,22 +1,35 @@
 """The planner's settings, and the safety methods it can run.
 
-A method is a choice of the stages that follow every denoising step (`safediff.planning.planner`):
+A method is a choice of the stages that follow every denoising step (`safediff.planning.planner`),
+or a planner of its own that needs no diffusion model (`safediff.planning.mppi`):
 - `diffuser`: none, the Diffuser baseline;
 - `projection`: the paper's projection of the plan's positions out of the unsafe regions, with
   the velocities moved along and a state-action plan's actions projected onto the action set;
+- `cbf`: SafeDiffuser's robust-safe control-barrier-function diffuser, every denoising update
+  kept inside the barrier condition of every region (`safediff.planning.barrier`);
 - `feasible`: the projection, then the plan made one the robot can follow (feasible actions
   rolled out through the learned forward model), checked at and between its steps
-  (`safediff.planning.feasibility`).
+  (`safediff.planning.feasibility`);
+- `mppi`: sampling-based MPC (MPPI) on the forward model learned from the offline data, no
+  diffusion model: the model-based answer to the same offline problem;
+- `oracle`: the same MPC on the robot's true equations of motion, a ceiling: a collision it
+  avoids on a seed was avoidable.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-METHODS = ("projection", "diffuser", "feasible")  # the paper's method first: the default
-NEEDS_DYNAMICS = ("feasible",)  # methods that roll plans out through the forward model
+METHODS = ("projection", "diffuser", "cbf", "feasible", "mppi", "oracle")  # the paper's method first: the default
+NEEDS_DYNAMICS = ("feasible", "mppi")  # methods that roll plans out through the learned forward model
+MPC_METHODS = ("mppi", "oracle")  # methods that plan by sampling actions, without the diffusion model
+
+
+def _only(*methods: str, default):
+    """A setting read by `methods` alone: it enters a results cell's key only for them."""
+    return field(default=default, metadata={"methods": methods})
 
 
 @dataclass(frozen=True)
@@ -32,14 +45,24 @@ class PlannerConfig:
     margin: float = 0.2  # m, safety distance added to the robot's radius
     iterations: int = 10  # projection passes where enlarged regions overlap
     consistent_velocities: bool = True  # move velocities with the projected positions
-    feasible_levels: int = 1  # `feasible`: make plans feasible in the last this many denoising levels
-    evade_steps: int = 5  # `feasible`: steps of an evasive manoeuvre before it returns to the action set's centre
-    feasible_passes: int = 1  # `feasible`: rollouts per level (more alternate with the projection; measured worse, README)
+    feasible_levels: int = _only("feasible", default=1)  # make plans feasible in the last this many denoising levels
+    evade_steps: int = _only("feasible", default=5)  # steps of an evasive manoeuvre before it returns to the action set's centre
+    feasible_passes: int = _only("feasible", default=1)  # rollouts per level (more alternate with the projection; measured worse, README)
+    barrier_rate: float = _only("cbf", default=1.0)  # gamma of the barrier condition h(x') >= (1 - gamma) h(x) at each denoising update
+    samples: int = _only(*MPC_METHODS, default=512)  # action sequences sampled per episode and MPC iteration
+    mpc_iterations: int = _only(*MPC_METHODS, default=2)  # MPPI updates per control step (the first step of an episode: 4 times as many)
+    temperature: float = _only(*MPC_METHODS, default=0.05)  # MPPI's lambda, relative to the spread of the costs of a step's samples
+    exploration: float = _only(*MPC_METHODS, default=0.5)  # std of the sampled action noise, as a fraction of the action set's half-width
     trace: bool = True  # run the networks as traced TorchScript: the same numbers, less per-call overhead on CPU
 
     def __post_init__(self) -> None:
-        for name in ("scale", "margin"):  # s = 100 and s = 100.0 are one setting, in results files too
+        for name in ("scale", "margin", "barrier_rate", "temperature", "exploration"):  # s = 100 and s = 100.0 are one setting, in results files too
             object.__setattr__(self, name, float(getattr(self, name)))
+
+    def key(self) -> dict:
+        """The settings that change this method's numbers: the shared ones, and those of its own."""
+        own = {f.name for f in fields(self) if self.method in f.metadata.get("methods", (self.method,))}
+        return {name: value for name, value in asdict(self).items() if name in own}
 
     def check(self, diffusion_steps: int) -> None:
         if self.method not in METHODS:
@@ -53,11 +76,19 @@ class PlannerConfig:
             "feasible_levels": (self.feasible_levels, 1, diffusion_steps),
             "feasible_passes": (self.feasible_passes, 1, 100),
             "evade_steps": (self.evade_steps, 0, 1000),
+            "samples": (self.samples, 2, 65536),
+            "mpc_iterations": (self.mpc_iterations, 1, 100),
         }
         for name, (value, low, high) in limits.items():
             if not (low <= value <= high):
                 raise ValueError(f"{name} must be in [{low}, {high}], got {value}")
-        if not (np.isfinite(self.scale) and self.scale >= 0):
-            raise ValueError(f"scale must be a finite number >= 0, got {self.scale}")
-        if not (np.isfinite(self.margin) and self.margin >= 0):
-            raise ValueError(f"margin must be a finite number >= 0, got {self.margin}")
+        numbers = {
+            "scale": (self.scale >= 0, ">= 0"),
+            "margin": (self.margin >= 0, ">= 0"),
+            "barrier_rate": (0 < self.barrier_rate <= 1, "in (0, 1]"),
+            "temperature": (self.temperature > 0, "> 0"),
+            "exploration": (self.exploration > 0, "> 0"),
+        }
+        for name, (holds, rule) in numbers.items():
+            if not (np.isfinite(getattr(self, name)) and holds):
+                raise ValueError(f"{name} must be a finite number {rule}, got {getattr(self, name)}")
