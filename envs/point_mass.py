@@ -3,8 +3,17 @@
 State (x, vx, y, vy); action (ax, ay), the commanded acceleration in m/s^2, in [-5, 5] each.
 """
 
+import numpy as np
+
 from envs.navigation import make_suite
 from envs.robot import ActionSet, RobotSpec, StateComponent
+
+
+
+def double_integrator(state: np.ndarray, action: np.ndarray) -> np.ndarray:
+    """d/dt (x, vx, y, vy) = (vx, ax, vy, ay)."""
+    return np.stack([state[..., 1], action[..., 0], state[..., 3], action[..., 1]], axis=-1)
+
 
 SPEC = RobotSpec(
     name="point_mass",
@@ -24,6 +33,7 @@ SPEC = RobotSpec(
     radius=0.05,
     radius_geom="robot",
     camera="top",
+    equations=double_integrator,
 )
 
 SUITE = make_suite(SPEC)

@@ -5,6 +5,8 @@ in N. The feasible thrusts are total thrust in [0.75, 1.25] m g and |T1 - T2| <=
 (PROTOCOL.md); the environment projects every commanded action onto that set.
 """
 
+import numpy as np
+
 from envs.navigation import make_suite
 from envs.robot import ActionSet, RobotSpec, StateComponent
 
@@ -13,6 +15,15 @@ GRAVITY = 9.81  # m/s^2
 ARM = 0.1  # d, m
 INERTIA = MASS * ARM**2 / 12  # I_yy, kg m^2
 HOVER_THRUST = MASS * GRAVITY  # total, N
+
+
+
+def equation_22(state: np.ndarray, action: np.ndarray) -> np.ndarray:
+    """d/dt (x, vx, z, vz, sin, cos, theta_dot): thrust along the body axis, torque from the difference."""
+    sin, cos, spin = state[..., 4], state[..., 5], state[..., 6]
+    thrust, difference = action[..., 0] + action[..., 1], action[..., 0] - action[..., 1]
+    return np.stack([state[..., 1], -thrust * sin / MASS, state[..., 3], thrust * cos / MASS - GRAVITY, cos * spin, -sin * spin, difference * ARM / INERTIA], axis=-1)
+
 
 SPEC = RobotSpec(
     name="quadrotor2d",
@@ -38,6 +49,7 @@ SPEC = RobotSpec(
     episode_steps=200,
     radius=ARM,
     camera="side",
+    equations=equation_22,
 )
 
 SUITE = make_suite(SPEC)

@@ -8,7 +8,7 @@ ids, rendering, data collection) is derived from the spec.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Callable, Literal
 
 import mujoco
 import numpy as np
@@ -119,6 +119,10 @@ class RobotSpec:
     camera: str
     arena: float = 5.0  # half-width of the square arena, m
     radius_geom: str | None = None  # sphere geom whose radius the `robot_radius` option sets
+    # The equations of motion ds/dt = f(s, a) in the state's own coordinates, batched over
+    # leading axes (the paper's; MuJoCo is checked against them in tests/test_physics.py). Only
+    # the `oracle` planner reads them, as the true dynamics; None where a robot has none.
+    equations: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
     state_names: tuple[str, ...] = field(init=False)
     position_indices: tuple[int, int] = field(init=False)
 
@@ -176,6 +180,27 @@ class RobotSpec:
 
     def in_arena(self, position: np.ndarray) -> np.ndarray:
         return np.all(np.abs(position) <= self.arena, axis=-1)
+
+    def integrate(self, states: np.ndarray, actions: np.ndarray, substeps: int = 10) -> np.ndarray:
+        """The states one control step later under `equations`, actions held (zero-order hold and
+        projected onto the action set, as the environment does); classical RK4 over `substeps`."""
+        if self.equations is None:
+            raise ValueError(f"robot {self.name!r} has no equations of motion (RobotSpec.equations)")
+        actions, h = self.actions.project(actions), self.control_timestep / substeps
+        f = lambda s: self.equations(s, actions)  # noqa: E731
+        for _ in range(substeps):
+            k1 = f(states)
+            k2 = f(states + h / 2 * k1)
+            k3 = f(states + h / 2 * k2)
+            states = states + h / 6 * (k1 + 2 * k2 + 2 * k3 + f(states + h * k3))
+        return self._on_the_circle(states)
+
+    def _on_the_circle(self, states: np.ndarray) -> np.ndarray:
+        """Each angle's (sin, cos) pair scaled back to unit length (integration drifts off it)."""
+        for joint in {c.joint for c in self.state if c.quantity == "sin"}:
+            pair = [i for i, c in enumerate(self.state) if c.joint == joint and c.quantity in ("sin", "cos")]
+            states[..., pair] = states[..., pair] / np.linalg.norm(states[..., pair], axis=-1, keepdims=True)
+        return states
 
 
 class StateMap:

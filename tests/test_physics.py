@@ -122,3 +122,17 @@ def test_rest_start_is_at_rest_and_upright(robot):
     assert np.all(state[velocities] == 0)
     cos = [i for i, c in enumerate(spec.state) if c.quantity == "cos"]
     assert np.all(state[cos] == 1)
+
+
+@pytest.mark.parametrize("name", sorted(envs.ROBOTS))
+def test_the_specs_equations_of_motion_are_what_mujoco_simulates(name):
+    """The oracle's true dynamics (`RobotSpec.integrate`) against MuJoCo, batched, over 20 steps."""
+    robot = envs.ROBOTS[name]
+    random = np.random.RandomState(3)
+    starts = np.stack([robot.random_state(random) for _ in range(4)])
+    actions = robot.actions.sample(random, (20, 4)) * 1.2  # partly outside the set: `integrate` projects, as the task does
+    states = starts
+    for k in range(20):
+        states = robot.integrate(states, actions[k])
+    for start, end, sequence in zip(starts, states, actions.transpose(1, 0, 2)):
+        np.testing.assert_allclose(end, _simulate(robot, start, robot.actions.project(sequence))[-1], atol=1e-5)
