@@ -21,13 +21,13 @@ import torch
 import envs
 from safediff.paths import checkpoint_root
 from safediff.checkpoint import Models
-from safediff.planning import METHODS, Planner, PlannerConfig
+from safediff.planning import METHODS, Planner, PlannerConfig, make_planner
 from safediff.planning.config import NEEDS_DYNAMICS
 
 
 def control_step_parts(models: Models, config: PlannerConfig, steps: int) -> dict[str, float]:
     env = envs.load(models.robot.name, "dynamic", task_kwargs={"random": 0})
-    planner = Planner(models, config, [0])
+    planner = make_planner(models, config, [0])
     observation = env.reset().observation
     parts: dict[str, list[float]] = {}
     for step in range(steps + 1):
@@ -74,7 +74,7 @@ def evaluation_throughput(models: Models, config: PlannerConfig, episodes: int, 
     for count in (episodes, 1):
         environments = [envs.load(models.robot.name, "dynamic", task_kwargs={"random": s}) for s in range(count)]
         observations = [env.reset().observation for env in environments]
-        planner = Planner(models, config, list(range(count)))
+        planner = make_planner(models, config, list(range(count)))
         planner.act(observations)
         start = time.perf_counter()
         for _ in range(steps):

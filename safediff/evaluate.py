@@ -13,7 +13,7 @@ from tqdm import tqdm
 
 import envs
 from safediff.checkpoint import Models
-from safediff.planning import METHODS, Planner, PlannerConfig
+from safediff.planning import METHODS, PlannerConfig, make_planner
 
 
 @dataclass
@@ -66,7 +66,7 @@ def run_episodes(
     robot = models.robot
     seeds = [seed + e for e in range(episodes)]
     environments = [envs.load(robot.name, scenario, task_kwargs={"random": s, "goal_radius": goal_radius, "max_steps": max_steps}) for s in seeds]
-    planner = Planner(models, config, seeds)
+    planner = make_planner(models, config, seeds)
     observations = [env.reset().observation for env in environments]
     clearance, substep_clearance = np.full(episodes, np.inf), np.full(episodes, np.inf)
     tracking: list[list[float]] = [[] for _ in seeds]

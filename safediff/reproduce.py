@@ -16,6 +16,13 @@ table and figures came from other settings is not written into without `overwrit
   and dynamic, with projection, next to the paper's numbers.
 - Fig. 1: success and mean timesteps over guidance scale s x batch size B, empty, w/ ID.
 - Fig. 2: collisions and success, Diffuser vs projection, static and dynamic, w/ ID.
+- Safety: every method (the Diffuser baseline, the paper's projection, SafeDiffuser's barrier,
+  the feasible projection, MPPI on the learned forward model, and the oracle MPC on the true
+  dynamics) on both robots, static and dynamic, w/ ID: success, collisions, timesteps,
+  tracking error, clearance over every physics substep, fallback steps and latency.
+
+Every success rate is given with its 95 % Wilson interval, so a reader sees which differences
+are larger than the sampling error of the episodes.
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ import envs
 from safediff.evaluate import evaluate
 from safediff.paths import check_output_folder
 from safediff.checkpoint import Models
-from safediff.planning import PlannerConfig
+from safediff.planning import METHODS, NEEDS_DYNAMICS, PlannerConfig
 
 # Paper Table III (obstacle-free / dynamic): success rate and mean timesteps, projection, B 16, s 100.
 PAPER_TABLE_III = {
@@ -42,6 +49,21 @@ PAPER_TABLE_III = {
     ("quadrotor2d", "states-actions"): {"empty": (0.87, 71.0), "dynamic": (0.61, 114.0)},
 }
 KIND_LABELS = {"states": "w/ ID", "states-actions": "w/o ID"}
+SAFETY_METHODS = ("diffuser", "projection", "cbf", "feasible", "mppi", "oracle")
+assert set(SAFETY_METHODS) == set(METHODS)
+
+
+def wilson(successes: int, episodes: int, z: float = 1.96) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a success rate: sound at 0 and 1 and for few episodes."""
+    rate = successes / episodes
+    centre = (rate + z**2 / (2 * episodes)) / (1 + z**2 / episodes)
+    half = z / (1 + z**2 / episodes) * np.sqrt(rate * (1 - rate) / episodes + z**2 / (4 * episodes**2))
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
+def success_with_interval(result: dict) -> str:
+    low, high = wilson(round(result["success_rate"] * result["episodes"]), result["episodes"])
+    return f"{result['success_rate']:.2f} [{low:.2f}, {high:.2f}]"
 
 
 @dataclass(frozen=True)
@@ -54,6 +76,7 @@ class ReproduceConfig:
     scales: tuple[float, ...] = (1, 10, 100, 1000, 10000)
     batches: tuple[int, ...] = (1, 2, 4, 8, 16)
     max_steps: int | None = None  # shorter episodes than the protocol's (tests); None: the robot's limit
+    safety_methods: tuple[str, ...] = SAFETY_METHODS  # columns of the safety table
 
     def label(self, episodes: int) -> str:
         """Said on the table and every figure, so a shorter run is never mistaken for the protocol."""
@@ -95,6 +118,8 @@ class Reproduction:
 
     def cell(self, robot: str, scenario: str, method: str = "projection", kind: str = "states", episodes: int = 100, **planner) -> dict:
         models = self.models[(robot, kind)]
+        if method not in NEEDS_DYNAMICS:  # the cell names the weights its method uses, and only those
+            models = replace(models, dynamics=None)
         settings = replace(self.planner, **planner, method=method)
         cell = Cell(robot, scenario, method, kind, settings, episodes, self.max_steps or models.robot.episode_steps, models.fingerprint)
         path = self.runs / f"{cell.name}.json"
@@ -131,7 +156,9 @@ def table_iii(reproduction: Reproduction, config: ReproduceConfig) -> str:
         f"Table III ({config.label(config.episodes)}); projection, B {reproduction.planner.batch}, s {reproduction.planner.scale:g}, "
         f"warm start {reproduction.planner.warm_start}, {reproduction.planner.guide_steps} guide steps. Paper numbers from its Table III.",
         "",
-        "| robot | kind | scenario | success | paper | timesteps | paper | collisions | out of bounds | timeouts |",
+        "Success rates with their 95 % Wilson interval.",
+        "",
+        "| robot | kind | scenario | success [95 % CI] | paper | timesteps | paper | collisions | out of bounds | timeouts |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for robot in config.robots:
@@ -140,8 +167,31 @@ def table_iii(reproduction: Reproduction, config: ReproduceConfig) -> str:
                 result = reproduction.cell(robot, scenario, kind=kind, episodes=config.episodes)
                 success, steps = PAPER_TABLE_III[(robot, kind)][scenario]
                 rows.append(
-                    f"| {robot} | {KIND_LABELS[kind]} | {scenario} | {result['success_rate']:.2f} | {success:.2f} | {result['mean_timesteps']:.1f} | {steps:.1f} "
+                    f"| {robot} | {KIND_LABELS[kind]} | {scenario} | {success_with_interval(result)} | {success:.2f} | {result['mean_timesteps']:.1f} | {steps:.1f} "
                     f"| {result['collisions']} | {result['out_of_bounds']} | {result['timeouts']} |"
+                )
+    return "\n".join(rows) + "\n"
+
+
+def safety_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
+    """Every method on both robots, static and dynamic, w/ ID: the safety the robot really gets."""
+    rows = [
+        f"Safety ({config.label(config.episodes)}), w/ ID, B {reproduction.planner.batch}, s {reproduction.planner.scale:g}. Success rates with their 95 % Wilson interval;",
+        "clearance: the smallest distance of the robot's body to an obstacle over every physics substep of every episode (negative: contact);",
+        "tracking: the median distance between the position reached and the chosen plan's next one; fallback: control steps at which no plan was safe;",
+        "latency: the median wall time of one planning call, which plans all running episodes together (the evaluation's batching; per-episode latency is in benchmarks/planning_latency.py).",
+        "",
+        "| robot | scenario | method | success [95 % CI] | collisions | out of bounds | timeouts | timesteps | clearance m | tracking mm | fallback steps | latency ms |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for robot in config.robots:
+        for scenario in ("static", "dynamic"):
+            for method in config.safety_methods:
+                r = reproduction.cell(robot, scenario, method=method, episodes=config.episodes)
+                clearance = "n/a" if r.get("min_clearance_substeps") is None else f"{r['min_clearance_substeps']:.3f}"
+                rows.append(
+                    f"| {robot} | {scenario} | {method} | {success_with_interval(r)} | {r['collisions']} | {r['out_of_bounds']} | {r['timeouts']} | {r['mean_timesteps']:.1f} "
+                    f"| {clearance} | {r['tracking_error_m']['median'] * 1e3:.1f} | {r['fallback_steps']} | {r['latency_ms']['median']:.0f} |"
                 )
     return "\n".join(rows) + "\n"
 
@@ -207,7 +257,7 @@ def _manifest(config: ReproduceConfig, planner: PlannerConfig, models: dict[tupl
 
 
 def reproduce(config: ReproduceConfig, out: Path, checkpoints: Path, planner: PlannerConfig = PlannerConfig(), progress: bool = True, overwrite: bool = False) -> list[Path]:
-    """Table III, then Fig. 2, then Fig. 1 (the longest); returns the files written.
+    """Table III, then Fig. 2, the safety table, then Fig. 1 (the longest); returns the files written.
 
     Everything is checked before the first cell runs: the robots, every model, the planner
     settings and the output folder. A table and figures already in `out` from other settings
@@ -217,13 +267,17 @@ def reproduce(config: ReproduceConfig, out: Path, checkpoints: Path, planner: Pl
     if unknown:
         raise ValueError(f"unknown robots {sorted(unknown)}; valid robots: {sorted(envs.ROBOTS)}")
     out = check_output_folder(out, "reproduce folder")
+    unknown_methods = set(config.safety_methods) - set(METHODS)
+    if unknown_methods:
+        raise ValueError(f"unknown methods {sorted(unknown_methods)}; valid methods: {list(METHODS)}")
     needed = sorted({(robot, kind) for robot in config.robots for kind in KIND_LABELS} | {(robot, "states") for robot in sweep_robots})
-    models = {(robot, kind): Models.load(Path(checkpoints) / robot, robot, kind) for robot, kind in needed}
+    dynamics = bool(set(config.safety_methods) & set(NEEDS_DYNAMICS))
+    models = {(robot, kind): Models.load(Path(checkpoints) / robot, robot, kind, dynamics=dynamics and kind == "states") for robot, kind in needed}
     for loaded in models.values():
         planner.check(loaded.diffusion.diffusion.steps)
-    table, figure2, figure1, record = (out / name for name in ("table_iii.md", "fig2_projection_vs_diffuser.png", "fig1_scale_and_batch.png", "reproduce.json"))
+    table, safety, figure2, figure1, record = (out / name for name in ("table_iii.md", "safety.md", "fig2_projection_vs_diffuser.png", "fig1_scale_and_batch.png", "reproduce.json"))
     manifest = _manifest(config, planner, models)
-    existing = [str(p) for p in (table, figure2, figure1) if p.exists()]
+    existing = [str(p) for p in (table, safety, figure2, figure1) if p.exists()]
     if existing and not overwrite:
         recorded = json.loads(record.read_text()) if record.is_file() else None
         if recorded != manifest:
@@ -233,4 +287,8 @@ def reproduce(config: ReproduceConfig, out: Path, checkpoints: Path, planner: Pl
     record.write_text(json.dumps(manifest, indent=2) + "\n")
     reproduction = Reproduction(out, planner, models, config.max_steps, progress)
     table.write_text(table_iii(reproduction, config))
-    return [table, figure_2(reproduction, config, figure2), figure_1(reproduction, config, figure1)]
+    written = [table, figure_2(reproduction, config, figure2)]
+    if config.safety_methods:
+        safety.write_text(safety_table(reproduction, config))
+        written.append(safety)
+    return [*written, figure_1(reproduction, config, figure1)]

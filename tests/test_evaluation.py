@@ -1,6 +1,7 @@
 """Closed-loop evaluation, reproduction, demo and bad worlds, on smoke models."""
 
 import json
+import re
 from dataclasses import replace
 
 import imageio_ffmpeg
@@ -13,9 +14,9 @@ from safediff.cli import main
 from safediff.demo import demo
 from safediff.evaluate import evaluate, run_episodes
 from safediff.planning import PlannerConfig, Policy
-from safediff.reproduce import ReproduceConfig, reproduce
+from safediff.reproduce import ReproduceConfig, reproduce, wilson
 
-CONFIG = PlannerConfig(batch=2, warm_start=2)
+CONFIG = PlannerConfig(batch=2, warm_start=2, samples=32, mpc_iterations=1)
 SHORT = 12  # control steps: smoke models rarely reach a goal, and full-length episodes only cost time
 
 
@@ -73,16 +74,27 @@ def test_reproduce_writes_the_table_and_figures_and_keeps_finished_cells(smoke_m
     checkpoints = smoke_models["states"].diffusion_path.parent.parent
     config = ReproduceConfig("test", episodes=1, sweep_episodes=1, robots=("point_mass",), scales=(1, 100), batches=(1, 2), max_steps=SHORT)
     written = reproduce(config, tmp_path, checkpoints, CONFIG, progress=False)
-    assert [p.name for p in written] == ["table_iii.md", "fig2_projection_vs_diffuser.png", "fig1_scale_and_batch.png"]
+    assert [p.name for p in written] == ["table_iii.md", "fig2_projection_vs_diffuser.png", "safety.md", "fig1_scale_and_batch.png"]
     table = (tmp_path / "table_iii.md").read_text()
     assert "fewer than the protocol's 100" in table and table.count("| point_mass |") == 4 and "| 0.99 |" in table
+    assert re.search(r"\| \d\.\d\d \[\d\.\d\d, \d\.\d\d\] \|", table)  # every success rate with its interval
+    safety = (tmp_path / "safety.md").read_text()
+    assert [line.split(" | ")[2] for line in safety.splitlines() if line.startswith("| point_mass")] == ["diffuser", "projection", "cbf", "feasible", "mppi", "oracle"] * 2
     runs = sorted((tmp_path / "runs").glob("*.json"))
-    assert len(runs) == 4 + 3 + 3  # Table III; Fig. 2 and Fig. 1, each less the cell it shares with the table
+    assert len(runs) == 4 + 3 + 8 + 3  # Table III; Fig. 2, the safety table and Fig. 1, each less the cells it shares with those before
     stamps = {p: p.stat().st_mtime_ns for p in runs}
     reproduce(config, tmp_path, checkpoints, CONFIG, progress=False)
     assert {p: p.stat().st_mtime_ns for p in runs} == stamps
     saved = json.loads(runs[0].read_text())
     assert saved["episodes"] == 1 and saved["key"]["episode_limit"] == SHORT and saved["key"]["models"] == replace(smoke_models["states"], dynamics=None).fingerprint
+
+
+def test_the_wilson_interval_matches_its_formula_and_holds_the_rate():
+    assert wilson(82, 100) == pytest.approx((0.7330, 0.8830), abs=5e-4)  # the score interval, z = 1.96
+    assert wilson(0, 20)[0] == 0.0 and wilson(20, 20)[1] == 1.0 and 0.8 < wilson(20, 20)[0] < 0.9
+    for successes in range(0, 21):
+        low, high = wilson(successes, 20)
+        assert low <= successes / 20 <= high
 
 
 def test_demo_prints_a_table_and_writes_a_comparison_video(smoke_models, tmp_path):

@@ -1,9 +1,11 @@
-"""The planner: Algorithm 2 as a pipeline of stages, one module each, and the safety methods.
+"""The planner: Algorithm 2 as a pipeline of stages, one module each, the safety methods, and
+the sampling-based MPC baselines.
 
-    from safediff.planning import Planner, PlannerConfig, Policy
+    from safediff.planning import Policy, PlannerConfig, make_planner
 """
 
-from safediff.planning.config import METHODS, PlannerConfig
-from safediff.planning.planner import Planner, PlanRecord, Policy
+from safediff.planning.config import METHODS, MPC_METHODS, NEEDS_DYNAMICS, PlannerConfig
+from safediff.planning.planner import Planner, PlanRecord
+from safediff.planning.policy import Policy, make_planner
 
-__all__ = ["METHODS", "PlanRecord", "Planner", "PlannerConfig", "Policy"]
+__all__ = ["METHODS", "MPC_METHODS", "NEEDS_DYNAMICS", "PlanRecord", "Planner", "PlannerConfig", "Policy", "make_planner"]

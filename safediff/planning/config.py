@@ -53,6 +53,7 @@ class PlannerConfig:
     mpc_iterations: int = _only(*MPC_METHODS, default=2)  # MPPI updates per control step (the first step of an episode: 4 times as many)
     temperature: float = _only(*MPC_METHODS, default=0.05)  # MPPI's lambda, relative to the spread of the costs of a step's samples
     exploration: float = _only(*MPC_METHODS, default=0.5)  # std of the sampled action noise, as a fraction of the action set's half-width
+    noise_hold: int = _only(*MPC_METHODS, default=5)  # control steps each sampled noise value is held
     trace: bool = True  # run the networks as traced TorchScript: the same numbers, less per-call overhead on CPU
 
     def __post_init__(self) -> None:
@@ -78,6 +79,7 @@ class PlannerConfig:
             "evade_steps": (self.evade_steps, 0, 1000),
             "samples": (self.samples, 2, 65536),
             "mpc_iterations": (self.mpc_iterations, 1, 100),
+            "noise_hold": (self.noise_hold, 1, 1000),
         }
         for name, (value, low, high) in limits.items():
             if not (low <= value <= high):

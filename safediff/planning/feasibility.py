@@ -29,7 +29,7 @@ import torch
 from envs import RobotSpec
 from safediff.planning.config import PlannerConfig
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
-from safediff.planning.regions import segment_distance, signed_distance
+from safediff.planning.regions import safe_steps
 from safediff.planning.step import ControlStep
 
 
@@ -125,12 +125,4 @@ class MakeFeasible:
         return x
 
     def _safe_steps(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
-        """(E, N): how many plan steps each of an episode's N plans stays in the arena and out of
-        every enlarged region, at its steps and on the way to them; H-1 for a plan safe to its end."""
-        positions = self.positions.metres(x).reshape(step.count, -1, x.shape[1], 2)
-        violated = ~torch.as_tensor(self.robot.in_arena(positions[:, :, 1:].numpy()))
-        if step.regions is not None:
-            at_steps = signed_distance(positions[:, :, 1:], step.regions.ahead()).min(dim=-1).values
-            violated = violated | (at_steps < 0) | (segment_distance(positions, step.regions) < 0)
-        steps = torch.arange(1, x.shape[1]).expand_as(violated)
-        return torch.where(violated, steps - 1, x.shape[1] - 1).min(dim=-1).values
+        return safe_steps(self.positions.metres(x).reshape(step.count, -1, x.shape[1], 2), step.regions, self.robot.arena)

@@ -22,6 +22,7 @@ import torch
 
 from safediff.checkpoint import Models, channels
 from safediff.diffusion import NoiseSchedule
+from safediff.planning.barrier import BarrierUpdate
 from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import Denoiser, EpisodeNoise, WarmStart
 from safediff.planning.feasibility import MakeFeasible
@@ -89,6 +90,8 @@ class Planner:
             self.safety = []
         elif config.method == "projection":
             self.safety = [projection]
+        elif config.method == "cbf":
+            self.safety = [BarrierUpdate(config, projection)]
         else:
             self.safety = [projection, self._feasibility(models, inverse, action_set, projection)]
         self.first_action = FirstAction(self.robot, inverse, action_normaliser)
@@ -121,6 +124,7 @@ class Planner:
             x = step.fix_first_state(x)
         before_safety = x
         for level in reversed(range(levels)):
+            step.before_update = x
             with timer("denoise"):
                 mean, log_variance = self.denoiser(x, torch.full((x.shape[0],), level))
             if self.guidance.active(level):
@@ -169,23 +173,3 @@ class Planner:
         points = torch.as_tensor(physical[:, :, 1:, self.position], dtype=torch.float32)
         bare = regions.ahead().shrunk(self.robot.radius + self.config.margin)
         return (signed_distance(points, bare).min(dim=-1).values.min(dim=-1).values - self.robot.radius).numpy()
-
-
-class Policy:
-    """One episode's planner, for use from Python: `policy.act(observation) -> action`.
-
-    `policy.last` holds the last batch of plans, the chosen index and the timings.
-    """
-
-    def __init__(self, models: Models, config: PlannerConfig = PlannerConfig(), seed: int = 0):
-        self.planner = Planner(models, config, [seed])
-
-    def act(self, observation) -> np.ndarray:
-        return self.planner.act([observation])[0]
-
-    def reset(self) -> None:
-        self.planner.reset()
-
-    @property
-    def last(self) -> PlanRecord | None:
-        return self.planner.last

@@ -14,7 +14,7 @@ from envs import RobotSpec
 from safediff.normaliser import Normaliser
 from safediff.planning.config import PlannerConfig
 from safediff.planning.regions import project
-from safediff.planning.step import ControlStep
+from safediff.planning.step import ControlStep, steps_before
 
 
 class ActionSetProjection:
@@ -68,5 +68,5 @@ class ProjectPositions:
             velocity_shift = (padded[:, :, 2:] - padded[:, :, :-2]) / (2 * self.robot.control_timestep)
             velocity_shift = torch.cat([torch.zeros_like(shift[:, :, :1]), velocity_shift], dim=2)
             x[..., self.velocity] = x[..., self.velocity] + (velocity_shift / self.velocity_bound).reshape(-1, horizon, 2)
-        step.unsafe = inside.any(dim=-1)
+        step.unsafe, step.safe_steps = inside.any(dim=-1), steps_before(inside)
         return x

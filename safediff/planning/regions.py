@@ -94,6 +94,23 @@ def signed_distance(points: torch.Tensor, regions: Regions) -> torch.Tensor:
     return distance.masked_fill(~regions.valid[:, None, None], float("inf"))
 
 
+def distance_gradient(points: torch.Tensor, regions: Regions) -> torch.Tensor:
+    """The gradient of `signed_distance` with respect to the point, (E, B, H, M, 2): a unit vector
+    away from each region (at a circle's centre +x; inside a box, out through the nearest face)."""
+    offset = points[..., None, :] - regions.centers[:, None]
+    half = regions.half_sizes[:, None, None]
+    unit_x = torch.tensor([1.0, 0.0], dtype=points.dtype)
+    radial = offset.norm(dim=-1, keepdim=True)
+    circle = torch.where(radial > 1e-12, offset / radial.clamp(min=1e-12), unit_x)
+    excess = offset.abs() - half
+    side = torch.where(offset >= 0, 1.0, -1.0).to(points.dtype)
+    outside = excess.clamp(min=0) * side
+    norm = outside.norm(dim=-1, keepdim=True)
+    face = torch.nn.functional.one_hot(excess.argmax(dim=-1), 2).to(points.dtype) * side
+    box = torch.where(norm > 1e-12, outside / norm.clamp(min=1e-12), face)
+    return torch.where(regions.is_box[:, None, None, :, None], box, circle)
+
+
 def segment_distance(points: torch.Tensor, regions: Regions, fractions: tuple[float, ...] = (0.25, 0.5, 0.75)) -> torch.Tensor:
     """Smallest signed distance to any region inside each segment between consecutive plan points,
     (E, B, H-1), sampled at `fractions` of the way, with the regions moved the same fraction of
@@ -105,6 +122,19 @@ def segment_distance(points: torch.Tensor, regions: Regions, fractions: tuple[fl
     moving = Regions(centers.flatten(1, 2), regions.half_sizes, regions.is_box, regions.valid)
     distance = signed_distance(between.flatten(2, 3), moving).min(dim=-1).values
     return distance.reshape(episodes, batch, horizon - 1, len(fractions)).min(dim=-1).values
+
+
+def safe_steps(positions: torch.Tensor, regions: Regions | None, arena: float) -> torch.Tensor:
+    """(E, N): how many steps each of an episode's N planned paths `positions` (E, N, H, 2) stays
+    inside the square arena and out of every region, at its steps and on the way to them; H-1
+    for a path safe to its end."""
+    horizon = positions.shape[2]
+    violated = (positions[:, :, 1:].abs() > arena).any(dim=-1)
+    if regions is not None:
+        at_steps = signed_distance(positions[:, :, 1:], regions.ahead()).min(dim=-1).values
+        violated = violated | (at_steps < 0) | (segment_distance(positions, regions) < 0)
+    steps = torch.arange(1, horizon).expand_as(violated)
+    return torch.where(violated, steps - 1, horizon - 1).min(dim=-1).values
 
 
 def _gather(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:

@@ -11,8 +11,9 @@ from safediff.normaliser import Normaliser
 
 def select(values: torch.Tensor, unsafe: torch.Tensor, safe_steps: torch.Tensor | None = None) -> torch.Tensor:
     """Per episode, the plan of highest value among the safe ones, (E, B) -> (E,). When none is
-    safe: where a stage counted how long each plan stays safe (`feasible`), the best-valued of
-    those that stay safe longest; else, as in the paper, the plan of highest value."""
+    safe (the fallback, reported as `PlanRecord.fallback`): the best-valued of the plans that stay
+    safe for the most steps, as every safety stage counts them; without a safety stage
+    (`diffuser`), the plan of highest value."""
     candidates = ~unsafe
     if safe_steps is not None:
         candidates = candidates | (unsafe.all(dim=1, keepdim=True) & (safe_steps == safe_steps.max(dim=1, keepdim=True).values))

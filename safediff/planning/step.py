@@ -22,6 +22,7 @@ class ControlStep:
     warm_start_from: torch.Tensor | None = None  # (E*B, H, C) what the next control step starts from, where a stage replaced the denoised plans
     first_actions: torch.Tensor | None = None  # (E*B, A) normalised, where a stage fixed the action each plan starts with
     safe_steps: torch.Tensor | None = None  # (E, B) plan steps before a plan's first violation, where a stage measured it
+    before_update: torch.Tensor | None = None  # (E*B, H, C) the plans before this noise level's update (the `cbf` stage constrains the update)
 
     @property
     def count(self) -> int:
@@ -32,3 +33,10 @@ class ControlStep:
         x = x.clone()
         x[:, 0, : self.states.shape[-1]] = self.states
         return x
+
+
+def steps_before(violated: torch.Tensor) -> torch.Tensor:
+    """(E, B): the plan steps before the first violation in `violated` (E, B, H-1); H-1 where none."""
+    steps = violated.shape[-1]
+    first = torch.where(violated, torch.arange(steps), steps)
+    return first.min(dim=-1).values

@@ -1,0 +1,140 @@
+"""The comparison methods: SafeDiffuser's barrier (`cbf`), and sampling-based MPC on the learned
+forward model (`mppi`) and on the true equations of motion (`oracle`)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import envs
+from envs import Obstacle, ObstacleSchedule
+from safediff.evaluate import run_episodes
+from safediff.normaliser import Normaliser
+from safediff.planning import PlannerConfig, make_planner
+from safediff.planning.barrier import BarrierUpdate
+from safediff.planning.projection import ProjectPositions
+from safediff.planning.regions import Regions, distance_gradient, signed_distance
+from safediff.planning.selection import select
+from safediff.planning.step import ControlStep
+
+ROBOT = envs.ROBOTS["point_mass"]
+NORMALISER = Normaliser.for_robot(ROBOT)
+HORIZON = 6
+# Disjoint once enlarged, over the horizon too: each position has one region to keep out of.
+OBSTACLES = [Obstacle.circle((0.0, 0.0), 0.5), Obstacle.box((2.0, 0.0), (0.3, 0.6)), Obstacle.circle((-2.0, 1.5), 0.4, velocity=(0.5, 0.0))]
+
+
+def _regions(obstacles=OBSTACLES) -> Regions:
+    schedule = ObstacleSchedule(obstacles, ROBOT.arena)
+    return Regions.from_schedules([schedule], np.arange(HORIZON)[None] * ROBOT.control_timestep, ROBOT.radius + 0.2)
+
+
+def _plans(positions: np.ndarray) -> torch.Tensor:
+    """Normalised point-mass plans at rest with the given positions (N, H, 2)."""
+    states = np.zeros(positions.shape[:-1] + (4,))
+    states[..., [0, 2]] = positions
+    return torch.as_tensor(NORMALISER.normalise(states, "state"), dtype=torch.float32)
+
+
+def _barrier_step(before: torch.Tensor, rate: float) -> tuple[BarrierUpdate, ControlStep]:
+    config = PlannerConfig(method="cbf", barrier_rate=rate)
+    stage = BarrierUpdate(config, ProjectPositions(ROBOT, config, NORMALISER, None))
+    step = ControlStep([0], before.shape[0], before[:, 0], torch.zeros(before.shape[0], 2), _regions(), torch.zeros(1, before.shape[0], dtype=torch.bool))
+    step.before_update = before
+    return stage, step
+
+
+def test_the_distance_gradient_is_the_gradient_of_the_signed_distance():
+    points = torch.as_tensor(np.random.RandomState(0).uniform(-2.5, 2.5, (1, 8, HORIZON, 2)), dtype=torch.float64).requires_grad_(True)
+    regions = _regions()
+    regions = Regions(regions.centers.double(), regions.half_sizes.double(), regions.is_box, regions.valid)
+    distance = signed_distance(points, regions)
+    for m in range(distance.shape[-1]):
+        (expected,) = torch.autograd.grad(distance[..., m].sum(), points, retain_graph=True)
+        torch.testing.assert_close(distance_gradient(points, regions)[..., m, :], expected)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), rate=st.sampled_from([0.3, 0.7, 1.0]))
+def test_the_barrier_condition_holds_after_every_update(seed, rate):
+    """b(p') >= (1 - gamma) b(p) for every position and region: safe positions stay safe, and
+    with gamma = 1 every position ends outside the regions and no plan is flagged."""
+    random = np.random.RandomState(seed)
+    before, after = (_plans(random.uniform(-2.0, 2.0, (8, HORIZON, 2))) for _ in range(2))
+    stage, step = _barrier_step(before, rate)
+    x = stage(after.clone(), step)
+    regions = step.regions.ahead()
+    b_before = signed_distance(stage.positions.metres(before)[None, :, 1:], regions)
+    b_after = signed_distance(stage.positions.metres(x)[None, :, 1:], regions)
+    valid = torch.isfinite(b_before)
+    assert bool((b_after[valid] >= (1 - rate) * b_before[valid] - 1e-4).all())
+    if rate == 1.0:
+        assert bool((b_after >= -1e-4).all()) and not step.unsafe.any()
+    torch.testing.assert_close(x[:, 0], after[:, 0])  # the current state is not the barrier's to move
+
+
+def test_where_overlapping_regions_push_a_position_both_ways_its_plan_is_flagged():
+    """Between two overlapping regions no update satisfies both barriers: flagged, finite."""
+    config = PlannerConfig(method="cbf")
+    stage = BarrierUpdate(config, ProjectPositions(ROBOT, config, NORMALISER, None))
+    regions = _regions([Obstacle.circle((-0.3, 0.0), 0.4), Obstacle.circle((0.3, 0.0), 0.4)])
+    before = _plans(np.zeros((1, HORIZON, 2)))
+    step = ControlStep([0], 1, before[:, 0], torch.zeros(1, 2), regions, torch.zeros(1, 1, dtype=torch.bool))
+    step.before_update = before
+    x = stage(before.clone(), step)
+    assert bool(step.unsafe.all()) and bool(torch.isfinite(x).all()) and int(step.safe_steps) == 0
+
+
+def test_an_update_that_keeps_its_distance_is_left_as_it_is():
+    before = _plans(np.full((2, HORIZON, 2), [2.5, 2.5]))
+    after = _plans(np.full((2, HORIZON, 2), [3.0, 2.0]))
+    stage, step = _barrier_step(before, 0.5)
+    torch.testing.assert_close(stage(after.clone(), step), after)
+    assert not step.unsafe.any()
+
+
+def test_when_no_plan_is_safe_the_longest_safe_is_chosen_not_the_best_valued():
+    values = torch.tensor([[3.0, 2.0, 1.0], [1.0, 2.0, 3.0]])
+    unsafe = torch.tensor([[True, True, True], [False, True, False]])
+    lasting = torch.tensor([[1, 4, 4], [5, 0, 5]])
+    assert select(values, unsafe, lasting).tolist() == [1, 2]
+
+
+def test_the_cbf_method_runs_end_to_end_and_batches_like_one_at_a_time(smoke_models):
+    models = smoke_models["states"]
+    config = PlannerConfig(method="cbf", batch=16, warm_start=2)  # the default B: kernels choose their summation order by shape
+    together = run_episodes(models, "dynamic", config, episodes=2, seed=5, max_steps=6, progress=False)
+    alone = [run_episodes(models, "dynamic", config, episodes=1, seed=5 + e, max_steps=6, progress=False)[0] for e in range(2)]
+    assert [(r.outcome, r.steps, r.min_clearance) for r in together] == [(r.outcome, r.steps, r.min_clearance) for r in alone]
+
+
+@pytest.mark.parametrize("method", ["mppi", "oracle"])
+def test_the_mpc_methods_run_end_to_end_and_batch_like_one_at_a_time(smoke_models, method):
+    models = smoke_models["states"]
+    config = PlannerConfig(method=method, samples=32, mpc_iterations=1)
+    together = run_episodes(models, "dynamic", config, episodes=2, seed=7, max_steps=6, progress=False)
+    alone = [run_episodes(models, "dynamic", config, episodes=1, seed=7 + e, max_steps=6, progress=False)[0] for e in range(2)]
+    assert [(r.outcome, r.steps) for r in together] == [(r.outcome, r.steps) for r in alone]
+    np.testing.assert_allclose([r.min_clearance for r in together], [r.min_clearance for r in alone], atol=1e-6)
+
+
+def test_mppi_needs_a_forward_model(smoke_models):
+    with pytest.raises(ValueError, match="safediff train dynamics"):
+        make_planner(replace(smoke_models["states"], dynamics=None), PlannerConfig(method="mppi"), [0])
+
+
+def test_the_oracle_crosses_the_path_of_a_moving_box_to_the_goal(smoke_models):
+    """A box sweeps down across the straight line from start to goal; the oracle, which knows the
+    true dynamics and the box's motion, reaches the goal without touching it."""
+    box = Obstacle.box((0.0, 2.0), (0.4, 0.4), velocity=(0.0, -1.5))
+    layout = envs.Layout(ObstacleSchedule([box], ROBOT.arena), start=(-3.0, 0.0), goal=(3.0, 0.0))
+    env = envs.load("point_mass", "dynamic", task_kwargs={"layout": layout, "max_steps": 60})
+    planner = make_planner(smoke_models["states"], PlannerConfig(method="oracle"), [0])
+    observation, time_step = env.reset().observation, None
+    while time_step is None or not time_step.last():
+        time_step = env.step(planner.act([observation])[0])
+        observation = time_step.observation
+    assert env.task.outcome is envs.Outcome.SUCCESS and env.task.steps < 40
