@@ -22,7 +22,7 @@ import envs
 from safediff.paths import checkpoint_root
 from safediff.checkpoint import Models
 from safediff.planning import METHODS, Planner, PlannerConfig, make_planner
-from safediff.planning.config import NEEDS_DYNAMICS
+from safediff.planning.config import MPC_METHODS, NEEDS_DYNAMICS
 
 
 def control_step_parts(models: Models, config: PlannerConfig, steps: int) -> dict[str, float]:
@@ -104,10 +104,11 @@ def main() -> None:
         models = Models.load(checkpoint_root(args.checkpoints) / robot, robot, "states", dynamics=args.method in NEEDS_DYNAMICS)
         parts = control_step_parts(models, config, args.steps)
         total = sum(parts.values())
-        bare = bare_passes(models, config)
         split = ", ".join(f"{name} {seconds * 1e3:.1f} ms ({seconds / total:.0%})" for name, seconds in parts.items())
         print(f"\n{robot}: median control step {total * 1e3:.1f} ms = {split}")
-        print(f"  bare network passes in it: {bare * 1e3:.1f} ms; step / bare passes = {total / bare:.2f}")
+        if config.method not in MPC_METHODS:  # the MPC methods run no diffusion network
+            bare = bare_passes(models, config)
+            print(f"  bare network passes in it: {bare * 1e3:.1f} ms; step / bare passes = {total / bare:.2f}")
         together, alone = evaluation_throughput(models, config, args.episodes, max(3, args.steps // 5))
         print(f"  evaluation: {together:.1f} episode-steps/s with {args.episodes} episodes together, {alone:.1f} one at a time ({together / alone:.1f}x)")
 

@@ -128,6 +128,8 @@ def _reproduce(args: argparse.Namespace) -> int:
         config = replace(config, robots=tuple(args.robots))
     if args.sweep_robots:
         config = replace(config, sweep_robots=tuple(args.sweep_robots))
+    if args.safety_methods is not None:
+        config = replace(config, safety_methods=tuple(args.safety_methods))
     _at_least(args.sweep_episodes, 1, "--sweep-episodes")
     if args.sweep_episodes is not None:
         config = replace(config, sweep_episodes=args.sweep_episodes)
@@ -207,7 +209,13 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = commands.add_parser("evaluate", help="closed-loop evaluation of the planner (episodes batched together)")
     evaluate.add_argument("--robot", choices=sorted(envs.ROBOTS), required=True)
     evaluate.add_argument("--scenario", choices=sorted(envs.SCENARIOS), default="dynamic")
-    evaluate.add_argument("--method", choices=METHODS, default=METHODS[0])
+    evaluate.add_argument(
+        "--method",
+        choices=METHODS,
+        default=METHODS[0],
+        help="projection: the paper's (default); diffuser: no safety stage; cbf: SafeDiffuser's barrier; feasible: projection, then plans the robot can follow "
+        "(needs dynamics.pt); mppi: sampling MPC on the learned forward model (needs dynamics.pt); oracle: the same MPC on the true equations of motion, a ceiling",
+    )
     evaluate.add_argument("--kind", choices=TRAJECTORY_KINDS, default="states")
     evaluate.add_argument("--episodes", type=int, default=100)
     evaluate.add_argument("--seed", type=int, default=0, help="episode e uses seed + e")
@@ -225,6 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--robots", nargs="+", choices=sorted(envs.ROBOTS), help="default: all")
     reproduce.add_argument("--sweep-episodes", type=int, help="episodes per Fig. 1 cell (default: 100, --quick: 10); said on the figure")
     reproduce.add_argument("--sweep-robots", nargs="+", choices=sorted(envs.ROBOTS), help="robots of the Fig. 1 sweep, the longest part (default: --robots)")
+    reproduce.add_argument(
+        "--safety-methods", nargs="*", choices=METHODS, help="methods of the safety table (default: all; none: no safety table)"
+    )
     reproduce.add_argument("--checkpoints", type=Path, help=CHECKPOINT_ROOT_HELP)
     reproduce.add_argument("--out", type=Path, default=paths.RUNS_FOLDER / "reproduce", help="output folder (default: %(default)s; the committed results/ were made with --out results)")
     reproduce.add_argument("--overwrite", action="store_true", help="replace a table and figures made with other settings in --out (default: refuse)")

@@ -57,6 +57,8 @@ def learned_dynamics(models: Models, trace: bool) -> Dynamics:
 
 def true_dynamics(robot: RobotSpec) -> Dynamics:
     """The robot's equations of motion: privileged, for the oracle alone."""
+    if robot.equations is None:
+        raise ValueError(f"method 'oracle' needs the robot's equations of motion, and robot {robot.name!r} has none (RobotSpec.equations)")
     return lambda states, actions: torch.as_tensor(robot.integrate(states.double().numpy(), actions.double().numpy(), ORACLE_SUBSTEPS), dtype=torch.float32)
 
 
