@@ -138,3 +138,22 @@ def test_the_oracle_crosses_the_path_of_a_moving_box_to_the_goal(smoke_models):
         time_step = env.step(planner.act([observation])[0])
         observation = time_step.observation
     assert env.task.outcome is envs.Outcome.SUCCESS and env.task.steps < 40
+
+
+@pytest.mark.parametrize("method", ["cbf", "mppi", "oracle"])
+def test_an_obstacle_too_fast_to_escape_ends_in_a_clear_outcome_for_every_method(smoke_models, method):
+    """A wide box sweeping the arena at 2.5 m/s toward a robot at rest, until it pins the robot to
+    the arena's edge: no crash, no NaN, an outcome; the MPC methods report the fallback."""
+    wall = Obstacle.box((3.0, 0.0), (0.5, 4.9), velocity=(-2.5, 0.0))
+    env = envs.load("point_mass", "static", task_kwargs={"layout": envs.Layout(ObstacleSchedule([wall]), start=(0.0, 0.0), goal=(4.5, 4.5)), "max_steps": 40})
+    planner = make_planner(smoke_models["states"], PlannerConfig(method=method, batch=4, warm_start=2, samples=32, mpc_iterations=1), [0])
+    observation, fallbacks, time_step = env.reset().observation, 0, None
+    while time_step is None or not time_step.last():
+        action = planner.act([observation])[0]
+        assert np.all(np.isfinite(action)) and np.all(np.isfinite(planner.last.plans))
+        fallbacks += int(planner.last.fallback[0])
+        time_step = env.step(action)
+        observation = time_step.observation
+    assert env.task.outcome is not None
+    if method in ("mppi", "oracle"):
+        assert fallbacks > 0
