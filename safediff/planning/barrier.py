@@ -5,12 +5,13 @@ every planned position inside the safe set with a control barrier function: b(p)
 the signed distance of a position to an enlarged region, and each denoising update u of a
 position is replaced by the nearest update that satisfies the barrier condition
 grad b(p) . u >= -gamma b(p) for every region, a small QP per position, solved exactly for all
-positions at once. Since a signed
-distance to a convex region is convex, the condition gives b(p') >= (1 - gamma) b(p): a safe
-position stays safe through every level, and with gamma = 1 one leaving a region is out of it
-after one update. Unlike the paper's projection, which moves the sampled positions, the barrier
-acts on the update and leaves the diffusion model's step where it is already safe; velocities
-are not moved (as in SafeDiffuser). The positions it could not make safe flag their plans.
+positions at once. Since a signed distance to a convex region is convex, the condition gives
+b(p') >= (1 - gamma) b(p): a safe position stays safe through every level, and with gamma = 1
+one leaving a region is out of it after one update. Unlike the paper's projection, which
+moves the sampled positions, the barrier acts on the update and leaves the diffusion model's
+step where it is already safe. Velocities are not moved, as in SafeDiffuser (moving them along,
+as the projection does, and the barrier in the last 3 levels only were measured no better:
+README, "What was tried"). The positions it could not make safe flag their plans.
 """
 
 from __future__ import annotations
@@ -51,11 +52,9 @@ class BarrierUpdate:
         after = before + update
         inside = signed_distance(after, regions).min(dim=-1).values < 0
         step.unsafe, step.safe_steps = inside.any(dim=-1), steps_before(inside)
-        x = x.clone()
-        metres = self.positions.metres(x).reshape(shape)
-        metres[:, :, 1:] = after
-        x[..., self.positions.position] = (metres / self.positions.position_bound).reshape(-1, horizon, 2)
-        return x
+        planned = self.positions.metres(x).reshape(shape)[:, :, 1:]
+        shift = torch.cat([torch.zeros_like(after[:, :, :1]), after - planned], dim=2)
+        return self.positions.shifted(x, shift, velocities=False)
 
     @staticmethod
     def _nearest_admissible(update: torch.Tensor, normals: torch.Tensor, floor: torch.Tensor) -> torch.Tensor:

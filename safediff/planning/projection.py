@@ -49,6 +49,20 @@ class ProjectPositions:
         """The planned positions (N, H, 2) in metres."""
         return x[..., self.position] * self.position_bound
 
+    def shifted(self, x: torch.Tensor, shift: torch.Tensor, velocities: bool) -> torch.Tensor:
+        """Plans (E*B, H, C) with positions moved by `shift` (E, B, H, 2) m, and with `velocities`
+        the velocities moved along (central differences of the shift)."""
+        horizon = shift.shape[2]
+        metres = self.metres(x).reshape(shift.shape)
+        x = x.clone()
+        x[..., self.position] = ((metres + shift) / self.position_bound).reshape(-1, horizon, 2)
+        if velocities:
+            padded = torch.cat([shift, shift[:, :, -1:]], dim=2)
+            velocity_shift = (padded[:, :, 2:] - padded[:, :, :-2]) / (2 * self.robot.control_timestep)
+            velocity_shift = torch.cat([torch.zeros_like(shift[:, :, :1]), velocity_shift], dim=2)
+            x[..., self.velocity] = x[..., self.velocity] + (velocity_shift / self.velocity_bound).reshape(-1, horizon, 2)
+        return x
+
     def __call__(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
         """Plans (E*B, H, C) with positions outside every region; marks the plans it could not fix in `step.unsafe`."""
         step.unsafe = torch.zeros(step.count, step.batch, dtype=torch.bool)
@@ -61,12 +75,6 @@ class ProjectPositions:
         metres = self.metres(x).reshape(step.count, step.batch, horizon, 2)
         moved, inside = project(metres[:, :, 1:], step.regions.ahead(), self.config.iterations)
         shift = torch.cat([torch.zeros_like(moved[:, :, :1]), moved - metres[:, :, 1:]], dim=2)
-        x = x.clone()
-        x[..., self.position] = ((metres + shift) / self.position_bound).reshape(-1, horizon, 2)
-        if self.config.consistent_velocities:
-            padded = torch.cat([shift, shift[:, :, -1:]], dim=2)
-            velocity_shift = (padded[:, :, 2:] - padded[:, :, :-2]) / (2 * self.robot.control_timestep)
-            velocity_shift = torch.cat([torch.zeros_like(shift[:, :, :1]), velocity_shift], dim=2)
-            x[..., self.velocity] = x[..., self.velocity] + (velocity_shift / self.velocity_bound).reshape(-1, horizon, 2)
+        x = self.shifted(x, shift, self.config.consistent_velocities)
         step.unsafe, step.safe_steps = inside.any(dim=-1), steps_before(inside)
         return x
