@@ -49,8 +49,8 @@ class PlannerConfig:
     evade_steps: int = _only("feasible", default=5)  # steps of an evasive manoeuvre before it returns to the action set's centre
     feasible_passes: int = _only("feasible", default=1)  # rollouts per level (more alternate with the projection; measured worse, README)
     barrier_rate: float = _only("cbf", default=1.0)  # gamma of the barrier condition h(x') >= (1 - gamma) h(x) at each denoising update
-    samples: int = _only(*MPC_METHODS, default=512)  # action sequences sampled per episode and MPC iteration
-    mpc_iterations: int = _only(*MPC_METHODS, default=2)  # MPPI updates per control step (the first step of an episode: 4 times as many)
+    samples: int = _only(*MPC_METHODS, default=256)  # action sequences sampled per episode and MPC iteration
+    mpc_iterations: int = _only(*MPC_METHODS, default=1)  # MPPI updates per control step (the first step of an episode: 4 times as many)
     temperature: float = _only(*MPC_METHODS, default=0.05)  # MPPI's lambda, relative to the spread of the costs of a step's samples
     exploration: float = _only(*MPC_METHODS, default=0.5)  # std of the sampled action noise, as a fraction of the action set's half-width
     noise_hold: int = _only(*MPC_METHODS, default=5)  # control steps each sampled noise value is held
