@@ -140,10 +140,11 @@ def test_the_oracle_crosses_the_path_of_a_moving_box_to_the_goal(smoke_models):
     assert env.task.outcome is envs.Outcome.SUCCESS and env.task.steps < 40
 
 
-@pytest.mark.parametrize("method", ["cbf", "mppi", "oracle"])
+@pytest.mark.parametrize("method", ["cbf", "feasible", "mppi", "oracle"])
 def test_an_obstacle_too_fast_to_escape_ends_in_a_clear_outcome_for_every_method(smoke_models, method):
     """A wide box sweeping the arena at 2.5 m/s toward a robot at rest, until it pins the robot to
-    the arena's edge: no crash, no NaN, an outcome; the MPC methods report the fallback."""
+    the arena's edge: no crash, no NaN, an outcome; the methods that check the whole plan's
+    motion (feasible, the MPC) report the fallback."""
     wall = Obstacle.box((3.0, 0.0), (0.5, 4.9), velocity=(-2.5, 0.0))
     env = envs.load("point_mass", "static", task_kwargs={"layout": envs.Layout(ObstacleSchedule([wall]), start=(0.0, 0.0), goal=(4.5, 4.5)), "max_steps": 40})
     planner = make_planner(smoke_models["states"], PlannerConfig(method=method, batch=4, warm_start=2, samples=32, mpc_iterations=1), [0])
@@ -155,5 +156,5 @@ def test_an_obstacle_too_fast_to_escape_ends_in_a_clear_outcome_for_every_method
         time_step = env.step(action)
         observation = time_step.observation
     assert env.task.outcome is not None
-    if method in ("mppi", "oracle"):
+    if method != "cbf":
         assert fallbacks > 0

@@ -153,18 +153,3 @@ def test_when_every_plan_is_hit_an_evasive_manoeuvre_takes_the_worst_ones_place(
     states = _physical(x[escaped])
     assert abs(states[-1, 2]) > 0.45 and np.all(np.abs(_accelerations(states)) <= 5.0 + 1e-3)
     torch.testing.assert_close(step.first_actions[escaped], stage.actions(x[escaped : escaped + 1])[0, 0], atol=1e-6, rtol=0)
-
-
-def test_an_obstacle_too_fast_to_escape_ends_in_a_clear_outcome_with_the_fallback_reported(smoke_models):
-    """A wide box sweeping the arena at 2.5 m/s toward a robot at rest: no plan can be safe."""
-    wall = Obstacle.box((3.0, 0.0), (0.5, 4.9), velocity=(-2.5, 0.0))
-    env = envs.load("point_mass", "static", task_kwargs={"layout": envs.Layout(ObstacleSchedule([wall]), start=(0.0, 0.0), goal=(4.5, 4.5)), "max_steps": 20})
-    planner, observation = Planner(smoke_models["states"], PlannerConfig(method="feasible", batch=4, warm_start=2)), env.reset().observation
-    fallbacks, time_step = 0, None
-    while time_step is None or not time_step.last():
-        action = planner.act([observation])[0]
-        assert np.all(np.isfinite(action)) and np.all(np.isfinite(planner.last.plans))
-        fallbacks += int(planner.last.fallback[0])
-        time_step = env.step(action)
-        observation = time_step.observation
-    assert env.task.outcome is not None and fallbacks > 0
