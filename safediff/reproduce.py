@@ -179,7 +179,8 @@ def safety_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
         f"Safety ({config.label(config.episodes)}), w/ ID, B {reproduction.planner.batch}, s {reproduction.planner.scale:g}. Success rates with their 95 % Wilson interval;",
         "clearance: the smallest distance of the robot's body to an obstacle over every physics substep of every episode (negative: contact);",
         "tracking: the median distance between the position reached and the chosen plan's next one; fallback: control steps at which no plan was safe;",
-        "latency: the median wall time of one planning call, which plans all running episodes together (the evaluation's batching; per-episode latency is in benchmarks/planning_latency.py).",
+        "latency: the median wall time of one planning call, which plans all running episodes together (the evaluation's batching; per-episode latency is in benchmarks/planning_latency.py);",
+        "-: the cell was evaluated before that metric was recorded.",
         "",
         "| robot | scenario | method | success [95 % CI] | collisions | out of bounds | timeouts | timesteps | clearance m | tracking mm | fallback steps | latency ms |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
@@ -188,10 +189,12 @@ def safety_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
         for scenario in ("static", "dynamic"):
             for method in config.safety_methods:
                 r = reproduction.cell(robot, scenario, method=method, episodes=config.episodes)
-                clearance = "n/a" if r.get("min_clearance_substeps") is None else f"{r['min_clearance_substeps']:.3f}"
+                # A cell evaluated before a metric existed lacks it: shown as "-", never invented.
+                clearance = "-" if r.get("min_clearance_substeps") is None else f"{r['min_clearance_substeps']:.3f}"
+                tracking = "-" if "tracking_error_m" not in r else f"{r['tracking_error_m']['median'] * 1e3:.1f}"
                 rows.append(
                     f"| {robot} | {scenario} | {method} | {success_with_interval(r)} | {r['collisions']} | {r['out_of_bounds']} | {r['timeouts']} | {r['mean_timesteps']:.1f} "
-                    f"| {clearance} | {r['tracking_error_m']['median'] * 1e3:.1f} | {r['fallback_steps']} | {r['latency_ms']['median']:.0f} |"
+                    f"| {clearance} | {tracking} | {r.get('fallback_steps', '-')} | {r['latency_ms']['median']:.0f} |"
                 )
     return "\n".join(rows) + "\n"
 
