@@ -70,7 +70,7 @@ class SampledMPC:
         actions = robot.actions
         as_tensor = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
         # Sampled in the action set's own coordinates, where the set is a box and projecting is a clip.
-        self.matrix, self.inverse = as_tensor(actions.matrix), as_tensor(np.linalg.inv(actions.matrix))
+        self.inverse = as_tensor(np.linalg.inv(actions.matrix))
         self.low, self.high = as_tensor(actions.low), as_tensor(actions.high)
         self.spread = config.exploration * (self.high - self.low) / 2
         self.position = list(robot.position_indices)
@@ -89,6 +89,8 @@ class SampledMPC:
             centre = (self.low + self.high) / 2
             warm = [self.means[e] for e in episodes]
             mean = torch.stack([centre.expand(steps, -1) if w is None else torch.cat([w[1:], centre[None]]) for w in warm])
+            # All of a call's episodes get the first step's updates if one of them starts: in an
+            # evaluation they all start together, so an episode's result does not depend on the others.
             iterations = self.config.mpc_iterations * (FIRST_STEP_ITERATIONS if any(w is None for w in warm) else 1)
         for _ in range(iterations):
             with timer("sample"):
