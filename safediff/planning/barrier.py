@@ -41,7 +41,6 @@ class BarrierUpdate:
         step.unsafe = torch.zeros(step.count, step.batch, dtype=torch.bool)
         if step.regions is None:
             return x
-
         horizon, regions = x.shape[1], step.regions.ahead()
         shape = (step.count, step.batch, horizon, 2)
         before = self.positions.metres(step.before_update).reshape(shape)[:, :, 1:]
