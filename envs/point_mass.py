@@ -9,7 +9,6 @@ from envs.navigation import make_suite
 from envs.robot import ActionSet, RobotSpec, StateComponent
 
 
-
 def double_integrator(state: np.ndarray, action: np.ndarray) -> np.ndarray:
     """d/dt (x, vx, y, vy) = (vx, ax, vy, ay)."""
     return np.stack([state[..., 1], action[..., 0], state[..., 3], action[..., 1]], axis=-1)

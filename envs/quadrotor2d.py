@@ -17,7 +17,6 @@ INERTIA = MASS * ARM**2 / 12  # I_yy, kg m^2
 HOVER_THRUST = MASS * GRAVITY  # total, N
 
 
-
 def equation_22(state: np.ndarray, action: np.ndarray) -> np.ndarray:
     """d/dt (x, vx, z, vz, sin, cos, theta_dot): thrust along the body axis, torque from the difference."""
     sin, cos, spin = state[..., 4], state[..., 5], state[..., 6]

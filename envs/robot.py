@@ -7,6 +7,7 @@ ids, rendering, data collection) is derived from the spec.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Callable, Literal
 
@@ -195,10 +196,15 @@ class RobotSpec:
             states = states + h / 6 * (k1 + 2 * k2 + 2 * k3 + f(states + h * k3))
         return self._on_the_circle(states)
 
+    @functools.cached_property
+    def _angle_pairs(self) -> list[list[int]]:
+        """The state indices of each angle's (sin, cos) pair."""
+        joints = [c.joint for c in self.state if c.quantity == "sin"]
+        return [[i for i, c in enumerate(self.state) if c.joint == joint and c.quantity in ("sin", "cos")] for joint in joints]
+
     def _on_the_circle(self, states: np.ndarray) -> np.ndarray:
         """Each angle's (sin, cos) pair scaled back to unit length (integration drifts off it)."""
-        for joint in {c.joint for c in self.state if c.quantity == "sin"}:
-            pair = [i for i, c in enumerate(self.state) if c.joint == joint and c.quantity in ("sin", "cos")]
+        for pair in self._angle_pairs:
             states[..., pair] = states[..., pair] / np.linalg.norm(states[..., pair], axis=-1, keepdims=True)
         return states
 

@@ -49,8 +49,8 @@ PAPER_TABLE_III = {
     ("quadrotor2d", "states-actions"): {"empty": (0.87, 71.0), "dynamic": (0.61, 114.0)},
 }
 KIND_LABELS = {"states": "w/ ID", "states-actions": "w/o ID"}
-SAFETY_METHODS = ("diffuser", "projection", "cbf", "feasible", "mppi", "oracle")
-assert set(SAFETY_METHODS) == set(METHODS)
+SAFETY_METHODS = ("diffuser", "projection", "cbf", "feasible", "mppi", "oracle")  # every method, baselines first
+FIGURE_2_METHODS = ("diffuser", "projection")
 
 
 def wilson(successes: int, episodes: int, z: float = 1.96) -> tuple[float, float]:
@@ -233,9 +233,9 @@ def figure_2(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
     scenarios = ("static", "dynamic")
     figure, axes = pyplot.subplots(len(config.robots), 2, figsize=(10, 3.5 * len(config.robots)), squeeze=False)
     for row, robot in zip(axes, config.robots):
-        results = {(m, s): reproduction.cell(robot, s, method=m, episodes=config.episodes) for m in ("diffuser", "projection") for s in scenarios}
+        results = {(m, s): reproduction.cell(robot, s, method=m, episodes=config.episodes) for m in FIGURE_2_METHODS for s in scenarios}
         for axis, metric, label in ((row[0], "collisions", f"collisions in {config.episodes} episodes"), (row[1], "success_rate", "success rate")):
-            for offset, method in zip((-0.2, 0.2), ("diffuser", "projection")):
+            for offset, method in zip((-0.2, 0.2), FIGURE_2_METHODS):
                 heights = [results[(method, s)][metric] for s in scenarios]
                 bars = axis.bar(np.arange(len(scenarios)) + offset, heights, width=0.4, label="Diffuser" if method == "diffuser" else "projection (ours)")
                 axis.bar_label(bars, fmt="%.2f" if metric == "success_rate" else "%d")

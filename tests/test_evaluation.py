@@ -13,8 +13,8 @@ from envs import Layout, Obstacle, ObstacleSchedule
 from safediff.cli import main
 from safediff.demo import demo
 from safediff.evaluate import evaluate, run_episodes
-from safediff.planning import PlannerConfig, Policy
-from safediff.reproduce import ReproduceConfig, reproduce, wilson
+from safediff.planning import METHODS, PlannerConfig, Policy
+from safediff.reproduce import SAFETY_METHODS, ReproduceConfig, reproduce, wilson
 
 CONFIG = PlannerConfig(batch=2, warm_start=2, samples=32, mpc_iterations=1)
 SHORT = 12  # control steps: smoke models rarely reach a goal, and full-length episodes only cost time
@@ -87,6 +87,10 @@ def test_reproduce_writes_the_table_and_figures_and_keeps_finished_cells(smoke_m
     assert {p: p.stat().st_mtime_ns for p in runs} == stamps
     saved = json.loads(runs[0].read_text())
     assert saved["episodes"] == 1 and saved["key"]["episode_limit"] == SHORT and saved["key"]["models"] == replace(smoke_models["states"], dynamics=None).fingerprint
+
+
+def test_the_safety_table_covers_every_method():
+    assert sorted(SAFETY_METHODS) == sorted(METHODS)
 
 
 def test_the_wilson_interval_matches_its_formula_and_holds_the_rate():

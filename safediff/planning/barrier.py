@@ -44,16 +44,18 @@ class BarrierUpdate:
         horizon, regions = x.shape[1], step.regions.ahead()
         shape = (step.count, step.batch, horizon, 2)
         before = self.positions.metres(step.before_update).reshape(shape)[:, :, 1:]
-        update = self.positions.metres(x).reshape(shape)[:, :, 1:] - before
+        metres = self.positions.metres(x).reshape(shape)
+        update = metres[:, :, 1:] - before
         barrier = signed_distance(before, regions)  # (E, B, H-1, M)
         normals = distance_gradient(before, regions)  # unit vectors: |grad b| = 1
         update = self._nearest_admissible(update, normals, OUTSIDE - self.config.barrier_rate * barrier)
         after = before + update
         inside = signed_distance(after, regions).min(dim=-1).values < 0
         step.unsafe, step.safe_steps = inside.any(dim=-1), steps_before(inside)
-        planned = self.positions.metres(x).reshape(shape)[:, :, 1:]
-        shift = torch.cat([torch.zeros_like(after[:, :, :1]), after - planned], dim=2)
-        return self.positions.shifted(x, shift, velocities=False)
+        metres[:, :, 1:] = after
+        x = x.clone()
+        x[..., self.positions.position] = (metres / self.positions.position_bound).reshape(-1, horizon, 2)
+        return x
 
     @staticmethod
     def _nearest_admissible(update: torch.Tensor, normals: torch.Tensor, floor: torch.Tensor) -> torch.Tensor:

@@ -28,7 +28,7 @@ from safediff.checkpoint import Models
 from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import EpisodeNoise
 from safediff.planning.planner import PlanRecord, prepare
-from safediff.planning.regions import Regions, regions_over_plan, safe_steps, signed_distance
+from safediff.planning.regions import Regions, plan_clearance, regions_over_plan, safe_steps
 from safediff.planning.timing import StageTimer
 
 Dynamics = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # physical states (N, S), actions (N, A) -> next states
@@ -161,11 +161,7 @@ class SampledMPC:
         """The executed plans in `PlanRecord`'s layout: one plan per episode, its positions (the states the MPC rolls out are not kept)."""
         states = np.zeros((plan.shape[0], 1, self.horizon, self.robot.state_dim))
         states[..., self.position] = plan[:, None].double().numpy()
-        if regions is None:
-            clearance = np.full((plan.shape[0], 1), np.inf)
-        else:
-            bare = regions.ahead().shrunk(self.robot.radius + self.config.margin)
-            clearance = (signed_distance(plan[:, None, 1:], bare).amin(dim=(-1, -2)) - self.robot.radius).numpy()
+        clearance = plan_clearance(plan[:, None], regions, self.robot.radius, self.robot.radius + self.config.margin)
         flags = unsafe[:, None].numpy()
         return PlanRecord(states, values[:, None].numpy(), np.zeros(plan.shape[0], dtype=int), flags, flags[:, 0], clearance, clearance, timings)
 

@@ -28,7 +28,7 @@ from safediff.planning.denoising import Denoiser, EpisodeNoise, WarmStart
 from safediff.planning.feasibility import MakeFeasible
 from safediff.planning.guidance import ValueGuidance
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
-from safediff.planning.regions import Regions, regions_over_plan, signed_distance
+from safediff.planning.regions import plan_clearance, regions_over_plan
 from safediff.planning.selection import FirstAction, select
 from safediff.planning.step import ControlStep
 from safediff.planning.timing import StageTimer
@@ -156,20 +156,13 @@ class Planner:
 
     def _record(self, plans, before, values, chosen, step: ControlStep, timings: dict[str, float]) -> PlanRecord:
         physical = self._physical(plans)
-        clearance = lambda p: self._clearance(self._physical(p), step.regions)  # noqa: E731
+        radius, inflation = self.robot.radius, self.robot.radius + self.config.margin
+        clearance = lambda p: plan_clearance(torch.as_tensor(p[..., self.position], dtype=torch.float32), step.regions, radius, inflation)  # noqa: E731
         unsafe = step.unsafe.numpy()
-        return PlanRecord(physical, values.numpy(), chosen.numpy(), unsafe, unsafe.all(axis=1), clearance(before), clearance(plans), timings)
+        return PlanRecord(physical, values.numpy(), chosen.numpy(), unsafe, unsafe.all(axis=1), clearance(self._physical(before)), clearance(physical), timings)
 
     def _physical(self, plans: torch.Tensor) -> np.ndarray:
         states = self.normaliser.unnormalise(plans[..., : self.state_dim].double(), "state")
         if self.models.trajectory == "states-actions":
             states = torch.cat([states, self.action_normaliser.unnormalise(plans[..., self.state_dim :].double(), "action")], dim=-1)
         return states.numpy()
-
-    def _clearance(self, physical: np.ndarray, regions: Regions | None) -> np.ndarray:
-        """Smallest distance from the robot's planned body (t >= 1) to a bare obstacle, per plan."""
-        if regions is None:
-            return np.full(physical.shape[:2], np.inf)
-        points = torch.as_tensor(physical[:, :, 1:, self.position], dtype=torch.float32)
-        bare = regions.ahead().shrunk(self.robot.radius + self.config.margin)
-        return (signed_distance(points, bare).min(dim=-1).values.min(dim=-1).values - self.robot.radius).numpy()

@@ -94,6 +94,15 @@ def signed_distance(points: torch.Tensor, regions: Regions) -> torch.Tensor:
     return distance.masked_fill(~regions.valid[:, None, None], float("inf"))
 
 
+def plan_clearance(positions: torch.Tensor, regions: Regions | None, radius: float, inflation: float) -> np.ndarray:
+    """(E, N): the smallest distance from the robot's body (`radius`) at plan steps 1.. of the
+    paths `positions` (E, N, H, 2) to a bare obstacle (the regions less their `inflation`); inf without obstacles."""
+    if regions is None:
+        return np.full(positions.shape[:2], np.inf)
+    bare = regions.ahead().shrunk(inflation)
+    return (signed_distance(positions[:, :, 1:], bare).amin(dim=(-1, -2)) - radius).numpy()
+
+
 def distance_gradient(points: torch.Tensor, regions: Regions) -> torch.Tensor:
     """The gradient of `signed_distance` with respect to the point, (E, B, H, M, 2): a unit vector
     away from each region (at a circle's centre +x; inside a box, out through the nearest face)."""
