@@ -20,7 +20,7 @@ from envs import Obstacle, ObstacleSchedule
 from safediff.evaluate import evaluate, run_episodes
 from safediff.normaliser import Normaliser
 from safediff.planning import Planner, PlannerConfig
-from safediff.planning.feasibility import MakeFeasible
+from safediff.planning.feasibility import MakeFeasible, RescaledActions
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
 from safediff.planning.regions import Regions, segment_distance, signed_distance
 from safediff.planning.step import ControlStep
@@ -153,3 +153,16 @@ def test_when_every_plan_is_hit_an_evasive_manoeuvre_takes_the_worst_ones_place(
     states = _physical(x[escaped])
     assert abs(states[-1, 2]) > 0.45 and np.all(np.abs(_accelerations(states)) <= 5.0 + 1e-3)
     torch.testing.assert_close(step.first_actions[escaped], stage.actions(x[escaped : escaped + 1])[0, 0], atol=1e-6, rtol=0)
+
+
+def test_a_forward_model_in_another_action_scaling_sees_the_same_physical_actions():
+    """The quadrotor's forward model may be trained in per-rotor scaling and its inverse dynamics in
+    the action set's coordinates: `RescaledActions` hands the forward model the same physical action."""
+    robot = envs.ROBOTS["quadrotor2d"]
+    legacy = Normaliser(*robot.state_bounds, *robot.actions.bounding_box)
+    current = Normaliser.for_robot(robot)
+    seen = []
+    rescaled = RescaledActions(lambda state, action: seen.append(action) or state, current, legacy)
+    physical = robot.actions.sample(np.random.RandomState(3), 20)
+    rescaled(torch.zeros(20, robot.state_dim), current.normalise(torch.as_tensor(physical), "action").float())
+    np.testing.assert_allclose(legacy.unnormalise(seen[0].double(), "action").numpy(), physical, rtol=1e-5, atol=1e-7)

@@ -141,3 +141,4 @@ def test_collect_and_train_from_the_command_line(tmp_path, capsys):
     assert {"diffusion-states.pt", "diffusion-states-actions.pt", "value.pt", "inverse-dynamics.pt", "dynamics.pt"} <= names
     assert main(["train", "value", "--robot", "point_mass", "--preset", "smoke", "--data", str(data), "--out", str(tmp_path / "x")]) == 2
     assert "quadrotor2d" in capsys.readouterr().err
+

@@ -27,10 +27,27 @@ import numpy as np
 import torch
 
 from envs import RobotSpec
+from safediff.normaliser import Normaliser
 from safediff.planning.config import PlannerConfig
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
 from safediff.planning.regions import safe_steps
 from safediff.planning.step import ControlStep
+
+
+class RescaledActions(torch.nn.Module):
+    """A forward model fed actions in another model's scaling (the inverse dynamics' or the
+    diffusion model's): two scalings differ by an affine map, applied before the model."""
+
+    def __init__(self, dynamics: torch.nn.Module, given: Normaliser, expected: Normaliser):
+        super().__init__()
+        self.dynamics = dynamics
+        eye = torch.eye(given.action_low.size, dtype=torch.float64)
+        offset = expected.normalise(given.unnormalise(torch.zeros_like(eye[:1]), "action"), "action")
+        self.weight = (expected.normalise(given.unnormalise(eye, "action"), "action") - offset).float()  # row i: the image of e_i
+        self.offset = offset.float()
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.dynamics(state, action @ self.weight + self.offset)
 
 
 class MakeFeasible:

@@ -25,7 +25,7 @@ from safediff.diffusion import NoiseSchedule
 from safediff.planning.barrier import BarrierUpdate
 from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import Denoiser, EpisodeNoise, WarmStart
-from safediff.planning.feasibility import MakeFeasible
+from safediff.planning.feasibility import MakeFeasible, RescaledActions
 from safediff.planning.guidance import ValueGuidance
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
 from safediff.planning.regions import plan_clearance, regions_over_plan
@@ -101,10 +101,13 @@ class Planner:
     def _feasibility(self, models: Models, inverse, action_set: ActionSetProjection, projection: ProjectPositions) -> MakeFeasible:
         if models.dynamics is None:
             raise ValueError(f"method {self.config.method!r} needs a forward dynamics model: train one with `safediff train dynamics` and load the models with dynamics=True")
-        if not models.dynamics.normaliser.matches(self.normaliser):
-            raise ValueError("the forward dynamics model was trained with another normalisation than the diffusion model")
+        scaling = models.dynamics.normaliser
+        if not scaling.matches(self.normaliser, ("state",)):
+            raise ValueError("the forward dynamics model was trained with another normalisation of the states than the diffusion model")
         states, actions = torch.zeros(self.config.batch, self.state_dim), torch.zeros(self.config.batch, self.robot.action_dim)
         dynamics = prepare(models.dynamics.network(), (states, actions), self.config.trace, freeze=True)
+        if not scaling.matches(self.action_normaliser, ("action",)):
+            dynamics = RescaledActions(dynamics, self.action_normaliser, scaling)
         return MakeFeasible(self.robot, self.config, dynamics, inverse, action_set, projection)
 
     def _control_step(self, observations: list, episodes: list[int]) -> ControlStep:
