@@ -154,8 +154,12 @@ class Models:
     @functools.cached_property
     def fingerprint(self) -> str:
         """Identifies the weights, so results can say which models made them."""
+        return self.fingerprint_of("diffusion", "value", "inverse_dynamics", "dynamics")
+
+    def fingerprint_of(self, *models: str) -> str:
+        """Identifies the weights of the named models (attribute names), those loaded."""
         digest = hashlib.sha256()
-        for checkpoint in (self.diffusion, self.value, self.inverse_dynamics, self.dynamics):
+        for checkpoint in (getattr(self, name) for name in models):
             if checkpoint is not None:
                 for name, tensor in sorted(checkpoint.weights.items()):
                     digest.update(name.encode())

@@ -47,3 +47,12 @@ def forward_dynamics_errors(checkpoint: Checkpoint, dataset: Dataset, horizon: i
     position = list(robot.position_indices)
     end = scaling.unnormalise(state.double().numpy(), "state")[:, position]
     return one_step, np.linalg.norm(end - dataset.states[starts + horizon - 1][:, position], axis=1)
+
+
+def first_step_gaps(robot: envs.RobotSpec, plans: np.ndarray) -> np.ndarray:
+    """For physical state-action plans (N, H, S + A): how far (m) the plan's second position is from
+    where its first action takes its first state under the robot's equations. A w/o ID planner
+    executes that action, so this is how far the robot leaves its plan after one step."""
+    states, actions = plans[:, 0, : robot.state_dim], plans[:, 0, robot.state_dim :]
+    position = list(robot.position_indices)
+    return np.linalg.norm(robot.integrate(states, actions)[:, position] - plans[:, 1, position], axis=1)

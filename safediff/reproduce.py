@@ -39,7 +39,7 @@ import envs
 from safediff.evaluate import evaluate
 from safediff.paths import check_output_folder
 from safediff.checkpoint import Models
-from safediff.planning import METHODS, NEEDS_DYNAMICS, PlannerConfig
+from safediff.planning import METHODS, MPC_METHODS, NEEDS_DYNAMICS, PlannerConfig
 
 # Paper Table III (obstacle-free / dynamic): success rate and mean timesteps, projection, B 16, s 100.
 PAPER_TABLE_III = {
@@ -120,8 +120,9 @@ class Reproduction:
         models = self.models[(robot, kind)]
         if method not in NEEDS_DYNAMICS:  # the cell names the weights its method uses, and only those
             models = replace(models, dynamics=None)
+        weights = models.fingerprint_of("dynamics") if method in MPC_METHODS else models.fingerprint  # the MPC reads only the horizon of the others
         settings = replace(self.planner, **planner, method=method)
-        cell = Cell(robot, scenario, method, kind, settings, episodes, self.max_steps or models.robot.episode_steps, models.fingerprint)
+        cell = Cell(robot, scenario, method, kind, settings, episodes, self.max_steps or models.robot.episode_steps, weights)
         path = self.runs / f"{cell.name}.json"
         saved = self._read(path, cell.key())
         if saved is not None:

@@ -7,13 +7,16 @@ import pytest
 import torch
 
 import envs
-from safediff.checkpoint import Checkpoint, channels
+from safediff.checkpoint import Checkpoint, Models, channels
 from safediff.cli import main
-from safediff.config import PRESETS, TRAJECTORY_KINDS, TrainConfig, preset
+from safediff.config import PRESETS, TRAJECTORY_KINDS, DataConfig, TrainConfig, preset
 from safediff.data import Dataset, collect
 from safediff.diffusion import NoiseSchedule
 from safediff.networks import TemporalUNet, ValueNetwork
+from safediff.model_errors import first_step_gaps, inverse_dynamics_errors
 from safediff.normaliser import Normaliser
+from safediff.paths import robot_checkpoints
+from safediff.planning import Planner, PlannerConfig
 from safediff.train import train
 
 SMOKE = preset("smoke")
@@ -142,3 +145,31 @@ def test_collect_and_train_from_the_command_line(tmp_path, capsys):
     assert main(["train", "value", "--robot", "point_mass", "--preset", "smoke", "--data", str(data), "--out", str(tmp_path / "x")]) == 2
     assert "quadrotor2d" in capsys.readouterr().err
 
+
+def test_shipped_inverse_dynamics_recovers_fresh_transitions_within_one_percent(robot_name):
+    """The shipped w/ ID models decode every plan's first action, so their error bounds how well a
+    plan is tracked: mean |error| under 1 % of each action-set coordinate's range (quadrotor:
+    total thrust 0.0049 N, thrust difference 0.0002 N) on trajectories simulated with another seed.
+    The quadrotor's model trained in per-rotor coordinates erred by 5.1 % and 3.9 %."""
+    robot = envs.ROBOTS[robot_name]
+    folder = robot_checkpoints(robot_name)
+    checkpoint = Checkpoint.load(folder / "inverse-dynamics.pt", kind="inverse-dynamics", robot=robot_name)
+    horizon = Checkpoint.load(folder / "diffusion-states.pt").horizon
+    fresh = collect(robot, DataConfig(trajectories=60, test_fraction=0.5, parallel=512), horizon, seed=2026, progress=False)
+    error = inverse_dynamics_errors(checkpoint, fresh).mean(axis=0)
+    span = robot.actions.high - robot.actions.low
+    assert np.all(error < 0.01 * span), f"mean |error| {error} against ranges {span} in the action set's coordinates"
+
+
+def test_shipped_state_action_plans_follow_from_their_first_action(robot_name):
+    """A w/o ID planner executes its plan's first action: the shipped state-action model's plans
+    (the raw model, no safety stage, first control step) must put their second position where that
+    action takes the robot, within 0.1 m in median (the quadrotor's 10 000-step model: 3.6 m)."""
+    folder = robot_checkpoints(robot_name)
+    models = Models.load(folder, robot_name, "states-actions")
+    seeds = list(range(8))
+    planner = Planner(models, PlannerConfig(method="diffuser"), seeds)
+    planner.act([envs.load(robot_name, "empty", task_kwargs={"random": s}).reset().observation for s in seeds], seeds)
+    plans = planner.last.plans.reshape(-1, *planner.last.plans.shape[2:])
+    gaps = first_step_gaps(models.robot, plans)
+    assert np.median(gaps) < 0.1, f"median gap {np.median(gaps):.3f} m, p90 {np.percentile(gaps, 90):.3f} m"
