@@ -150,7 +150,7 @@ def test_shipped_inverse_dynamics_recovers_fresh_transitions_within_one_percent(
     """The shipped w/ ID models decode every plan's first action, so their error bounds how well a
     plan is tracked: mean |error| under 1 % of each action-set coordinate's range (quadrotor:
     total thrust 0.0049 N, thrust difference 0.0002 N) on trajectories simulated with another seed.
-    The quadrotor's model trained in per-rotor coordinates erred by 5.1 % and 3.9 %."""
+    The quadrotor's model trained in per-rotor coordinates erred by 5.4 % and 4.0 % here."""
     robot = envs.ROBOTS[robot_name]
     folder = robot_checkpoints(robot_name)
     checkpoint = Checkpoint.load(folder / "inverse-dynamics.pt", kind="inverse-dynamics", robot=robot_name)
@@ -164,7 +164,7 @@ def test_shipped_inverse_dynamics_recovers_fresh_transitions_within_one_percent(
 def test_shipped_state_action_plans_follow_from_their_first_action(robot_name):
     """A w/o ID planner executes its plan's first action: the shipped state-action model's plans
     (the raw model, no safety stage, first control step) must put their second position where that
-    action takes the robot, within 0.1 m in median (the quadrotor's 10 000-step model: 3.6 m)."""
+    action takes the robot, within 0.1 m in median (the quadrotor's 10 000-step model: 1.8 m)."""
     folder = robot_checkpoints(robot_name)
     models = Models.load(folder, robot_name, "states-actions")
     seeds = list(range(8))
