@@ -47,8 +47,7 @@ class ExactInverse(torch.nn.Module):
         change = torch.stack([n[..., 1] - s[..., 1], n[..., 3] - s[..., 3] + q.GRAVITY * dt], dim=-1)
         total = q.MASS * (change * axis).sum(-1) / (axis * axis).sum(-1)
         actions = torch.stack([(total + difference) / 2, (total - difference) / 2], dim=-1)
-        rotated = actions.numpy() @ self.models.robot.actions.matrix.T
-        self.outside.append(float(((rotated < self.models.robot.actions.low) | (rotated > self.models.robot.actions.high)).any(-1).mean()))
+        self.outside.append(float((~self.models.robot.actions.contains(actions.numpy(), tolerance=0.0)).mean()))
         implied = torch.stack([s[..., 1] + n[..., 1], s[..., 3] + n[..., 3]], dim=-1) * dt / 2
         self.gaps.append(float((torch.stack([n[..., 0] - s[..., 0], n[..., 2] - s[..., 2]], dim=-1) - implied).norm(dim=-1).median()))
         return self.normaliser.normalise(actions, "action").float()

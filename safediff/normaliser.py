@@ -1,4 +1,4 @@
-"""Maps states and actions to [-1, 1] from the robot's bounds (docs of `envs.robot`), not from data.
+"""Maps states and actions to [-1, 1] from the robot's bounds (`RobotSpec.state_bounds`, `RobotSpec.actions`), not from data.
 
 Bounds-based scaling means every dataset and checkpoint of a robot agrees on the mapping;
 sin and cos entries have bound 1 and pass through unchanged. Actions are scaled in the action
@@ -36,29 +36,25 @@ class Normaliser:
         return cls(*robot.state_bounds, robot.actions.low, robot.actions.high, robot.actions.matrix)
 
     def _affine(self, which: str, like) -> tuple:
-        low, high = (self.state_low, self.state_high) if which == "state" else (self.action_low, self.action_high)
-        centre, half = (high + low) / 2, (high - low) / 2
+        """Centre, half-width, matrix and inverse of `which`'s scaling, as numpy or torch like `like`."""
+        if which == "state":
+            low, high, matrix, inverse = self.state_low, self.state_high, None, None
+        else:
+            low, high, matrix, inverse = self.action_low, self.action_high, self.action_matrix, self._action_inverse
+        values = ((high + low) / 2, (high - low) / 2, matrix, inverse)
         if isinstance(like, torch.Tensor):
-            return tuple(torch.as_tensor(v, dtype=like.dtype, device=like.device) for v in (centre, half))
-        return centre, half
-
-    def _rotations(self, like) -> tuple:
-        """The action coordinates' matrix and its inverse, as numpy or torch like `like`."""
-        if isinstance(like, torch.Tensor):
-            return tuple(torch.as_tensor(v, dtype=like.dtype, device=like.device) for v in (self.action_matrix, self._action_inverse))
-        return self.action_matrix, self._action_inverse
+            return tuple(None if v is None else torch.as_tensor(v, dtype=like.dtype, device=like.device) for v in values)
+        return values
 
     def normalise(self, values, which: str):
         """`which` is "state" or "action"; works on numpy arrays and torch tensors of any batch shape."""
-        centre, half = self._affine(which, values)
-        if which == "action":
-            values = values @ self._rotations(values)[0].T
-        return (values - centre) / half
+        centre, half, matrix, _ = self._affine(which, values)
+        return ((values if matrix is None else values @ matrix.T) - centre) / half
 
     def unnormalise(self, values, which: str):
-        centre, half = self._affine(which, values)
+        centre, half, _, inverse = self._affine(which, values)
         physical = values * half + centre
-        return physical @ self._rotations(values)[1].T if which == "action" else physical
+        return physical if inverse is None else physical @ inverse.T
 
     _FIELDS = ("state_low", "state_high", "action_low", "action_high", "action_matrix")
 
