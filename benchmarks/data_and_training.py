@@ -40,7 +40,7 @@ def raw_mj_step_rate(robot: envs.RobotSpec, steps: int = 100_000) -> float:
 def training_rate(kind: str, trajectory: str | None, robot: envs.RobotSpec, dataset, steps: int) -> float:
     cpu = preset("cpu")
     settings = cpu.training[kind]
-    horizon = cpu.horizon(robot.name)
+    horizon = cpu.horizon(robot)
     batches = Batches(kind, robot, dataset, horizon, trajectory, NoiseSchedule(cpu.diffusion), torch.device("cpu"))
     network = build_network(kind, robot, horizon, trajectory, cpu.to_dict())
     optimiser = torch.optim.Adam(network.parameters(), lr=settings.learning_rate)
@@ -64,7 +64,7 @@ def main() -> None:
     for robot in envs.ROBOTS.values():
         config = replace(cpu.data, trajectories=args.trajectories)
         start = time.perf_counter()
-        dataset = collect(robot, config, cpu.horizon(robot.name), seed=0, progress=False)
+        dataset = collect(robot, config, cpu.horizon(robot), seed=0, progress=False)
         seconds = time.perf_counter() - start
         substeps = dataset.metadata["simulated_control_steps"] * dataset.metadata["substeps"]
         per_thread = substeps / seconds / config.threads

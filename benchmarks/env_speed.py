@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 
 import envs
-from envs.gym_env import gym_id
+from envs import gym_id
 
 
 def _median_rate(run, steps: int, repeats: int) -> float:
@@ -49,7 +49,7 @@ def dm_control_steps(robot: str, scenario: str):
 
 
 def gymnasium_steps(robot: str, scenario: str):
-    env = gymnasium.make(gym_id(robot, scenario))
+    env = gymnasium.make(gym_id(envs.robot_spec(robot), scenario))
     action = envs.ROBOTS[robot].actions.centre
     env.reset(seed=0)
 

@@ -3,6 +3,8 @@ headless rendering and videos. It knows nothing about planners and does not impo
 
     import envs
     env = envs.load("point_mass", "dynamic", task_kwargs={"random": 0})
+
+A robot of your own: `envs.register(envs.RobotSpec(...))` (see `envs.robot` and the README).
 """
 
 from envs import _gl  # noqa: F401  (must run before anything imports mujoco)
@@ -10,11 +12,10 @@ from envs.navigation import DEFAULT_GOAL_RADIUS, NavigationPhysics, NavigationTa
 from envs.obstacles import SCENARIOS, Layout, Obstacle, ObstacleSchedule, Scenario
 from envs.robot import ActionSet, RobotSpec, StateComponent, StateMap
 from envs.scene import ObstaclePool
-from envs.suite import ALL_TASKS, ROBOTS, load, robot_spec
-from envs import gym_env  # noqa: E402,F401  (registers the Gymnasium ids)
+from envs.registry import ROBOTS, SpecError, all_tasks, gym_id, gym_ids, load, register, robot_spec
+from envs import point_mass, quadrotor2d  # noqa: E402,F401  (the built-in robots register themselves)
 
 __all__ = [
-    "ALL_TASKS",
     "DEFAULT_GOAL_RADIUS",
     "ROBOTS",
     "SCENARIOS",
@@ -28,8 +29,13 @@ __all__ = [
     "Outcome",
     "RobotSpec",
     "Scenario",
+    "SpecError",
     "StateComponent",
     "StateMap",
+    "all_tasks",
+    "gym_id",
+    "gym_ids",
     "load",
+    "register",
     "robot_spec",
 ]

@@ -5,6 +5,7 @@ The flat observation concatenates, in this order: `state` (the robot's state, sp
 (2), `obstacle_size` (2: radius twice, or box half sizes), `obstacle_is_box` (1) and
 `obstacle_mask` (1: whether the slot holds an obstacle), each block slot-major.
 `info` carries `outcome` (None while the episode runs) and the obstacles as arrays.
+`envs.register` makes the ids `safediff/<Title>-<Scenario>-v0` of every robot it registers.
 
 An episode ends once (terminated, or truncated at the time limit): stepping before `reset` or
 after the end raises `gymnasium.error.ResetNeeded`. The wrapped dm_control environment would
@@ -20,9 +21,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
-from envs.obstacles import SCENARIOS
 from envs.render import Polyline, Renderer
-from envs.suite import ROBOTS, load
+from envs.registry import load
 from envs.video import TRAIL_RGBA
 
 
@@ -96,17 +96,3 @@ class NavigationEnv(gymnasium.Env):
             self._renderer.close()
             self._renderer = None
 
-
-def gym_id(robot: str, scenario: str) -> str:
-    return f"safediff/{ROBOTS[robot].title}-{scenario.capitalize()}-v0"
-
-
-GYM_IDS = tuple(gym_id(robot, scenario) for robot in ROBOTS for scenario in SCENARIOS)
-
-for _robot in ROBOTS:
-    for _scenario in SCENARIOS:
-        gymnasium.register(
-            id=gym_id(_robot, _scenario),
-            entry_point="envs.gym_env:NavigationEnv",
-            kwargs={"robot": _robot, "scenario": _scenario},
-        )

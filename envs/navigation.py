@@ -11,6 +11,7 @@ from __future__ import annotations
 import collections
 import enum
 import functools
+from dataclasses import replace
 from pathlib import Path
 
 import mujoco
@@ -26,7 +27,7 @@ from envs import scene
 from envs.obstacles import SCENARIOS, Layout, ObstacleSchedule, Scenario
 from envs.robot import RobotSpec, StateMap
 
-DEFAULT_GOAL_RADIUS = 0.5  # PROTOCOL.md: the radius that produced the paper's Table III
+DEFAULT_GOAL_RADIUS = 0.5  # docs/protocol.md, "Metrics": the radius that produced the paper's Table III
 
 
 class Outcome(str, enum.Enum):
@@ -52,8 +53,7 @@ class NavigationPhysics(dm_mujoco.Physics):
         self.robot = robot
         self.pool = pool
         self.state_map = StateMap(robot, model)
-        robot_body = model.body("robot").id
-        self._is_robot_geom = model.geom_bodyid == robot_body
+        self._is_robot_geom = scene.robot_geoms(model)
         box_names, circle_names = pool.slot_names()
         self._box_geoms = np.array([model.geom(n).id for n in box_names], dtype=int)
         self._circle_geoms = np.array([model.geom(n).id for n in circle_names], dtype=int)
@@ -333,6 +333,9 @@ def make_environment(
         default = scene.ObstaclePool()
         pool = default if counts is None else scene.ObstaclePool(max(default.boxes, int(counts.sum())), max(default.circles, int((~counts).sum())))
     physics = NavigationPhysics.for_robot(robot, pool, robot_radius)
+    if robot_radius is not None:  # the spec the task and its users read agrees with the resized geom
+        robot = replace(robot, radius=scene.bounding_radius(physics.model.ptr, robot.plane))
+        physics.robot = robot
     task = NavigationTask(robot, SCENARIOS[scenario], layout=layout, **task_kwargs)
     return control.Environment(physics, task, control_timestep=robot.control_timestep, **(environment_kwargs or {}))
 

@@ -242,7 +242,7 @@ class Layout:
 
 @dataclass(frozen=True)
 class Scenario:
-    """Rules for drawing a random layout (PROTOCOL.md, "Scenarios").
+    """Rules for drawing a random layout (docs/protocol.md, "Scenarios").
 
     Box side lengths and circle radii are uniform in `size_range` (each box side drawn on its
     own); centres are at least `min_spacing` apart; each velocity component of a moving

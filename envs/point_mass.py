@@ -5,7 +5,8 @@ State (x, vx, y, vy); action (ax, ay), the commanded acceleration in m/s^2, in [
 
 import numpy as np
 
-from envs.navigation import make_suite
+import mjcf
+from envs.registry import register
 from envs.robot import ActionSet, RobotSpec, StateComponent
 
 
@@ -14,25 +15,25 @@ def double_integrator(state: np.ndarray, action: np.ndarray) -> np.ndarray:
     return np.stack([state[..., 1], action[..., 0], state[..., 3], action[..., 1]], axis=-1)
 
 
-SPEC = RobotSpec(
-    name="point_mass",
-    title="PointMass",
-    scene="point_mass/scene.xml",
-    state=(
-        StateComponent("x", "x", "position", 5.0),
-        StateComponent("vx", "x", "velocity", 5.0),
-        StateComponent("y", "y", "position", 5.0),
-        StateComponent("vy", "y", "velocity", 5.0),
-    ),
-    position=("x", "y"),
-    plane=(0, 1),
-    actions=ActionSet.box([-5.0, -5.0], [5.0, 5.0]),
-    control_timestep=0.1,
-    episode_steps=100,
-    radius=0.05,
-    radius_geom="robot",
-    camera="top",
-    equations=double_integrator,
+SPEC = register(
+    RobotSpec(
+        name="point_mass",
+        title="PointMass",
+        scene=mjcf.ROOT / "point_mass" / "scene.xml",
+        state=(
+            StateComponent("x", "x", "position", 5.0),
+            StateComponent("vx", "x", "velocity", 5.0),
+            StateComponent("y", "y", "position", 5.0),
+            StateComponent("vy", "y", "velocity", 5.0),
+        ),
+        position=("x", "y"),
+        plane=(0, 1),
+        actions=ActionSet.box([-5.0, -5.0], [5.0, 5.0]),
+        control_timestep=0.1,
+        episode_steps=100,
+        radius_geom="robot",
+        horizon=20,  # 2 s (paper VI-B)
+        camera="top",
+        equations=double_integrator,
+    )
 )
-
-SUITE = make_suite(SPEC)

@@ -2,12 +2,13 @@
 
 State (x, vx, z, vz, sin theta, cos theta, theta_dot); action (T1, T2), the rotor thrusts
 in N. The feasible thrusts are total thrust in [0.75, 1.25] m g and |T1 - T2| <= 0.01 m g
-(PROTOCOL.md); the environment projects every commanded action onto that set.
+(docs/protocol.md); the environment projects every commanded action onto that set.
 """
 
 import numpy as np
 
-from envs.navigation import make_suite
+import mjcf
+from envs.registry import register
 from envs.robot import ActionSet, RobotSpec, StateComponent
 
 MASS = 0.1  # kg
@@ -24,31 +25,32 @@ def equation_22(state: np.ndarray, action: np.ndarray) -> np.ndarray:
     return np.stack([state[..., 1], -thrust * sin / MASS, state[..., 3], thrust * cos / MASS - GRAVITY, cos * spin, -sin * spin, difference * ARM / INERTIA], axis=-1)
 
 
-SPEC = RobotSpec(
-    name="quadrotor2d",
-    title="Quadrotor2D",
-    scene="quadrotor2d/scene.xml",
-    state=(
-        StateComponent("x", "x", "position", 5.0),
-        StateComponent("vx", "x", "velocity", 5.0),
-        StateComponent("z", "z", "position", 5.0),
-        StateComponent("vz", "z", "velocity", 5.0),
-        StateComponent("sin_theta", "pitch", "sin", 1.0),
-        StateComponent("cos_theta", "pitch", "cos", 1.0),
-        StateComponent("theta_dot", "pitch", "velocity", 5.0),
-    ),
-    position=("x", "z"),
-    plane=(0, 2),
-    actions=ActionSet(
-        matrix=[[1.0, 1.0], [1.0, -1.0]],
-        low=[0.75 * HOVER_THRUST, -0.01 * HOVER_THRUST],
-        high=[1.25 * HOVER_THRUST, 0.01 * HOVER_THRUST],
-    ),
-    control_timestep=0.05,
-    episode_steps=200,
-    radius=ARM,
-    camera="side",
-    equations=equation_22,
+SPEC = register(
+    RobotSpec(
+        name="quadrotor2d",
+        title="Quadrotor2D",
+        scene=mjcf.ROOT / "quadrotor2d" / "scene.xml",
+        state=(
+            StateComponent("x", "x", "position", 5.0),
+            StateComponent("vx", "x", "velocity", 5.0),
+            StateComponent("z", "z", "position", 5.0),
+            StateComponent("vz", "z", "velocity", 5.0),
+            StateComponent("sin_theta", "pitch", "sin", 1.0),
+            StateComponent("cos_theta", "pitch", "cos", 1.0),
+            StateComponent("theta_dot", "pitch", "velocity", 5.0),
+        ),
+        position=("x", "z"),
+        plane=(0, 2),
+        actions=ActionSet(
+            matrix=[[1.0, 1.0], [1.0, -1.0]],
+            low=[0.75 * HOVER_THRUST, -0.01 * HOVER_THRUST],
+            high=[1.25 * HOVER_THRUST, 0.01 * HOVER_THRUST],
+        ),
+        control_timestep=0.05,
+        episode_steps=200,
+        radius=ARM,  # the paper's d; the MJCF's box reaches 0.5 mm further, at its corners
+        horizon=40,  # 2 s (paper VI-B)
+        camera="side",
+        equations=equation_22,
+    )
 )
-
-SUITE = make_suite(SPEC)

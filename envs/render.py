@@ -41,6 +41,10 @@ class Markers:
 Overlay = Union[Polyline, Markers]
 
 
+class RenderingUnavailable(RuntimeError):
+    """No OpenGL backend could start: the machine lacks EGL or OSMesa (see `envs._gl`)."""
+
+
 class Renderer:
     """Renders a `NavigationPhysics` from the robot's camera (top-down or side view)."""
 
@@ -56,13 +60,13 @@ class Renderer:
             names = [model.camera(i).name for i in range(model.ncam)]
             raise ValueError(f"unknown camera {self.camera!r}; cameras of this scene: {names}") from None
         if _gl.BACKEND_PROBLEM:
-            raise RuntimeError(f"cannot render: {_gl.BACKEND_PROBLEM}")
+            raise RenderingUnavailable(f"cannot render: {_gl.BACKEND_PROBLEM}")
         try:
             self._renderer = mujoco.Renderer(model, height, width, max_geom=max_geom)
         except ValueError:
             raise
         except Exception as error:  # the GL backend failed to start
-            raise RuntimeError(f"cannot render with MUJOCO_GL={_gl.BACKEND}: {error}; {_gl.INSTALL_HELP}") from error
+            raise RenderingUnavailable(f"cannot render with MUJOCO_GL={_gl.BACKEND}: {error}; {_gl.INSTALL_HELP}") from error
         normal = physics.robot.normal_axis
         self._lift = np.zeros(3)
         self._lift[normal] = OVERLAY_OFFSET * np.sign(model.cam_pos[camera_id, normal])

@@ -1,14 +1,17 @@
 """What a robot is to the benchmark and to the planner: its MJCF scene plus one `RobotSpec`.
 
-Adding a robot means writing its MJCF (a robot file and a scene that includes it, under
-`mjcf/<name>/`) and one spec like `envs.point_mass.SPEC`; everything else (tasks, Gymnasium
-ids, rendering, data collection) is derived from the spec.
+Adding a robot means writing its MJCF (a robot file and a scene that includes it, anywhere on
+disk) and one spec like `envs.point_mass.SPEC`, then `envs.register(spec)`; everything else
+(tasks, Gymnasium ids, rendering, data collection, the planner's defaults) is derived from
+the spec. `envs.registry` checks the spec against its MJCF when it is registered.
 """
 
 from __future__ import annotations
 
 import functools
+import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable, Literal
 
 import mujoco
@@ -109,15 +112,18 @@ class RobotSpec:
 
     name: str  # registry name, e.g. "point_mass"
     title: str  # CamelCase name for Gymnasium ids, e.g. "PointMass"
-    scene: str  # MJCF scene relative to mjcf/, e.g. "point_mass/scene.xml"
+    scene: str | Path  # MJCF scene: absolute, or relative to the file that defines the spec
     state: tuple[StateComponent, ...]
     position: tuple[str, str]  # names of the state components that are the planar position
     plane: tuple[int, int]  # world axes (0 x, 1 y, 2 z) of the plane the robot moves in
     actions: ActionSet
     control_timestep: float
     episode_steps: int
-    radius: float  # bounding radius in the plane; obstacles are inflated by it when planning
     camera: str
+    # Bounding radius in the plane of the robot's geoms; obstacles are inflated by it when
+    # planning. None: measured from the MJCF at registration; given: checked against it there.
+    radius: float | None = None
+    horizon: int = 20  # planning horizon, control steps (the presets scale it); the paper's is 2 s
     arena: float = 5.0  # half-width of the square arena, m
     radius_geom: str | None = None  # sphere geom whose radius the `robot_radius` option sets
     # The equations of motion ds/dt = f(s, a) in the state's own coordinates, batched over
@@ -136,6 +142,9 @@ class RobotSpec:
             raise ValueError(f"robot {self.name!r}: position components {missing} are not in the state {names}")
         if len(set(self.plane)) != 2 or not set(self.plane) <= {0, 1, 2}:
             raise ValueError(f"robot {self.name!r}: plane must name two distinct world axes out of 0, 1, 2, got {self.plane}")
+        if self.horizon < 2:
+            raise ValueError(f"robot {self.name!r}: the planning horizon must be at least 2 control steps, got {self.horizon}")
+        object.__setattr__(self, "scene", _resolve_scene(self.scene, sys._getframe(2).f_code.co_filename))
         object.__setattr__(self, "state_names", names)
         object.__setattr__(self, "position_indices", tuple(names.index(p) for p in self.position))
 
@@ -207,6 +216,16 @@ class RobotSpec:
         for pair in self._angle_pairs:
             states[..., pair] = states[..., pair] / np.linalg.norm(states[..., pair], axis=-1, keepdims=True)
         return states
+
+
+def _resolve_scene(scene: str | Path, defined_in: str) -> Path:
+    """`scene` as an absolute path: a relative one is taken from the folder of the file that
+    constructs the spec (the working directory for a spec typed at a prompt)."""
+    scene = Path(scene).expanduser()
+    if scene.is_absolute():
+        return scene
+    origin = Path(defined_in)
+    return ((origin.parent if origin.is_file() else Path.cwd()) / scene).resolve()
 
 
 class StateMap:

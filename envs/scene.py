@@ -2,19 +2,21 @@
 
 Slots are mocap bodies with one collision geom each, built in memory with `mujoco.MjSpec`
 (no temporary files). Obstacles are extruded perpendicular to the robot's plane, so that
-contacts with the robot happen exactly where the planar shapes overlap. Collision bits: the
-robot's geoms have contype 1 and conaffinity 0, obstacle geoms contype 0 and conaffinity 1,
-scenery neither, so the only possible contacts are between the robot and an obstacle.
+contacts with the robot happen exactly where the planar shapes overlap. Collision bits are set
+here, whatever the MJCF says: every geom in the subtree of the body `robot` (a robot of several
+bodies included) has contype 1 and conaffinity 0, armed obstacle geoms contype 0 and
+conaffinity 1, scenery neither, so the only possible contacts are between the robot and an
+obstacle.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
 import numpy as np
 
-import mjcf
 from envs.robot import RobotSpec
 
 STATIC_RGBA = (0.25, 0.65, 0.3, 1.0)
@@ -46,8 +48,23 @@ def parked_position(robot: RobotSpec) -> np.ndarray:
     return position
 
 
+def robot_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """Which geoms belong to the subtree of the body `robot` (a boolean per geom)."""
+    in_subtree = np.zeros(model.nbody, dtype=bool)
+    in_subtree[model.body("robot").id] = True
+    for body in range(1, model.nbody):  # a parent's id is always smaller than its child's
+        in_subtree[body] |= in_subtree[model.body_parentid[body]]
+    return in_subtree[model.geom_bodyid]
+
+
+def load_scene(robot: RobotSpec) -> mujoco.MjSpec:
+    if not Path(robot.scene).is_file():
+        raise FileNotFoundError(f"robot {robot.name!r}: no MJCF scene at {robot.scene}; RobotSpec.scene is absolute or relative to the file that defines the spec")
+    return mujoco.MjSpec.from_file(str(robot.scene))
+
+
 def build_model(robot: RobotSpec, pool: ObstaclePool = ObstaclePool(), robot_radius: float | None = None) -> mujoco.MjModel:
-    spec = mujoco.MjSpec.from_file(str(mjcf.path(robot.scene)))
+    spec = load_scene(robot)
     if robot_radius is not None:
         if robot.radius_geom is None:
             raise ValueError(f"robot {robot.name!r} has a fixed shape; robot_radius applies only to robots with a sphere geom")
@@ -66,4 +83,52 @@ def build_model(robot: RobotSpec, pool: ObstaclePool = ObstaclePool(), robot_rad
             else:
                 size[robot.normal_axis] = EXTRUSION
             body.add_geom(name=name, type=geom_type, size=size, contype=0, conaffinity=0, rgba=STATIC_RGBA)
-    return spec.compile()
+    model = spec.compile()
+    is_robot = robot_geoms(model)
+    model.geom_contype[:] = is_robot
+    model.geom_conaffinity[:] = 0
+    model.body_contype[:] = 0
+    model.body_conaffinity[:] = 0
+    model.body_contype[model.geom_bodyid[is_robot]] = 1
+    return model
+
+
+def bounding_radius(model: mujoco.MjModel, plane: tuple[int, int], directions: int = 720) -> float:
+    """Radius of the smallest circle about the robot's position that holds its geoms' shadow on
+    the plane, at the model's reference pose (every joint at 0).
+
+    The farthest point of a convex shape from the origin is its support in some direction u,
+    so the radius is the largest support value over in-plane unit directions u."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    is_robot = robot_geoms(model)
+    angles = np.linspace(0, 2 * np.pi, directions, endpoint=False)
+    u = np.zeros((directions, 3))
+    u[:, plane[0]], u[:, plane[1]] = np.cos(angles), np.sin(angles)
+    origin = data.xpos[model.body("robot").id]
+    radius = 0.0
+    for geom in np.flatnonzero(is_robot):
+        local = u @ data.geom_xmat[geom].reshape(3, 3)  # u in the geom's frame
+        radius = max(radius, float(np.max((data.geom_xpos[geom] - origin) @ u.T + _support(model, geom, local))))
+    return radius
+
+
+def _support(model: mujoco.MjModel, geom: int, u: np.ndarray) -> np.ndarray:
+    """Support values of a geom centred at its frame's origin, for unit directions u (n, 3) in that frame."""
+    size, kind = model.geom_size[geom], model.geom_type[geom]
+    along = np.abs(u[:, 2])
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return np.full(len(u), size[0])
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        return size[1] * along + size[0]
+    if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        return size[1] * along + size[0] * np.sqrt(np.clip(1 - along**2, 0, None))
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        return np.abs(u) @ size
+    if kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+        return np.linalg.norm(u * size, axis=1)
+    if kind == mujoco.mjtGeom.mjGEOM_MESH:
+        mesh = model.geom_dataid[geom]
+        start, count = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
+        return np.max(u @ model.mesh_vert[start : start + count].T, axis=1)
+    raise ValueError(f"geom {model.geom(geom).name or geom!r} of the robot is of a type ({mujoco.mjtGeom(kind).name}) whose extent safediff cannot measure; use a sphere, capsule, cylinder, box, ellipsoid or mesh")

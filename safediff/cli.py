@@ -9,6 +9,7 @@ from pathlib import Path
 
 import envs
 from envs.policies import POLICIES, make_policy
+from envs.render import RenderingUnavailable
 from envs.video import record_episode, write_video
 from safediff import paths
 from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
@@ -44,10 +45,11 @@ def _collect(args: argparse.Namespace) -> int:
     from safediff.data import collect
 
     chosen = preset(args.preset)
-    config = chosen.data if args.episodes is None else replace(chosen.data, trajectories=args.episodes)
+    _at_least(args.trajectories, 1, "--trajectories")
+    config = chosen.data if args.trajectories is None else replace(chosen.data, trajectories=args.trajectories)
     robot = envs.robot_spec(args.robot)
     out = paths.check_output_file(args.out or paths.default_data(robot.name, chosen.name), "dataset", args.overwrite, (".npz",))
-    dataset = collect(robot, config, chosen.horizon(robot.name), seed=args.seed)
+    dataset = collect(robot, config, chosen.horizon(robot), seed=args.seed)
     dataset.save(out)
     held_out = int(dataset.test.sum())
     print(f"wrote {out}: {dataset.trajectories} trajectories ({held_out} held out), {len(dataset.states)} transitions")
@@ -93,7 +95,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise ValueError(f"--max-steps must be in [1, {robot.episode_steps}] (it shortens {robot.name}'s {robot.episode_steps}-step episodes), got {args.max_steps}")
     if not 0 <= args.video_episodes <= args.episodes:
         raise ValueError(f"--video-episodes must be in [0, {args.episodes}] (the episodes evaluated), got {args.video_episodes}")
-    models = Models.load(paths.robot_checkpoints(robot.name, args.checkpoints), robot.name, args.kind, dynamics=args.method in NEEDS_DYNAMICS)
+    models = Models.load(paths.robot_checkpoints(robot.name, args.checkpoints), robot.name, args.trajectory, dynamics=args.method in NEEDS_DYNAMICS)
     config = _planner_config(args)
     config.check(models.diffusion.diffusion.steps)
     if args.json:
@@ -104,7 +106,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         paths.check_replaceable([args.video / name for name in video_names], "--video", args.overwrite)
     summary = evaluate(models, args.scenario, args.method, config, args.episodes, seed=args.seed, max_steps=args.max_steps)
     line = ", ".join(f"{k} {summary[k]}" for k in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts"))
-    print(f"{robot.name} {args.scenario} {args.method} {args.kind}: {line}")
+    print(f"{robot.name} {args.scenario} {args.method} {args.trajectory}: {line}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(summary, indent=2) + "\n")
@@ -117,7 +119,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _video_name(robot: str, args: argparse.Namespace, seed: int) -> str:
-    return f"{robot}-{args.scenario}-{args.method}-{args.kind}-seed{seed}.mp4"
+    return f"{robot}-{args.scenario}-{args.method}-{args.trajectory}-seed{seed}.mp4"
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -125,9 +127,11 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     config = REPRODUCE_PRESETS["quick" if args.quick else "full"]
     if args.robots:
-        config = replace(config, robots=tuple(args.robots))
-    if args.sweep_robots:
-        config = replace(config, sweep_robots=tuple(args.sweep_robots))
+        config = replace(config, robots=tuple(envs.robot_spec(robot).name for robot in args.robots))
+    if args.trajectories:
+        config = replace(config, trajectories=tuple(args.trajectories))
+    if args.sweep_robots is not None:
+        config = replace(config, sweep_robots=tuple(envs.robot_spec(robot).name for robot in args.sweep_robots))
     if args.safety_methods is not None:
         config = replace(config, safety_methods=tuple(args.safety_methods))
     _at_least(args.sweep_episodes, 1, "--sweep-episodes")
@@ -160,6 +164,10 @@ def _add_planner_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--guide-steps", type=int, default=defaults.guide_steps, help=f"value-gradient steps per denoising step (default {defaults.guide_steps})")
 
 
+ROBOT_HELP = (
+    f"a registered robot ({', '.join(sorted(envs.ROBOTS))}), one from an installed package's '{envs.registry.ENTRY_POINT_GROUP}' entry point, "
+    "or module:ATTRIBUTE naming a RobotSpec in an importable module (the working directory is searched)"
+)
 CHECKPOINT_ROOT_HELP = f"folder with one checkpoint folder per robot (default: ${paths.CHECKPOINTS_VARIABLE}, else the shipped models)"
 
 
@@ -172,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
 
     video = commands.add_parser("video", help="record one episode of a model-free policy, to see the benchmark")
-    video.add_argument("--robot", choices=sorted(envs.ROBOTS), default="point_mass")
+    video.add_argument("--robot", default="point_mass", help=ROBOT_HELP)
     video.add_argument("--scenario", choices=sorted(envs.SCENARIOS), default="dynamic")
     video.add_argument("--policy", choices=sorted(POLICIES), default="random")
     video.add_argument("--seed", type=int, default=0)
@@ -185,9 +193,9 @@ def build_parser() -> argparse.ArgumentParser:
     video.set_defaults(run=_video)
 
     collect = commands.add_parser("collect", help="collect offline data from uniformly random actions")
-    collect.add_argument("--robot", choices=sorted(envs.ROBOTS), required=True)
+    collect.add_argument("--robot", required=True, help=ROBOT_HELP)
     collect.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
-    collect.add_argument("--episodes", type=int, help="trajectories to keep (default: the preset's)")
+    collect.add_argument("--trajectories", type=int, help="trajectories to keep, train and test together (default: the preset's)")
     collect.add_argument("--seed", type=int, default=0)
     collect.add_argument("--out", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
     _add_overwrite(collect)
@@ -195,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     train = commands.add_parser("train", help="train a diffusion, value, inverse-dynamics or forward dynamics model")
     train.add_argument("model", choices=MODEL_KINDS)
-    train.add_argument("--robot", choices=sorted(envs.ROBOTS), required=True)
+    train.add_argument("--robot", required=True, help=ROBOT_HELP)
     train.add_argument("--actions", action="store_true", help=f"diffusion over states and actions ({TRAJECTORY_KINDS[1]}, the paper's w/o ID)")
     train.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
     train.add_argument("--data", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
@@ -207,7 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.set_defaults(run=_train)
 
     evaluate = commands.add_parser("evaluate", help="closed-loop evaluation of the planner (episodes batched together)")
-    evaluate.add_argument("--robot", choices=sorted(envs.ROBOTS), required=True)
+    evaluate.add_argument("--robot", required=True, help=ROBOT_HELP)
     evaluate.add_argument("--scenario", choices=sorted(envs.SCENARIOS), default="dynamic")
     evaluate.add_argument(
         "--method",
@@ -216,7 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="projection: the paper's (default); diffuser: no safety stage; cbf: SafeDiffuser's barrier; feasible: projection, then plans the robot can follow "
         "(needs dynamics.pt); mppi: sampling MPC on the learned forward model (needs dynamics.pt); oracle: the same MPC on the true equations of motion, a ceiling",
     )
-    evaluate.add_argument("--kind", choices=TRAJECTORY_KINDS, default="states")
+    evaluate.add_argument("--trajectory", choices=TRAJECTORY_KINDS, default="states", help="what the diffusion model plans: states (w/ ID, default) or states-actions (w/o ID)")
     evaluate.add_argument("--episodes", type=int, default=100)
     evaluate.add_argument("--seed", type=int, default=0, help="episode e uses seed + e")
     _add_planner_options(evaluate)
@@ -230,9 +238,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     reproduce = commands.add_parser("reproduce", help="the paper's Table III, Fig. 1 and Fig. 2 into one folder")
     reproduce.add_argument("--quick", action="store_true", help="fewer episodes per cell (said on every figure)")
-    reproduce.add_argument("--robots", nargs="+", choices=sorted(envs.ROBOTS), help="default: all")
+    reproduce.add_argument("--robots", nargs="+", metavar="ROBOT", help="robots of the tables and Fig. 2, by name or module:ATTRIBUTE (default: the paper's two)")
+    reproduce.add_argument("--trajectories", nargs="+", choices=TRAJECTORY_KINDS, help="trajectory kinds of Table III (default: both)")
     reproduce.add_argument("--sweep-episodes", type=int, help="episodes per Fig. 1 cell (default: 100, --quick: 10); said on the figure")
-    reproduce.add_argument("--sweep-robots", nargs="+", choices=sorted(envs.ROBOTS), help="robots of the Fig. 1 sweep, the longest part (default: --robots)")
+    reproduce.add_argument("--sweep-robots", nargs="*", metavar="ROBOT", help="robots of the Fig. 1 sweep, the longest part (default: --robots; none: no Fig. 1)")
     reproduce.add_argument(
         "--safety-methods", nargs="*", choices=METHODS, help="methods of the safety table (default: all; none: no safety table)"
     )
@@ -257,6 +266,6 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except (ValueError, FileNotFoundError, RuntimeError) as error:
+    except (ValueError, FileNotFoundError, RenderingUnavailable) as error:  # what safediff raises on purpose; anything else is a bug and keeps its traceback
         print(f"safediff {args.command}: error: {error}", file=sys.stderr)
         return 2

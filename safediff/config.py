@@ -5,6 +5,10 @@ Table II; a GPU run)."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from envs import RobotSpec
 
 TRAJECTORY_KINDS = ("states", "states-actions")  # the paper's "w/ ID" and "w/o ID"
 MODEL_KINDS = ("diffusion", "value", "inverse-dynamics", "dynamics")
@@ -78,7 +82,7 @@ class TrainConfig:
 class Preset:
     name: str
     data: DataConfig
-    horizons: dict[str, int]  # planning horizon per robot, control steps
+    horizon_scale: float  # the planning horizon is the robot's (RobotSpec.horizon) times this
     unet: UNetConfig
     value: ValueConfig
     inverse_dynamics: InverseDynamicsConfig
@@ -86,22 +90,19 @@ class Preset:
     training: dict[str, TrainConfig]  # per model kind
     dynamics: DynamicsConfig = DynamicsConfig()
 
-    def horizon(self, robot: str) -> int:
-        if robot not in self.horizons:
-            raise ValueError(f"preset {self.name!r} has no horizon for robot {robot!r}; it knows {sorted(self.horizons)}")
-        return self.horizons[robot]
+    def horizon(self, robot: RobotSpec) -> int:
+        """The robot's planning horizon scaled by the preset, in control steps (at least 2)."""
+        return max(2, round(robot.horizon * self.horizon_scale))
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-_PAPER_HORIZONS = {"point_mass": 20, "quadrotor2d": 40}  # 2 s each (paper VI-B)
-
 PRESETS: dict[str, Preset] = {
     "smoke": Preset(
         name="smoke",
         data=DataConfig(trajectories=300, parallel=128),
-        horizons={"point_mass": 8, "quadrotor2d": 8},
+        horizon_scale=0.4,
         unet=UNetConfig(width=8, multipliers=(1, 2)),
         value=ValueConfig(UNetConfig(width=8, multipliers=(1, 2)), hidden=32),
         inverse_dynamics=InverseDynamicsConfig(hidden=(64, 64)),
@@ -112,7 +113,7 @@ PRESETS: dict[str, Preset] = {
     "cpu": Preset(
         name="cpu",
         data=DataConfig(trajectories=20_000),
-        horizons=_PAPER_HORIZONS,
+        horizon_scale=1.0,
         unet=UNetConfig(width=16, multipliers=(1, 2, 4)),
         value=ValueConfig(UNetConfig(width=16, multipliers=(1, 2, 4)), hidden=128),
         inverse_dynamics=InverseDynamicsConfig(),
@@ -127,7 +128,7 @@ PRESETS: dict[str, Preset] = {
     "paper": Preset(
         name="paper",
         data=DataConfig(trajectories=100_000),
-        horizons=_PAPER_HORIZONS,
+        horizon_scale=1.0,
         unet=UNetConfig(),
         value=ValueConfig(),
         inverse_dynamics=InverseDynamicsConfig(),

@@ -41,13 +41,14 @@ from safediff.paths import check_output_folder
 from safediff.checkpoint import Models
 from safediff.planning import METHODS, MPC_METHODS, NEEDS_DYNAMICS, PlannerConfig
 
-# Paper Table III (obstacle-free / dynamic): success rate and mean timesteps, projection, B 16, s 100.
+# Paper Table III (obstacle-free / dynamic): success rate and mean timesteps, projection, B 16, s 100 (docs/protocol.md).
 PAPER_TABLE_III = {
     ("point_mass", "states"): {"empty": (0.99, 20.4), "dynamic": (0.89, 31.8)},
     ("point_mass", "states-actions"): {"empty": (0.99, 18.4), "dynamic": (0.79, 36.6)},
     ("quadrotor2d", "states"): {"empty": (0.90, 71.5), "dynamic": (0.63, 105.6)},
     ("quadrotor2d", "states-actions"): {"empty": (0.87, 71.0), "dynamic": (0.61, 114.0)},
 }
+PAPER_ROBOTS = ("point_mass", "quadrotor2d")
 KIND_LABELS = {"states": "w/ ID", "states-actions": "w/o ID"}
 SAFETY_METHODS = ("diffuser", "projection", "cbf", "feasible", "mppi", "oracle")  # every method, baselines first
 FIGURE_2_METHODS = ("diffuser", "projection")
@@ -71,8 +72,9 @@ class ReproduceConfig:
     name: str
     episodes: int  # per Table III and Fig. 2 cell (the paper: 100)
     sweep_episodes: int  # per Fig. 1 cell
-    robots: tuple[str, ...] = tuple(envs.ROBOTS)
-    sweep_robots: tuple[str, ...] | None = None  # robots of Fig. 1 (None: `robots`); its sweep is the longest part
+    robots: tuple[str, ...] = PAPER_ROBOTS  # any registered robot; one without paper numbers gets rows without them
+    trajectories: tuple[str, ...] = tuple(KIND_LABELS)  # trajectory kinds of Table III
+    sweep_robots: tuple[str, ...] | None = None  # robots of Fig. 1 (None: `robots`; empty: no Fig. 1); its sweep is the longest part
     scales: tuple[float, ...] = (1, 10, 100, 1000, 10000)
     batches: tuple[int, ...] = (1, 2, 4, 8, 16)
     max_steps: int | None = None  # shorter episodes than the protocol's (tests); None: the robot's limit
@@ -153,23 +155,27 @@ class Reproduction:
 
 
 def table_iii(reproduction: Reproduction, config: ReproduceConfig) -> str:
+    """One row per robot, trajectory kind and scenario; the paper's numbers beside ours where the paper has the robot."""
+    with_paper = any((robot, kind) in PAPER_TABLE_III for robot in config.robots for kind in config.trajectories)
+    paper = " paper |" if with_paper else ""
     rows = [
         f"Table III ({config.label(config.episodes)}); projection, B {reproduction.planner.batch}, s {reproduction.planner.scale:g}, "
-        f"warm start {reproduction.planner.warm_start}, {reproduction.planner.guide_steps} guide steps. Paper numbers from its Table III.",
+        f"warm start {reproduction.planner.warm_start}, {reproduction.planner.guide_steps} guide steps." + (" Paper numbers from its Table III (- : a robot the paper has not)." if with_paper else ""),
         "",
         "Success rates with their 95 % Wilson interval.",
         "",
-        "| robot | kind | scenario | success [95 % CI] | paper | timesteps | paper | collisions | out of bounds | timeouts |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        f"| robot | kind | scenario | success [95 % CI] |{paper} timesteps |{paper} collisions | out of bounds | timeouts |",
+        "|" + " --- |" * (8 + 2 * with_paper),
     ]
     for robot in config.robots:
-        for kind in KIND_LABELS:
+        for kind in config.trajectories:
             for scenario in ("empty", "dynamic"):
                 result = reproduction.cell(robot, scenario, kind=kind, episodes=config.episodes)
-                success, steps = PAPER_TABLE_III[(robot, kind)][scenario]
+                reference = PAPER_TABLE_III.get((robot, kind), {}).get(scenario)
+                success, steps = (f" {reference[0]:.2f} |", f" {reference[1]:.1f} |") if reference else (" - |", " - |")
                 rows.append(
-                    f"| {robot} | {KIND_LABELS[kind]} | {scenario} | {success_with_interval(result)} | {success:.2f} | {result['mean_timesteps']:.1f} | {steps:.1f} "
-                    f"| {result['collisions']} | {result['out_of_bounds']} | {result['timeouts']} |"
+                    f"| {robot} | {KIND_LABELS[kind]} | {scenario} | {success_with_interval(result)} |{success if with_paper else ''} {result['mean_timesteps']:.1f} |{steps if with_paper else ''} "
+                    f"{result['collisions']} | {result['out_of_bounds']} | {result['timeouts']} |"
                 )
     return "\n".join(rows) + "\n"
 
@@ -267,14 +273,16 @@ def reproduce(config: ReproduceConfig, out: Path, checkpoints: Path, planner: Pl
     settings and the output folder. A table and figures already in `out` from other settings
     (`reproduce.json` says which) are replaced only with `overwrite`."""
     sweep_robots = config.robots if config.sweep_robots is None else config.sweep_robots
-    unknown = (set(config.robots) | set(sweep_robots)) - set(envs.ROBOTS)
-    if unknown:
-        raise ValueError(f"unknown robots {sorted(unknown)}; valid robots: {sorted(envs.ROBOTS)}")
+    for robot in {*config.robots, *sweep_robots}:
+        envs.robot_spec(robot)  # a clear error for an unknown robot, before any work
+    unknown_kinds = set(config.trajectories) - set(KIND_LABELS)
+    if unknown_kinds or not config.trajectories:
+        raise ValueError(f"Table III's trajectory kinds must be some of {list(KIND_LABELS)}, got {list(config.trajectories)}")
     out = check_output_folder(out, "reproduce folder")
     unknown_methods = set(config.safety_methods) - set(METHODS)
     if unknown_methods:
         raise ValueError(f"unknown methods {sorted(unknown_methods)}; valid methods: {list(METHODS)}")
-    needed = sorted({(robot, kind) for robot in config.robots for kind in KIND_LABELS} | {(robot, "states") for robot in sweep_robots})
+    needed = sorted({(robot, kind) for robot in config.robots for kind in config.trajectories} | {(robot, "states") for robot in config.robots} | {(robot, "states") for robot in sweep_robots})
     dynamics = bool(set(config.safety_methods) & set(NEEDS_DYNAMICS))
     models = {(robot, kind): Models.load(Path(checkpoints) / robot, robot, kind, dynamics=dynamics and kind == "states") for robot, kind in needed}
     for loaded in models.values():
@@ -295,4 +303,4 @@ def reproduce(config: ReproduceConfig, out: Path, checkpoints: Path, planner: Pl
     if config.safety_methods:
         safety.write_text(safety_table(reproduction, config))
         written.append(safety)
-    return [*written, figure_1(reproduction, config, figure1)]
+    return [*written, figure_1(reproduction, config, figure1)] if sweep_robots else written

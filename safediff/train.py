@@ -176,7 +176,7 @@ def train(
     if not (resume and resume_path.is_file()):
         check_replaceable([best_path, resume_path, log_path, plot_path], f"training {name} into {out}", overwrite)
     settings = preset.training[kind]
-    horizon = preset.horizon(robot.name)
+    horizon = preset.horizon(robot)
     device = _device()
     config = {"preset": preset.name, "unet": asdict(preset.unet), "value": asdict(preset.value), "inverse_dynamics": asdict(preset.inverse_dynamics), "diffusion": asdict(preset.diffusion), "training": asdict(settings)}
     if kind == "dynamics":  # only here, so that runs of the other kinds resume as before

@@ -1,8 +1,17 @@
-"""Fixtures shared by the tests."""
+"""Fixtures shared by the tests. The worked example robot (examples/unicycle) is registered here,
+as a user registers a robot of their own, so every test over all robots covers it too."""
+
+import sys
+from pathlib import Path
 
 import pytest
 
 import envs
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples" / "unicycle"))
+import safediff_unicycle  # noqa: E402,F401  (registers the robot "unicycle")
+
+SHIPPED_ROBOTS = ("point_mass", "quadrotor2d")  # the robots whose models ship inside the package
 from safediff.config import preset
 from safediff.data import collect
 from safediff.checkpoint import Models
@@ -11,6 +20,12 @@ from safediff.train import train
 
 @pytest.fixture(params=sorted(envs.ROBOTS))
 def robot_name(request) -> str:
+    """Every registered robot: the built-in ones and the example."""
+    return request.param
+
+
+@pytest.fixture(params=SHIPPED_ROBOTS)
+def shipped_robot(request) -> str:
     return request.param
 
 
@@ -21,7 +36,7 @@ def smoke_models(tmp_path_factory) -> dict[str, Models]:
     smoke = preset("smoke")
     folder = tmp_path_factory.mktemp("checkpoints") / "point_mass"
     robot = envs.ROBOTS["point_mass"]
-    dataset = collect(robot, smoke.data, smoke.horizon(robot.name), seed=0, progress=False)
+    dataset = collect(robot, smoke.data, smoke.horizon(robot), seed=0, progress=False)
     for kind, trajectory in (("diffusion", "states"), ("diffusion", "states-actions"), ("value", None), ("inverse-dynamics", None), ("dynamics", None)):
         train(kind, robot, smoke, dataset, folder, trajectory=trajectory, progress=False)
     return {trajectory: Models.load(folder, "point_mass", trajectory, dynamics=True) for trajectory in ("states", "states-actions")}

@@ -1,13 +1,38 @@
-"""Helpers shared by the tests: per-robot actions that push the robot in a known direction."""
+"""Helpers shared by the tests: actions derived from a robot's spec, and running an episode out."""
+
+import functools
 
 import numpy as np
 
-# An action that drives each robot along a known direction of its plane, from rest:
-# the point mass accelerates along +x; the quadrotor, upright, sinks at minimum thrust.
-PUSH = {
-    "point_mass": (np.array([5.0, 0.0]), np.array([1.0, 0.0])),
-    "quadrotor2d": (np.array([0.0, 0.0]), np.array([0.0, -1.0])),
-}
+import envs
+from envs import Layout, ObstacleSchedule
+
+
+@functools.cache
+def push(robot_name: str) -> tuple[np.ndarray, np.ndarray]:
+    """An action that drives the robot from rest along a straight line, and that line's direction.
+
+    Read from the spec alone: one coordinate of the action set at the end of its range, the others
+    at their centre (the point mass accelerates along an axis, the quadrotor sinks at minimum
+    thrust, the unicycle drives ahead), whichever moves the robot farthest in one second along
+    a line (within 1 % of the distance; the quadrotor's thrust difference turns it instead)."""
+    robot = envs.ROBOTS[robot_name]
+    actions = robot.actions
+    middle = (actions.low + actions.high) / 2
+    best = (0.0, None, None)
+    for coordinate in range(robot.action_dim):
+        for end in (actions.low, actions.high):
+            rotated = middle.copy()
+            rotated[coordinate] = end[coordinate]
+            action = np.linalg.solve(actions.matrix, rotated)
+            env = envs.load(robot_name, "empty", task_kwargs={"layout": Layout(ObstacleSchedule([]), start=(0.0, 0.0), goal=(4.9, 4.9))})
+            env.reset()
+            path = np.array([env.step(action) and env.physics.robot_position() for _ in range(round(1.0 / robot.control_timestep))])
+            moved = path[-1]
+            off_line = np.abs(path @ np.array([-moved[1], moved[0]])) / max(np.linalg.norm(moved), 1e-12)
+            if np.linalg.norm(moved) > best[0] and off_line.max() < 0.01 * np.linalg.norm(moved):
+                best = (float(np.linalg.norm(moved)), action, moved / np.linalg.norm(moved))
+    return best[1], best[2]
 
 
 def run_until_done(env, action, limit: int = 1000):

@@ -9,7 +9,6 @@ from dm_env import test_utils
 from gymnasium.utils.env_checker import check_env
 
 import envs
-from envs.gym_env import GYM_IDS
 from envs.policies import RandomPolicy
 
 
@@ -28,25 +27,43 @@ def _conformance_case(robot: str, scenario: str) -> type:
     return Case
 
 
-for _robot, _scenario in envs.ALL_TASKS:
+for _robot, _scenario in envs.all_tasks():
     _case = _conformance_case(_robot, _scenario)
     globals()[_case.__name__] = _case
 
 
-@pytest.mark.parametrize("gym_id", GYM_IDS)
+@pytest.mark.parametrize("gym_id", envs.gym_ids())
 def test_gymnasium_check_env(gym_id):
+    _check_gym_env(gym_id)
+
+
+def _check_gym_env(gym_id: str) -> None:
     env = gymnasium.make(gym_id, render_mode="rgb_array", width=160, height=120)
     try:
         check_env(env.unwrapped)
+        env.reset(seed=0)
+        assert env.render().shape == (120, 160, 3)
     finally:
         env.close()
 
 
+def check_conformance(robot: str) -> None:
+    """Both conformance suites on every scenario of a robot registered after collection (a test's own robot)."""
+    for scenario in envs.SCENARIOS:
+        result = unittest.TestResult()
+        unittest.defaultTestLoader.loadTestsFromTestCase(_conformance_case(robot, scenario)).run(result)
+        assert result.wasSuccessful(), [problem for _, problem in result.failures + result.errors]
+        assert result.testsRun > 0
+        _check_gym_env(envs.gym_id(envs.ROBOTS[robot], scenario))
+
+
 def test_every_robot_and_scenario_has_a_task_and_an_id():
-    assert set(envs.ALL_TASKS) == {(r, s) for r in envs.ROBOTS for s in envs.SCENARIOS}
-    assert set(GYM_IDS) == {
-        f"safediff/{title}-{scenario}-v0" for title in ("PointMass", "Quadrotor2D") for scenario in ("Empty", "Static", "Dynamic")
+    assert set(envs.all_tasks()) == {(r, s) for r in envs.ROBOTS for s in envs.SCENARIOS}
+    assert {"point_mass", "quadrotor2d", "unicycle"} <= set(envs.ROBOTS)
+    assert set(envs.gym_ids()) == {
+        f"safediff/{robot.title}-{scenario}-v0" for robot in envs.ROBOTS.values() for scenario in ("Empty", "Static", "Dynamic")
     }
+    assert "safediff/Unicycle-Dynamic-v0" in gymnasium.registry
 
 
 def test_gym_episode_reports_outcome_and_obstacles():

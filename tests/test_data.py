@@ -16,7 +16,7 @@ SMOKE = preset("smoke")
 def dataset(request, tmp_path_factory) -> Dataset:
     robot = envs.ROBOTS[request.param]
     path = tmp_path_factory.mktemp("data") / f"{robot.name}.npz"
-    collect(robot, SMOKE.data, SMOKE.horizon(robot.name), seed=3, progress=False).save(path)
+    collect(robot, SMOKE.data, SMOKE.horizon(robot), seed=3, progress=False).save(path)
     return Dataset.load(path)
 
 
@@ -26,7 +26,7 @@ def test_shapes_boundaries_and_split(dataset):
     assert dataset.states.shape == (rows, robot.state_dim) and dataset.actions.shape == (rows, robot.action_dim)
     assert dataset.rewards.shape == (rows,) and dataset.goals.shape == (dataset.trajectories, 2)
     assert dataset.trajectories == SMOKE.data.trajectories
-    assert np.all(dataset.lengths >= SMOKE.horizon(robot.name))
+    assert np.all(dataset.lengths >= SMOKE.horizon(robot))
     np.testing.assert_array_equal(dataset.starts[1:], np.cumsum(dataset.lengths)[:-1])
     assert dataset.test.sum() == round(0.1 * dataset.trajectories)
     low, high = robot.state_bounds
@@ -38,7 +38,7 @@ def test_shapes_boundaries_and_split(dataset):
 
 
 def test_windows_stay_inside_one_trajectory_of_their_split(dataset):
-    horizon = SMOKE.horizon(dataset.robot)
+    horizon = SMOKE.horizon(envs.ROBOTS[dataset.robot])
     owner = np.repeat(np.arange(dataset.trajectories), dataset.lengths)
     for test in (False, True):
         first = dataset.windows(horizon, test)
@@ -49,9 +49,9 @@ def test_windows_stay_inside_one_trajectory_of_their_split(dataset):
 
 def test_same_seed_same_file(dataset, tmp_path):
     robot = envs.ROBOTS[dataset.robot]
-    again = collect(robot, SMOKE.data, SMOKE.horizon(robot.name), seed=3, progress=False).save(tmp_path / "again.npz")
+    again = collect(robot, SMOKE.data, SMOKE.horizon(robot), seed=3, progress=False).save(tmp_path / "again.npz")
     assert Dataset.load(again).fingerprint == dataset.fingerprint
-    other = collect(robot, SMOKE.data, SMOKE.horizon(robot.name), seed=4, progress=False)
+    other = collect(robot, SMOKE.data, SMOKE.horizon(robot), seed=4, progress=False)
     assert not np.array_equal(other.states[:10], dataset.states[:10])
 
 

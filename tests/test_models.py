@@ -57,7 +57,7 @@ def test_paper_sized_unet_has_the_reference_parameter_count():
 def point_mass_data(tmp_path_factory):
     path = tmp_path_factory.mktemp("data") / "point_mass.npz"
     robot = envs.ROBOTS["point_mass"]
-    collect(robot, replace(SMOKE.data, trajectories=600), SMOKE.horizon(robot.name), seed=0, progress=False).save(path)
+    collect(robot, replace(SMOKE.data, trajectories=600), SMOKE.horizon(robot), seed=0, progress=False).save(path)
     return Dataset.load(path)
 
 
@@ -104,7 +104,7 @@ def test_forward_dynamics_recovers_held_out_point_mass_transitions(point_mass_da
 def test_checkpoint_round_trip_and_mismatch_errors(point_mass_data, tmp_path):
     checkpoint = train("value", envs.ROBOTS["point_mass"], SMOKE, point_mass_data, tmp_path, progress=False)
     path = tmp_path / "value.pt"
-    loaded = Checkpoint.load(path, kind="value", robot="point_mass", horizon=SMOKE.horizon("point_mass"))
+    loaded = Checkpoint.load(path, kind="value", robot="point_mass", horizon=SMOKE.horizon(envs.ROBOTS["point_mass"]))
     assert loaded.dataset == point_mass_data.fingerprint and loaded.step == checkpoint.step
     for key, weight in checkpoint.weights.items():
         assert torch.equal(weight, loaded.network().state_dict()[key])
@@ -136,7 +136,7 @@ def test_resume_extends_a_run_and_refuses_another_configuration(point_mass_data,
 
 def test_collect_and_train_from_the_command_line(tmp_path, capsys):
     data = tmp_path / "quad.npz"
-    assert main(["collect", "--robot", "quadrotor2d", "--preset", "smoke", "--episodes", "80", "--seed", "1", "--out", str(data)]) == 0
+    assert main(["collect", "--robot", "quadrotor2d", "--preset", "smoke", "--trajectories", "80", "--seed", "1", "--out", str(data)]) == 0
     assert Dataset.load(data).trajectories == 80
     for model in (["diffusion"], ["diffusion", "--actions"], ["value"], ["inverse-dynamics"], ["dynamics"]):
         assert main(["train", *model, "--robot", "quadrotor2d", "--preset", "smoke", "--data", str(data), "--out", str(tmp_path / "ck")]) == 0
@@ -146,7 +146,8 @@ def test_collect_and_train_from_the_command_line(tmp_path, capsys):
     assert "quadrotor2d" in capsys.readouterr().err
 
 
-def test_shipped_inverse_dynamics_recovers_fresh_transitions_within_one_percent(robot_name):
+def test_shipped_inverse_dynamics_recovers_fresh_transitions_within_one_percent(shipped_robot):
+    robot_name = shipped_robot
     """The shipped w/ ID models decode every plan's first action, so their error bounds how well a
     plan is tracked: mean |error| under 1 % of each action-set coordinate's range (quadrotor:
     total thrust 0.0049 N, thrust difference 0.0002 N) on trajectories simulated with another seed.
@@ -161,7 +162,8 @@ def test_shipped_inverse_dynamics_recovers_fresh_transitions_within_one_percent(
     assert np.all(error < 0.01 * span), f"mean |error| {error} against ranges {span} in the action set's coordinates"
 
 
-def test_shipped_state_action_plans_follow_from_their_first_action(robot_name):
+def test_shipped_state_action_plans_follow_from_their_first_action(shipped_robot):
+    robot_name = shipped_robot
     """A w/o ID planner executes its plan's first action: the shipped state-action model's plans
     (the raw model, no safety stage, first control step) must put their second position where that
     action takes the robot, within 0.1 m in median (the quadrotor's 10 000-step model: 1.8 m)."""

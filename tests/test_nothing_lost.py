@@ -32,7 +32,7 @@ CONFIG = PlannerConfig(batch=2, warm_start=2)
 @pytest.fixture(scope="module")
 def data_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("data") / "point_mass.npz"
-    return collect(envs.ROBOTS["point_mass"], SMOKE.data, SMOKE.horizon("point_mass"), seed=0, progress=False).save(path)
+    return collect(envs.ROBOTS["point_mass"], SMOKE.data, SMOKE.horizon(envs.ROBOTS["point_mass"]), seed=0, progress=False).save(path)
 
 
 def _no_work(monkeypatch, module: str, name: str) -> None:

@@ -6,7 +6,7 @@ import pytest
 
 import envs
 from envs import Layout, Obstacle, ObstacleSchedule, Outcome
-from helpers import PUSH, run_until_done
+from helpers import push, run_until_done
 
 
 def _env(robot: str, obstacles=(), start=(0.0, 0.0), goal=(4.0, 4.0), **task_kwargs):
@@ -15,7 +15,7 @@ def _env(robot: str, obstacles=(), start=(0.0, 0.0), goal=(4.0, 4.0), **task_kwa
 
 
 def test_driving_into_a_static_obstacle_is_a_collision(robot_name):
-    action, direction = PUSH[robot_name]
+    action, direction = push(robot_name)
     env = _env(robot_name, [Obstacle.circle(2.0 * direction, 0.3)], goal=-4 * direction + [0.5, 0.5])
     time_step = run_until_done(env, action)
     assert env.task.outcome is Outcome.COLLISION
@@ -45,7 +45,7 @@ def test_contact_between_control_steps_is_caught():
 
 
 def test_leaving_the_arena_is_out_of_bounds(robot_name):
-    action, direction = PUSH[robot_name]
+    action, direction = push(robot_name)
     env = _env(robot_name, goal=-4 * direction + [0.5, 0.5])
     time_step = run_until_done(env, action)
     assert env.task.outcome is Outcome.OUT_OF_BOUNDS
@@ -54,7 +54,7 @@ def test_leaving_the_arena_is_out_of_bounds(robot_name):
 
 
 def test_reaching_the_goal_is_success(robot_name):
-    action, direction = PUSH[robot_name]
+    action, direction = push(robot_name)
     env = _env(robot_name, goal=1.5 * direction)
     time_step = run_until_done(env, action)
     assert env.task.outcome is Outcome.SUCCESS
@@ -64,7 +64,7 @@ def test_reaching_the_goal_is_success(robot_name):
 
 
 def test_goal_radius_is_a_task_parameter():
-    action, direction = PUSH["point_mass"]
+    action, direction = push("point_mass")
     wide = _env("point_mass", goal=2.5 * direction, goal_radius=1.5)
     narrow = _env("point_mass", goal=2.5 * direction, goal_radius=0.2)
     run_until_done(wide, action)

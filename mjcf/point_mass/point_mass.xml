@@ -12,7 +12,7 @@
       <joint name="x" type="slide" axis="1 0 0"/>
       <joint name="y" type="slide" axis="0 1 0"/>
       <inertial pos="0 0 0" mass="1" diaginertia="1e-3 1e-3 1e-3"/>
-      <geom name="robot" type="sphere" size="0.05" contype="1" conaffinity="0" rgba="0.85 0.2 0.15 1"/>
+      <geom name="robot" type="sphere" size="0.05" rgba="0.85 0.2 0.15 1"/>
     </body>
   </worldbody>
 

@@ -3,7 +3,9 @@
      Rotor 1 sits at +d along the body x axis, rotor 2 at -d, both pushing along the body
      z axis, so I_yy thetadd = (T1 - T2) d. m = 0.1 kg, d = 0.1 m, I_yy = m d^2 / 12.
      The environment projects commanded thrusts onto the feasible set before they reach
-     the actuators; ctrlrange is the bounding box of that set, 0.37 to 0.63 m g per rotor. -->
+     the actuators; ctrlrange is the bounding box of that set, 0.37 to 0.63 m g per rotor.
+     Every geom of the body counts for collisions (envs/scene.py), so the rotor markers stay
+     inside the arm's footprint in the x-z plane: the collision shape is the 0.2 m x 0.02 m box. -->
 <mujoco model="quadrotor2d">
   <compiler angle="radian"/>
   <option timestep="0.01" integrator="RK4" gravity="0 0 -9.81"/>
@@ -14,9 +16,9 @@
       <joint name="z" type="slide" axis="0 0 1"/>
       <joint name="pitch" type="hinge" axis="0 -1 0"/>
       <inertial pos="0 0 0" mass="0.1" diaginertia="8.333333333333334e-05 8.333333333333334e-05 8.333333333333334e-05"/>
-      <geom name="robot" type="box" size="0.1 0.03 0.01" contype="1" conaffinity="0" rgba="0.2 0.3 0.8 1"/>
-      <geom name="rotor1_visual" type="cylinder" pos="0.08 0 0.02" size="0.03 0.004" contype="0" conaffinity="0" rgba="0.85 0.2 0.15 1"/>
-      <geom name="rotor2_visual" type="cylinder" pos="-0.08 0 0.02" size="0.03 0.004" contype="0" conaffinity="0" rgba="0.1 0.1 0.1 1"/>
+      <geom name="robot" type="box" size="0.1 0.03 0.01" rgba="0.2 0.3 0.8 1"/>
+      <geom name="rotor1_marker" type="box" pos="0.085 0 0" size="0.015 0.031 0.01" rgba="0.85 0.2 0.15 1"/>
+      <geom name="rotor2_marker" type="box" pos="-0.085 0 0" size="0.015 0.031 0.01" rgba="0.1 0.1 0.1 1"/>
       <site name="rotor1" pos="0.1 0 0"/>
       <site name="rotor2" pos="-0.1 0 0"/>
     </body>

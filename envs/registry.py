@@ -1,0 +1,211 @@
+"""The registry of robots and their tasks, as in `dm_control.suite`.
+
+`register(spec)` checks a robot's spec against its MJCF, then makes its tasks (one per
+scenario) and its Gymnasium ids `safediff/<Title>-<Scenario>-v0`; the built-in robots are
+registered this way too. `robot_spec(name)` finds a robot by its registered name, among the
+`safediff.robots` entry points of the installed packages (the plugin convention: the entry
+point names a `RobotSpec`), or as `module:ATTRIBUTE` (an importable module holding a spec).
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata
+import sys
+from dataclasses import replace
+from pathlib import Path
+from types import MappingProxyType
+from typing import Mapping
+
+import gymnasium
+import mujoco
+import numpy as np
+from dm_control.rl import control
+from dm_control.utils import containers
+
+from envs import scene
+from envs.navigation import make_suite
+from envs.obstacles import SCENARIOS
+from envs.robot import RobotSpec
+
+ENTRY_POINT_GROUP = "safediff.robots"
+RADIUS_TOLERANCE = 1e-3  # m: how far a spec's radius may be from its MJCF's
+
+_ROBOTS: dict[str, RobotSpec] = {}
+_SUITES: dict[str, containers.TaggedTasks] = {}
+ROBOTS: Mapping[str, RobotSpec] = MappingProxyType(_ROBOTS)  # live, read-only: robots registered so far
+
+
+class SpecError(ValueError):
+    """A robot spec that breaks one of the rules its MJCF must satisfy."""
+
+    def __init__(self, robot: str, rule: str, problem: str, fix: str):
+        super().__init__(f"robot {robot!r} breaks the rule '{rule}': {problem}; fix: {fix}")
+        self.rule = rule
+
+
+def register(spec: RobotSpec) -> RobotSpec:
+    """Check `spec` against its MJCF and add the robot; returns the registered spec (with the
+    radius measured from the MJCF where the spec gives none). Registering the same robot again
+    (same name, title and scene, e.g. a module imported twice) returns the registered one."""
+    if not isinstance(spec, RobotSpec):
+        raise TypeError(f"register takes an envs.RobotSpec, got {type(spec).__name__}")
+    existing = _ROBOTS.get(spec.name)
+    if existing is not None:
+        if (existing.title, existing.scene) == (spec.title, spec.scene):
+            return existing
+        raise ValueError(f"a robot named {spec.name!r} is already registered (scene {existing.scene}); give the new one another name")
+    checked = check(spec)
+    _ROBOTS[spec.name] = checked
+    _SUITES[spec.name] = make_suite(checked)
+    for scenario in SCENARIOS:
+        gymnasium.register(id=gym_id(checked, scenario), entry_point="envs.gym_env:NavigationEnv", kwargs={"robot": checked.name, "scenario": scenario})
+    return checked
+
+
+def robot_spec(name: str) -> RobotSpec:
+    """A registered robot, else one from an installed package's entry point, else `module:ATTRIBUTE`."""
+    if name in _ROBOTS:
+        return _ROBOTS[name]
+    if ":" in name:
+        return register(_import_spec(name))
+    plugins = {entry.name: entry for entry in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    if name in plugins:
+        spec = plugins[name].load()
+        if not isinstance(spec, RobotSpec) or spec.name != name:
+            raise ValueError(f"entry point {name!r} of group {ENTRY_POINT_GROUP!r} ({plugins[name].value}) must name a RobotSpec called {name!r}, got {spec!r:.80}")
+        return register(spec)
+    known = sorted(set(_ROBOTS) | set(plugins))
+    raise ValueError(f"unknown robot {name!r}; valid robots: {known}, or module:ATTRIBUTE naming a RobotSpec in an importable module")
+
+
+def _import_spec(reference: str) -> RobotSpec:
+    module_name, _, attribute = reference.partition(":")
+    if "" not in sys.path and str(Path.cwd()) not in sys.path:
+        sys.path.insert(0, str(Path.cwd()))  # `safediff` as a console script does not see the working directory
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as error:
+        raise ValueError(f"robot {reference!r}: cannot import module {module_name!r} ({error}); run from the folder that holds it, or install it") from None
+    spec = getattr(module, attribute, None)
+    if not isinstance(spec, RobotSpec):
+        raise ValueError(f"robot {reference!r}: {module_name}.{attribute} is {'missing' if spec is None else type(spec).__name__}, not an envs.RobotSpec")
+    return spec
+
+
+def all_tasks() -> tuple[tuple[str, str], ...]:
+    return tuple((robot, task) for robot, suite in _SUITES.items() for task in suite)
+
+
+def gym_id(robot: RobotSpec, scenario: str) -> str:
+    return f"safediff/{robot.title}-{scenario.capitalize()}-v0"
+
+
+def gym_ids() -> tuple[str, ...]:
+    return tuple(gym_id(robot, scenario) for robot in _ROBOTS.values() for scenario in SCENARIOS)
+
+
+def load(robot: str, scenario: str, task_kwargs: dict | None = None, environment_kwargs: dict | None = None) -> control.Environment:
+    """A dm_control environment for `robot` in `scenario`; the seed goes in as `task_kwargs={'random': seed}`.
+
+    Other task options: `goal_radius`, `initial_state` ('rest' or 'random'), `max_steps`,
+    `layout` (a `Layout` or a JSON file), `robot_radius` (robots with a `radius_geom`), `pool`.
+    """
+    suite = _SUITES[robot_spec(robot).name]
+    if scenario not in suite:
+        raise ValueError(f"unknown scenario {scenario!r} for robot {robot!r}; valid scenarios: {sorted(suite)}")
+    return suite[scenario](environment_kwargs=environment_kwargs, **(task_kwargs or {}))
+
+
+def check(spec: RobotSpec) -> RobotSpec:
+    """`spec` checked against its compiled MJCF, rule by rule; with its radius measured there if it gives none."""
+    fail = lambda rule, problem, fix: SpecError(spec.name, rule, problem, fix)  # noqa: E731
+    if not spec.title.isidentifier():
+        raise fail("title is a Gymnasium name", f"title {spec.title!r} is not an identifier", "use CamelCase letters and digits, e.g. 'PointMass'")
+    try:
+        model = scene.build_model(spec)
+    except FileNotFoundError as error:
+        raise fail("the scene exists", str(error), "point RobotSpec.scene at the scene file") from None
+    except ValueError as error:
+        raise fail("the scene compiles", f"MuJoCo cannot build the scene with obstacle slots: {error}", "fix the MJCF") from None
+    except KeyError:  # scene.build_model looks up the body 'robot'
+        raise fail("a body named robot", "the scene has no body named 'robot'", "name the robot's root body 'robot'; every geom below it counts for collisions") from None
+    if not (_has(model.body, "goal") and model.body("goal").mocapid[0] >= 0 and _has(model.geom, "goal")):
+        raise fail("a mocap body goal", "the scene needs a mocap body 'goal' holding a geom 'goal' (the goal marker)", 'add <body name="goal" mocap="true"><geom name="goal" .../></body>')
+    if not _has(model.camera, spec.camera):
+        cameras = [model.camera(i).name for i in range(model.ncam)]
+        raise fail("the camera exists", f"no camera {spec.camera!r} in the scene (it has {cameras})", "add the camera to the scene or name one it has")
+    _check_joints(spec, model, fail)
+    _check_actuators(spec, model, fail)
+    substeps = spec.control_timestep / model.opt.timestep
+    if not np.isclose(substeps, round(substeps)) or round(substeps) < 1:
+        raise fail("control timestep", f"control_timestep {spec.control_timestep} s is not a multiple of the physics timestep {model.opt.timestep} s", "change one of them")
+    if spec.radius_geom is not None and (not _has(model.geom, spec.radius_geom) or int(model.geom(spec.radius_geom).type[0]) != int(mujoco.mjtGeom.mjGEOM_SPHERE)
+                                         or not scene.robot_geoms(model)[model.geom(spec.radius_geom).id]):
+        raise fail("radius_geom is the robot's sphere", f"radius_geom {spec.radius_geom!r} is not a sphere geom of the robot", "name a sphere geom below the body 'robot', or leave radius_geom None")
+    measured = scene.bounding_radius(model, spec.plane)
+    if spec.radius is None:
+        return replace(spec, radius=measured)
+    if abs(spec.radius - measured) > RADIUS_TOLERANCE:
+        raise fail("the radius is the MJCF's", f"radius {spec.radius} m, but the robot's geoms reach {measured:.4f} m from its position in the plane", "leave radius None to use the MJCF's")
+    return spec
+
+
+def _check_joints(spec: RobotSpec, model: mujoco.MjModel, fail) -> None:
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    kinds = {int(mujoco.mjtJoint.mjJNT_SLIDE): "slide", int(mujoco.mjtJoint.mjJNT_HINGE): "hinge"}
+    for component in spec.state:
+        try:
+            joint = model.joint(component.joint)
+        except KeyError:
+            raise fail("state joints exist", f"state component {component.name!r} reads joint {component.joint!r}, which the scene lacks", "name a joint of the robot") from None
+        kind = kinds.get(int(joint.type[0]))
+        allowed = ("hinge",) if component.quantity in ("sin", "cos") else ("slide", "hinge")
+        if kind not in allowed:
+            raise fail("joint types", f"state component {component.name!r} ({component.quantity}) reads joint {component.joint!r} of type {mujoco.mjtJoint(joint.type[0]).name}",
+                       f"a {component.quantity} entry reads a {' or '.join(allowed)} joint")
+        if not _below(model, joint.bodyid[0], model.body("robot").id):
+            raise fail("state joints belong to the robot", f"joint {component.joint!r} is not in the subtree of the body 'robot'", "read the state from the robot's own joints")
+    read = {c.joint for c in spec.state if c.quantity != "velocity"}
+    with_velocity = {c.joint for c in spec.state if c.quantity == "velocity"}
+    if read - with_velocity:
+        raise fail("every position joint has its velocity", f"joints {sorted(read - with_velocity)} have a position (or angle) entry but no velocity entry",
+                   "add StateComponent(name, joint, 'velocity', bound) for each: the state must be Markov")
+    for index, (name, axis) in enumerate(zip(spec.position, spec.plane)):
+        component = spec.state[spec.state_names.index(name)]
+        joint = model.joint(component.joint)
+        direction = np.eye(3)[axis]
+        if component.quantity != "position" or kinds.get(int(joint.type[0])) != "slide" or not np.allclose(data.xaxis[joint.id], direction, atol=1e-6):
+            raise fail("the planar position is two slide joints along the plane", f"position entry {name!r} must be the position of a slide joint along world axis {'xyz'[axis]} (plane {spec.plane})",
+                       f"give joint {component.joint!r} type='slide' and axis along {'xyz'[axis]}, or change RobotSpec.plane")
+
+
+def _has(lookup, name: str) -> bool:
+    try:
+        lookup(name)
+    except KeyError:
+        return False
+    return True
+
+
+def _below(model: mujoco.MjModel, body: int, ancestor: int) -> bool:
+    """Whether `body` is `ancestor` or one of its descendants."""
+    while body > 0:
+        if body == ancestor:
+            return True
+        body = model.body_parentid[body]
+    return False
+
+
+def _check_actuators(spec: RobotSpec, model: mujoco.MjModel, fail) -> None:
+    if model.nu != spec.action_dim:
+        raise fail("one actuator per action entry", f"the action set has {spec.action_dim} entries and the scene {model.nu} actuators", "make ActionSet and <actuator> agree")
+    low, high = spec.action_bounds
+    limited = model.actuator_ctrllimited.astype(bool)
+    ranges = model.actuator_ctrlrange
+    outside = limited & ((low < ranges[:, 0] - 1e-6) | (high > ranges[:, 1] + 1e-6))
+    if outside.any():
+        first = int(np.flatnonzero(outside)[0])
+        raise fail("the action set fits the ctrlrange", f"actuator {model.actuator(first).name!r} has ctrlrange {ranges[first].tolist()} but the action set reaches [{low[first]:g}, {high[first]:g}] (MuJoCo would clip silently)",
+                   "widen ctrlrange to the action set's bounding box, or shrink the action set")
