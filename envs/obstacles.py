@@ -86,6 +86,17 @@ class Obstacle:
         raise ValueError(f"obstacle shape must be one of {SHAPES}, got {shape!r}")
 
 
+def shape_distance(offset, half_sizes, is_box, xp=np):
+    """Signed distance from `offset` (..., 2), a point relative to a shape's centre, to the surface
+    of a circle (radius `half_sizes[..., 0]`) or an axis-aligned box (`half_sizes`); negative
+    inside. Written with the functions numpy and torch share, so that the planner (`xp=torch`)
+    and the benchmark measure with one formula."""
+    excess = xp.abs(offset) - half_sizes
+    box = xp.sqrt((xp.clip(excess, 0, None) ** 2).sum(-1)) + xp.clip(xp.amax(excess, -1), None, 0)
+    circle = xp.sqrt((offset**2).sum(-1)) - half_sizes[..., 0]
+    return xp.where(is_box, box, circle)
+
+
 class ObstacleSchedule:
     """Obstacles and their motion, answering vectorised "where is every obstacle at these times"."""
 
@@ -142,10 +153,7 @@ class ObstacleSchedule:
         """Distance from `points` (..., 2) to each obstacle's surface at `times` (broadcast with
         the points' leading shape), shape (..., n); negative inside."""
         offset = np.asarray(points, dtype=np.float64)[..., None, :] - self.positions(times)
-        circle = np.linalg.norm(offset, axis=-1) - self.sizes[:, 0]
-        excess = np.abs(offset) - self.sizes
-        box = np.linalg.norm(np.maximum(excess, 0.0), axis=-1) + np.minimum(excess.max(axis=-1), 0.0)
-        return np.where(self.is_box, box, circle)
+        return shape_distance(offset, self.sizes, self.is_box)
 
     def to_list(self) -> list[dict]:
         return [o.to_dict() for o in self.obstacles]

@@ -80,10 +80,12 @@ class ActionSet:
     def dim(self) -> int:
         return self.low.size
 
-    def project(self, action: np.ndarray) -> np.ndarray:
-        """Nearest feasible action, for any leading batch shape."""
-        rotated = np.clip(np.asarray(action, dtype=np.float64) @ self.matrix.T, self.low, self.high)
-        return rotated @ self._inverse.T
+    def project(self, action, xp=np):
+        """Nearest feasible action, for any leading batch shape: numpy arrays, or torch tensors
+        with `xp=torch` (the planner's, in the tensor's dtype)."""
+        dtype = np.float64 if xp is np else action.dtype
+        matrix, inverse, low, high = (xp.asarray(v, dtype=dtype) for v in (self.matrix, self._inverse, self.low, self.high))
+        return xp.clip(xp.asarray(action, dtype=dtype) @ matrix.T, low, high) @ inverse.T
 
     def sample(self, random: np.random.RandomState, size: int | tuple[int, ...] = ()) -> np.ndarray:
         """Uniform over the set (a linear image of a uniform box is uniform)."""

@@ -6,7 +6,6 @@ ffmpeg is needed.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -16,6 +15,7 @@ import numpy as np
 from dm_control.rl import control
 from tqdm import tqdm
 
+from envs.files import write_atomically
 from envs.navigation import Outcome
 from envs.render import Overlay, Polyline, Renderer
 
@@ -28,15 +28,9 @@ def write_video(path: str | Path, frames: Sequence[np.ndarray], fps: float) -> P
     path = Path(path)
     if len(frames) == 0:
         raise ValueError("no frames to write")
-    path.parent.mkdir(parents=True, exist_ok=True)
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
-    partial = path.with_name(f".{path.stem}.partial{path.suffix}")
-    try:
-        mediapy.write_video(partial, list(frames), fps=fps, codec="gif" if path.suffix.lower() == ".gif" else "h264")
-        os.replace(partial, path)
-    finally:
-        partial.unlink(missing_ok=True)
-    return path
+    codec = "gif" if path.suffix.lower() == ".gif" else "h264"
+    return write_atomically(path, lambda partial: mediapy.write_video(partial, list(frames), fps=fps, codec=codec))
 
 
 def record_episode(

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import torch
 from torch import nn
 
 import envs
+from envs.files import write_atomically
 from safediff.config import MODEL_KINDS, TRAJECTORY_KINDS, DiffusionConfig, DynamicsConfig, InverseDynamicsConfig, UNetConfig, ValueConfig
 from safediff.normaliser import Normaliser
 from safediff.networks import ForwardDynamics, InverseDynamics, TemporalUNet, ValueNetwork
@@ -115,15 +115,7 @@ def read(path: Path) -> dict:
 
 def atomic_save(entry: dict, path: str | Path) -> Path:
     """torch.save to a temporary file, then rename: a crash never leaves half a checkpoint."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(f".{path.name}.partial")
-    try:
-        torch.save(entry, partial)
-        os.replace(partial, path)
-    finally:
-        partial.unlink(missing_ok=True)
-    return path
+    return write_atomically(path, lambda partial: torch.save(entry, partial))
 
 
 @dataclass

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import ast
 import hashlib
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +21,7 @@ from mujoco import rollout
 from tqdm import tqdm
 
 from envs import ObstaclePool, RobotSpec, StateMap
+from envs.files import write_atomically
 from envs.scene import build_model
 from safediff.config import DataConfig
 
@@ -50,17 +50,13 @@ class Dataset:
         return len(self.starts)
 
     def save(self, path: str | Path) -> Path:
-        """Write atomically: a temporary file, then a rename, so no half-written file remains."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        partial = path.with_name(f".{path.name}.partial")
-        try:
+        """Write atomically (`write_atomically`), so no half-written file remains."""
+
+        def write(partial: Path) -> None:
             with open(partial, "wb") as file:
                 np.savez(file, **{name: getattr(self, name) for name in _ARRAYS}, metadata=np.array(repr(self.metadata)))
-            os.replace(partial, path)
-        finally:
-            partial.unlink(missing_ok=True)
-        return path
+
+        return write_atomically(path, write)
 
     @classmethod
     def load(cls, path: str | Path) -> Dataset:

@@ -36,6 +36,8 @@ from pathlib import Path
 import numpy as np
 
 import envs
+from envs.files import write_atomically
+from safediff import figures
 from safediff.evaluate import evaluate
 from safediff.paths import check_output_folder
 from safediff.checkpoint import Models
@@ -130,10 +132,7 @@ class Reproduction:
         if saved is not None:
             return saved
         summary = evaluate(models, scenario, method, settings, episodes, max_steps=self.max_steps, progress=self.progress)
-        self.runs.mkdir(parents=True, exist_ok=True)
-        partial = path.with_suffix(".partial")
-        partial.write_text(json.dumps({"key": cell.key(), **summary}, indent=2) + "\n")
-        partial.replace(path)
+        write_atomically(path, lambda partial: partial.write_text(json.dumps({"key": cell.key(), **summary}, indent=2) + "\n"))
         return summary
 
     @staticmethod
@@ -206,18 +205,9 @@ def safety_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
     return "\n".join(rows) + "\n"
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot
-
-    return pyplot
-
-
 def figure_1(reproduction: Reproduction, config: ReproduceConfig, path: Path) -> Path:
     """Heat maps of success and mean timesteps over s x B, one row per robot."""
-    pyplot = _pyplot()
+    pyplot = figures.pyplot()
     robots = config.robots if config.sweep_robots is None else config.sweep_robots
     figure, axes = pyplot.subplots(len(robots), 2, figsize=(10, 4 * len(robots)), squeeze=False)
     for row, robot in zip(axes, robots):
@@ -231,12 +221,12 @@ def figure_1(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
             axis.set(xlabel="guidance scale s", ylabel="batch size B", title=f"{robot}: {'success rate' if metric == 'success_rate' else 'mean timesteps'}")
             figure.colorbar(image, ax=axis)
     figure.suptitle(f"Fig. 1: obstacle-free, w/ ID ({config.label(config.sweep_episodes)})")
-    return _save(figure, path)
+    return figures.save(figure, path)
 
 
 def figure_2(reproduction: Reproduction, config: ReproduceConfig, path: Path) -> Path:
     """Bars of collisions and success, Diffuser vs projection, static and dynamic."""
-    pyplot = _pyplot()
+    pyplot = figures.pyplot()
     scenarios = ("static", "dynamic")
     figure, axes = pyplot.subplots(len(config.robots), 2, figsize=(10, 3.5 * len(config.robots)), squeeze=False)
     for row, robot in zip(axes, config.robots):
@@ -250,15 +240,7 @@ def figure_2(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
             axis.margins(y=0.15)
             axis.legend(loc="lower right" if metric == "success_rate" else "upper left")
     figure.suptitle(f"Fig. 2: Diffuser vs projection, w/ ID ({config.label(config.episodes)})")
-    return _save(figure, path)
-
-
-def _save(figure, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.tight_layout()
-    figure.savefig(path, dpi=100)
-    _pyplot().close(figure)
-    return path
+    return figures.save(figure, path)
 
 
 def _manifest(config: ReproduceConfig, planner: PlannerConfig, models: dict[tuple[str, str], Models]) -> dict:

@@ -38,6 +38,7 @@ from torch import nn
 from tqdm import tqdm
 
 import envs
+from safediff import figures
 from safediff.checkpoint import Checkpoint, atomic_save, build_network, checkpoint_name, read
 from safediff.config import MODEL_KINDS, TRAJECTORY_KINDS, Preset
 from safediff.data import Dataset
@@ -133,20 +134,13 @@ def _without_steps(config: dict) -> dict:
 
 
 def _plot(log: list[dict], path: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot
-
-    figure, axis = pyplot.subplots(figsize=(6, 4))
+    figure, axis = figures.pyplot().subplots(figsize=(6, 4))
     steps = [row["step"] for row in log]
     axis.plot(steps, [row["train_loss"] for row in log], label="train")
     axis.plot(steps, [row["held_out_loss"] for row in log], label="held out (EMA)")
     axis.set(xlabel="step", ylabel="loss", yscale="log", title=title)
     axis.legend()
-    figure.tight_layout()
-    figure.savefig(path, dpi=100)
-    pyplot.close(figure)
+    figures.save(figure, path)
 
 
 def train(

@@ -7,15 +7,14 @@ from pathlib import Path
 import pytest
 
 import envs
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples" / "unicycle"))
-import safediff_unicycle  # noqa: E402,F401  (registers the robot "unicycle")
-
-SHIPPED_ROBOTS = ("point_mass", "quadrotor2d")  # the robots whose models ship inside the package
+from helpers import SHIPPED_ROBOTS
 from safediff.config import preset
 from safediff.data import collect
 from safediff.checkpoint import Models
 from safediff.train import train
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples" / "unicycle"))
+import safediff_unicycle  # noqa: E402,F401  (registers the robot "unicycle")
 
 
 @pytest.fixture(params=sorted(envs.ROBOTS))

@@ -7,6 +7,8 @@ import numpy as np
 import envs
 from envs import Layout, ObstacleSchedule
 
+SHIPPED_ROBOTS = ("point_mass", "quadrotor2d")  # the robots whose models ship inside the package
+
 
 @functools.cache
 def push(robot_name: str) -> tuple[np.ndarray, np.ndarray]:

@@ -24,6 +24,7 @@ from safediff.checkpoint import Models
 from safediff.planning import PlannerConfig
 from safediff.reproduce import Reproduction
 from safediff.train import train
+from helpers import SHIPPED_ROBOTS
 
 SMOKE = preset("smoke")
 CONFIG = PlannerConfig(batch=2, warm_start=2)
@@ -46,7 +47,7 @@ def _no_work(monkeypatch, module: str, name: str) -> None:
 def test_shipped_models_are_found_from_any_working_directory(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv(paths.CHECKPOINTS_VARIABLE, raising=False)
-    for robot in envs.ROBOTS:
+    for robot in SHIPPED_ROBOTS:
         folder = paths.robot_checkpoints(robot)
         assert paths.is_shipped(folder)
         assert Models.load(folder, robot, "states").diffusion.step > 0

@@ -7,7 +7,6 @@ are projected onto the action set, so the projected plan stays as consistent as 
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from envs import RobotSpec
@@ -21,13 +20,10 @@ class ActionSetProjection:
     """`envs.ActionSet.project` in torch, on normalised actions: a clip in the set's rotated coordinates."""
 
     def __init__(self, robot: RobotSpec, normaliser: Normaliser):
-        matrix = robot.actions.matrix
-        self.normaliser = normaliser
-        self.matrix, self.inverse, self.low, self.high = (torch.as_tensor(v, dtype=torch.float32) for v in (matrix, np.linalg.inv(matrix), robot.actions.low, robot.actions.high))
+        self.actions, self.normaliser = robot.actions, normaliser
 
     def __call__(self, normalised: torch.Tensor) -> torch.Tensor:
-        rotated = torch.clamp(self.normaliser.unnormalise(normalised, "action") @ self.matrix.T, self.low, self.high)
-        return self.normaliser.normalise(rotated @ self.inverse.T, "action")
+        return self.normaliser.normalise(self.actions.project(self.normaliser.unnormalise(normalised, "action"), xp=torch), "action")
 
 
 class ProjectPositions:

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from envs import Obstacle, ObstacleSchedule
+from envs.obstacles import shape_distance
 
 OUTSIDE = 1e-4  # m beyond the boundary, so a projected position is strictly outside
 
@@ -86,11 +87,7 @@ def regions_over_plan(observations: list, arena: float, dt: float, horizon: int,
 def signed_distance(points: torch.Tensor, regions: Regions) -> torch.Tensor:
     """Distance from `points` (E, B, H, 2) to every region's boundary, (E, B, H, M); negative inside."""
     offset = points[..., None, :] - regions.centers[:, None]
-    half = regions.half_sizes[:, None, None]
-    circle = offset.norm(dim=-1) - half[..., 0]
-    excess = offset.abs() - half
-    box = excess.clamp(min=0).norm(dim=-1) + excess.max(dim=-1).values.clamp(max=0)
-    distance = torch.where(regions.is_box[:, None, None], box, circle)
+    distance = shape_distance(offset, regions.half_sizes[:, None, None], regions.is_box[:, None, None], xp=torch)
     return distance.masked_fill(~regions.valid[:, None, None], float("inf"))
 
 
