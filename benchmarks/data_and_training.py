@@ -69,15 +69,32 @@ def main() -> None:
         substeps = dataset.metadata["simulated_control_steps"] * dataset.metadata["substeps"]
         per_thread = substeps / seconds / config.threads
         raw = raw_mj_step_rate(robot)
-        print(f"\n{robot.name}: collected {dataset.trajectories} trajectories ({len(dataset.states)} kept transitions) in {seconds:.1f} s")
-        print(f"  kept transitions/s: {len(dataset.states) / seconds:,.0f}; kept share of simulated steps: {len(dataset.states) / dataset.metadata['simulated_control_steps']:.1%}")
-        print(f"  mj_step/s per thread: {per_thread:,.0f}; raw single-core mj_step/s: {raw:,.0f}; ratio {per_thread / raw:.2f} (target >= 0.5)")
+        print(
+            f"\n{robot.name}: collected {dataset.trajectories} trajectories ({len(dataset.states)} kept transitions) "
+            f"in {seconds:.1f} s"
+        )
+        print(
+            f"  kept transitions/s: {len(dataset.states) / seconds:,.0f}; kept share of simulated steps: "
+            f"{len(dataset.states) / dataset.metadata['simulated_control_steps']:.1%}"
+        )
+        print(
+            f"  mj_step/s per thread: {per_thread:,.0f}; raw single-core mj_step/s: {raw:,.0f}; ratio "
+            f"{per_thread / raw:.2f} (target >= 0.5)"
+        )
         print(f"  projected time for 10^5 trajectories: {seconds * 1e5 / dataset.trajectories / 60:.1f} min")
-        for kind, trajectory in (("diffusion", "states"), ("diffusion", "states-actions"), ("value", None), ("inverse-dynamics", None)):
+        for kind, trajectory in (
+            ("diffusion", "states"),
+            ("diffusion", "states-actions"),
+            ("value", None),
+            ("inverse-dynamics", None),
+        ):
             rate = training_rate(kind, trajectory, robot, dataset, args.train_steps)
             steps = cpu.training[kind].steps
             minutes = steps * cpu.training[kind].batch / rate / 60
-            print(f"  train {kind:<16} {trajectory or '':<15} {rate:>9,.0f} samples/s  ({steps} steps of the cpu preset: {minutes:.1f} min)")
+            print(
+                f"  train {kind:<16} {trajectory or '':<15} {rate:>9,.0f} samples/s  ({steps} steps of the cpu preset: "
+                f"{minutes:.1f} min)"
+            )
 
 
 if __name__ == "__main__":

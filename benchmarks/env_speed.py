@@ -85,7 +85,10 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    header = f"{'robot':<12} {'scenario':<9} {'dm_control/s':>13} {'gymnasium/s':>12} {'physics/s':>10} {'dm ratio':>9} {'gym ratio':>10}"
+    header = (
+        f"{'robot':<12} {'scenario':<9} {'dm_control/s':>13} {'gymnasium/s':>12} {'physics/s':>10} "
+        f"{'dm ratio':>9} {'gym ratio':>10}"
+    )
     print(header)
     print("-" * len(header))
     for robot in envs.ROBOTS:

@@ -32,12 +32,18 @@ from safediff.planning import Planner, PlannerConfig, selection
 def first_step(models: Models) -> str:
     seeds = list(range(8))
     planner = Planner(models, PlannerConfig(method="diffuser"), seeds)
-    planner.act([envs.load(models.robot.name, "empty", task_kwargs={"random": s}).reset().observation for s in seeds], seeds)
+    planner.act(
+        [envs.load(models.robot.name, "empty", task_kwargs={"random": s}).reset().observation for s in seeds], seeds
+    )
     plans = planner.last.plans.reshape(-1, *planner.last.plans.shape[2:])
     steps = np.linalg.norm(np.diff(plans[:, :, list(models.robot.position_indices)], axis=1), axis=2)
     gaps = first_step_gaps(models.robot, plans)
-    return (f"first control step, {len(plans)} plans: position step median {np.median(steps[:, 0]):.3f} m first, {np.median(steps[:, 1:]):.3f} m later; "
-            f"plan's second position from where its first action leads: median {np.median(gaps):.3f} m, p90 {np.percentile(gaps, 90):.3f} m")
+    return (
+        f"first control step, {len(plans)} plans: position step median {np.median(steps[:, 0]):.3f} m first, "
+        f"{np.median(steps[:, 1:]):.3f} m later; "
+        f"plan's second position from where its first action leads: median {np.median(gaps):.3f} m, p90 "
+        f"{np.percentile(gaps, 90):.3f} m"
+    )
 
 
 def episodes(models: Models, scenario: str, count: int, inverse: Checkpoint | None) -> str:
@@ -45,7 +51,9 @@ def episodes(models: Models, scenario: str, count: int, inverse: Checkpoint | No
     executed, original_init, original_call = [], selection.FirstAction.__init__, selection.FirstAction.__call__
 
     def init(self, robot, _inverse, normaliser):
-        original_init(self, robot, inverse.network() if inverse else None, inverse.normaliser if inverse else normaliser)
+        original_init(
+            self, robot, inverse.network() if inverse else None, inverse.normaliser if inverse else normaliser
+        )
 
     def call(self, *args, **kwargs):
         executed.append(original_call(self, *args, **kwargs))
@@ -53,16 +61,23 @@ def episodes(models: Models, scenario: str, count: int, inverse: Checkpoint | No
 
     selection.FirstAction.__init__, selection.FirstAction.__call__ = init, call
     try:
-        summary = summarise(run_episodes(models, scenario, PlannerConfig(), count, seed=100, progress=True), models.robot.episode_steps)
+        summary = summarise(
+            run_episodes(models, scenario, PlannerConfig(), count, seed=100, progress=True), models.robot.episode_steps
+        )
     finally:
         selection.FirstAction.__init__, selection.FirstAction.__call__ = original_init, original_call
     actions = models.robot.actions
     rotated, margin = np.concatenate(executed) @ actions.matrix.T, 0.02 * (actions.high - actions.low)
     at_limit = ((rotated <= actions.low + margin) | (rotated >= actions.high - margin)).mean(axis=0)
     label = "the inverse dynamics' action (instrument)" if inverse else "the plan's own first action"
-    return (f"{scenario}, seeds 100-{99 + count}, executing {label}: success {summary['success_rate']:.2f}, collisions {summary['collisions']}, "
-            f"out of bounds {summary['out_of_bounds']}, timeouts {summary['timeouts']}, mean timesteps {summary['mean_timesteps']:.1f}; "
-            f"executed actions within 2 % of a limit, per action coordinate: {', '.join(f'{100 * v:.1f} %' for v in at_limit)}")
+    return (
+        f"{scenario}, seeds 100-{99 + count}, executing {label}: success {summary['success_rate']:.2f}, collisions "
+        f"{summary['collisions']}, "
+        f"out of bounds {summary['out_of_bounds']}, timeouts {summary['timeouts']}, mean timesteps "
+        f"{summary['mean_timesteps']:.1f}; "
+        "executed actions within 2 % of a limit, per action coordinate: "
+        f"{', '.join(f'{100 * v:.1f} %' for v in at_limit)}"
+    )
 
 
 def main() -> None:
@@ -79,7 +94,14 @@ def main() -> None:
     print(first_step(models))
     print(episodes(models, args.scenario, args.episodes, None))
     if args.swap:
-        print(episodes(models, args.scenario, args.episodes, Checkpoint.load(folder / "inverse-dynamics.pt", kind="inverse-dynamics", robot=args.robot)))
+        print(
+            episodes(
+                models,
+                args.scenario,
+                args.episodes,
+                Checkpoint.load(folder / "inverse-dynamics.pt", kind="inverse-dynamics", robot=args.robot),
+            )
+        )
 
 
 if __name__ == "__main__":

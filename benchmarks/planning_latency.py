@@ -88,7 +88,9 @@ def evaluation_throughput(models: Models, config: PlannerConfig, episodes: int, 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoints", type=Path, help="folder with one checkpoint folder per robot (default: the shipped models)")
+    parser.add_argument(
+        "--checkpoints", type=Path, help="folder with one checkpoint folder per robot (default: the shipped models)"
+    )
     parser.add_argument("--steps", type=int, default=30)
     parser.add_argument("--episodes", type=int, default=100)
     defaults = PlannerConfig()
@@ -98,10 +100,21 @@ def main() -> None:
     parser.add_argument("--eager", action="store_true", help="plain PyTorch modules instead of traced TorchScript")
     parser.add_argument("--method", choices=METHODS, default=METHODS[0])
     args = parser.parse_args()
-    config = PlannerConfig(method=args.method, batch=args.batch, warm_start=args.warm_start, guide_steps=args.guide_steps, trace=not args.eager)
-    print(f"torch threads: {torch.get_num_threads()}; method {config.method}, B = {config.batch}, warm start {config.warm_start}, {config.guide_steps} guide steps, {'eager' if args.eager else 'traced'}")
+    config = PlannerConfig(
+        method=args.method,
+        batch=args.batch,
+        warm_start=args.warm_start,
+        guide_steps=args.guide_steps,
+        trace=not args.eager,
+    )
+    print(
+        f"torch threads: {torch.get_num_threads()}; method {config.method}, B = {config.batch}, warm start "
+        f"{config.warm_start}, {config.guide_steps} guide steps, {'eager' if args.eager else 'traced'}"
+    )
     for robot in envs.ROBOTS:
-        models = Models.load(checkpoint_root(args.checkpoints) / robot, robot, "states", dynamics=args.method in NEEDS_DYNAMICS)
+        models = Models.load(
+            checkpoint_root(args.checkpoints) / robot, robot, "states", dynamics=args.method in NEEDS_DYNAMICS
+        )
         parts = control_step_parts(models, config, args.steps)
         total = sum(parts.values())
         split = ", ".join(f"{name} {seconds * 1e3:.1f} ms ({seconds / total:.0%})" for name, seconds in parts.items())
@@ -110,7 +123,10 @@ def main() -> None:
             bare = bare_passes(models, config)
             print(f"  bare network passes in it: {bare * 1e3:.1f} ms; step / bare passes = {total / bare:.2f}")
         together, alone = evaluation_throughput(models, config, args.episodes, max(3, args.steps // 5))
-        print(f"  evaluation: {together:.1f} episode-steps/s with {args.episodes} episodes together, {alone:.1f} one at a time ({together / alone:.1f}x)")
+        print(
+            f"  evaluation: {together:.1f} episode-steps/s with {args.episodes} episodes together, {alone:.1f} one at "
+            f"a time ({together / alone:.1f}x)"
+        )
 
 
 if __name__ == "__main__":

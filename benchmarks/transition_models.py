@@ -7,7 +7,8 @@ position compared with the recorded one. Inverse dynamics: the error of the deco
 the action set's own coordinates (`ActionSet`: A a; for the quadrotor total thrust and thrust
 difference, in N), per coordinate and as a share of its feasible range.
 
-    python benchmarks/transition_models.py --data data/point_mass-cpu.npz data/quadrotor2d-cpu.npz [--checkpoints FOLDER]
+    python benchmarks/transition_models.py --data data/point_mass-cpu.npz data/quadrotor2d-cpu.npz \
+        [--checkpoints FOLDER]
 """
 
 from __future__ import annotations
@@ -26,8 +27,12 @@ from safediff.paths import checkpoint_root
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data", type=Path, nargs="+", required=True, help="datasets (`safediff collect`), one per robot")
-    parser.add_argument("--checkpoints", type=Path, help="folder with one checkpoint folder per robot (default: the shipped models)")
+    parser.add_argument(
+        "--data", type=Path, nargs="+", required=True, help="datasets (`safediff collect`), one per robot"
+    )
+    parser.add_argument(
+        "--checkpoints", type=Path, help="folder with one checkpoint folder per robot (default: the shipped models)"
+    )
     args = parser.parse_args()
     for path in args.data:
         dataset = Dataset.load(path)
@@ -36,13 +41,22 @@ def main() -> None:
         horizon = Checkpoint.load(folder / "diffusion-states.pt").horizon  # the planning horizon
         forward = Checkpoint.load(folder / "dynamics.pt", kind="dynamics", robot=dataset.robot)
         one_step, drift = forward_dynamics_errors(forward, dataset, horizon)
-        print(f"{dataset.robot} forward dynamics: one step, mean |error| " + ", ".join(f"{n} {e:.5f}" for n, e in zip(robot.state_names, one_step)))
-        print(f"{dataset.robot} forward dynamics: open loop over {horizon - 1} steps ({len(drift)} held-out windows): end position error median {np.median(drift):.4f} m, p95 {np.percentile(drift, 95):.4f} m")
+        print(
+            f"{dataset.robot} forward dynamics: one step, mean |error| "
+            + ", ".join(f"{n} {e:.5f}" for n, e in zip(robot.state_names, one_step))
+        )
+        print(
+            f"{dataset.robot} forward dynamics: open loop over {horizon - 1} steps ({len(drift)} held-out windows): "
+            f"end position error median {np.median(drift):.4f} m, p95 {np.percentile(drift, 95):.4f} m"
+        )
         inverse = Checkpoint.load(folder / "inverse-dynamics.pt", kind="inverse-dynamics", robot=dataset.robot)
         errors = inverse_dynamics_errors(inverse, dataset)
         span = robot.actions.high - robot.actions.low
-        print(f"{dataset.robot} inverse dynamics ({len(errors)} held-out transitions, step {inverse.step}): mean |error| per action-set coordinate "
-              + ", ".join(f"{e:.5f} ({100 * e / s:.2f} % of its range)" for e, s in zip(errors.mean(axis=0), span)))
+        print(
+            f"{dataset.robot} inverse dynamics ({len(errors)} held-out transitions, step {inverse.step}): mean |error| "
+            "per action-set coordinate "
+            + ", ".join(f"{e:.5f} ({100 * e / s:.2f} % of its range)" for e, s in zip(errors.mean(axis=0), span))
+        )
 
 
 if __name__ == "__main__":

@@ -21,7 +21,10 @@ LIBRARIES = {
 }
 DISABLED = ("disable", "disabled", "off", "false", "0")
 OTHER_BACKENDS = ("glfw", "glx", "enable", "enabled", "on", "true", "1", "cgl", "wgl")  # checked by MuJoCo itself
-INSTALL_HELP = "install EGL (Debian/Ubuntu: apt-get install libegl1 libgl1) or OSMesa (apt-get install libosmesa6), or set MUJOCO_GL=egl or MUJOCO_GL=osmesa where one of them works"
+INSTALL_HELP = (
+    "install EGL (Debian/Ubuntu: apt-get install libegl1 libgl1) or OSMesa (apt-get install libosmesa6), "
+    "or set MUJOCO_GL=egl or MUJOCO_GL=osmesa where one of them works"
+)
 
 
 def problem_with(backend: str, find_library: Callable[[str], str | None] = ctypes.util.find_library) -> str | None:
@@ -31,13 +34,18 @@ def problem_with(backend: str, find_library: Callable[[str], str | None] = ctype
         libraries, install = LIBRARIES[name]
         missing = [f"lib{library}" for library in libraries if not find_library(library)]
         if missing:
-            return f"MUJOCO_GL={backend} needs {', '.join(missing)}, which is not installed ({install}); or set MUJOCO_GL to another backend"
+            return (
+                f"MUJOCO_GL={backend} needs {', '.join(missing)}, which is not installed ({install}); "
+                "or set MUJOCO_GL to another backend"
+            )
         return None
     if name in OTHER_BACKENDS:
         return None
     if name in DISABLED:
         return f"rendering is disabled (MUJOCO_GL={backend}); unset it or set MUJOCO_GL=egl or osmesa"
-    return f"MUJOCO_GL={backend!r} is not a MuJoCo backend; use egl or osmesa (headless) or glfw (a window), or unset it"
+    return (
+        f"MUJOCO_GL={backend!r} is not a MuJoCo backend; use egl or osmesa (headless) or glfw (a window), or unset it"
+    )
 
 
 def _choose_backend() -> tuple[str | None, str | None]:

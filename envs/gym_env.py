@@ -29,7 +29,15 @@ from envs.video import TRAIL_RGBA
 class NavigationEnv(gymnasium.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, robot: str, scenario: str, render_mode: str | None = None, width: int = 640, height: int = 480, **task_kwargs):
+    def __init__(
+        self,
+        robot: str,
+        scenario: str,
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+        **task_kwargs,
+    ):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self._env = load(robot, scenario, task_kwargs=task_kwargs)
@@ -82,7 +90,13 @@ class NavigationEnv(gymnasium.Env):
         terminated = outcome is not None and outcome.value != "timeout"
         truncated = outcome is not None and outcome.value == "timeout"
         self._running = not (terminated or truncated)
-        return self._flat(time_step.observation), float(time_step.reward), terminated, truncated, self._info(time_step.observation)
+        return (
+            self._flat(time_step.observation),
+            float(time_step.reward),
+            terminated,
+            truncated,
+            self._info(time_step.observation),
+        )
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -95,4 +109,3 @@ class NavigationEnv(gymnasium.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-

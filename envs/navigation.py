@@ -43,7 +43,9 @@ class NavigationPhysics(dm_mujoco.Physics):
     """Physics of one robot in its arena with a pool of obstacle slots."""
 
     @classmethod
-    def for_robot(cls, robot: RobotSpec, pool: scene.ObstaclePool = scene.ObstaclePool(), robot_radius: float | None = None):
+    def for_robot(
+        cls, robot: RobotSpec, pool: scene.ObstaclePool = scene.ObstaclePool(), robot_radius: float | None = None
+    ):
         physics = cls.from_model(wrapper.MjModel(scene.build_model(robot, pool, robot_radius)))
         physics._bind(robot, pool)
         return physics
@@ -173,8 +175,12 @@ class NavigationPhysics(dm_mujoco.Physics):
                         self._note_contacts()
                 if track is not None:
                     data.mocap_pos[self._obstacle_mocaps] = track[nstep]
-                positions = self.state_map.state(qpos, np.zeros((nstep, model.nv)))[:, list(self.robot.position_indices)]
-                self.substep_clearance = float(self.schedule.signed_distance(positions, times[1:]).min()) - self.robot.radius
+                positions = self.state_map.state(qpos, np.zeros((nstep, model.nv)))[
+                    :, list(self.robot.position_indices)
+                ]
+                self.substep_clearance = (
+                    float(self.schedule.signed_distance(positions, times[1:]).min()) - self.robot.radius
+                )
             mujoco.mj_forward(model, data)
             if data.ncon:
                 self._note_contacts()
@@ -264,7 +270,8 @@ class NavigationTask(base.Task):
             scenario = self.scenario
             clearance = scenario.start_clearance if what == "start" else scenario.goal_clearance
             raise ValueError(
-                f"the layout leaves no room for a {what}: none of {scenario.max_tries} random positions keeps {clearance} m from its obstacles "
+                f"the layout leaves no room for a {what}: none of {scenario.max_tries} random positions keeps "
+                f"{clearance} m from its obstacles "
                 f"(scenario {scenario.name!r}'s rule); give the layout a '{what}', or fewer or smaller obstacles"
             ) from None
 
@@ -276,7 +283,9 @@ class NavigationTask(base.Task):
     def before_step(self, action, physics: NavigationPhysics) -> None:
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (self.robot.action_dim,):
-            raise ValueError(f"{self.robot.name}: action must have shape ({self.robot.action_dim},), got {action.shape}")
+            raise ValueError(
+                f"{self.robot.name}: action must have shape ({self.robot.action_dim},), got {action.shape}"
+            )
         if not np.all(np.isfinite(action)):
             raise ValueError(f"{self.robot.name}: action must be finite, got {action}")
         self.applied_action = self.robot.actions.project(action)
@@ -331,7 +340,11 @@ def make_environment(
     if pool is None:
         counts = layout.obstacles.is_box if layout is not None else None
         default = scene.ObstaclePool()
-        pool = default if counts is None else scene.ObstaclePool(max(default.boxes, int(counts.sum())), max(default.circles, int((~counts).sum())))
+        pool = (
+            default
+            if counts is None
+            else scene.ObstaclePool(max(default.boxes, int(counts.sum())), max(default.circles, int((~counts).sum())))
+        )
     physics = NavigationPhysics.for_robot(robot, pool, robot_radius)
     if robot_radius is not None:  # the spec the task and its users read agrees with the resized geom
         robot = replace(robot, radius=scene.bounding_radius(physics.model.ptr, robot.plane))

@@ -179,7 +179,9 @@ class Layout:
             if point.shape != (2,) or not np.all(np.isfinite(point)):
                 raise ValueError(f"layout {name} must be two finite numbers, got {value!r}")
             if np.any(np.abs(point) > self.obstacles.arena):
-                raise ValueError(f"layout {name} {point.tolist()} lies outside the arena of half-width {self.obstacles.arena} m")
+                raise ValueError(
+                    f"layout {name} {point.tolist()} lies outside the arena of half-width {self.obstacles.arena} m"
+                )
             object.__setattr__(self, name, tuple(float(v) for v in point))
 
     def to_dict(self) -> dict:
@@ -200,7 +202,8 @@ class Layout:
                 i = int(np.argmin(distance))
                 where = "inside" if distance[i] <= 0 else f"{distance[i]:.3f} m from"
                 raise ValueError(
-                    f"layout start {list(self.start)} lies {where} obstacle {i} ({schedule.obstacles[i].to_dict()}): the robot (radius {robot_radius} m) "
+                    f"layout start {list(self.start)} lies {where} obstacle {i} ({schedule.obstacles[i].to_dict()}): "
+                    f"the robot (radius {robot_radius} m) "
                     f"would collide at once; keep the start more than {robot_radius} m from every obstacle"
                 )
         static = np.flatnonzero(~schedule.moving)
@@ -208,22 +211,32 @@ class Layout:
             distance = schedule.signed_distance(np.asarray(self.goal), 0.0)[static]
             if distance.min() <= 0:
                 i = int(static[np.argmin(distance)])
-                raise ValueError(f"layout goal {list(self.goal)} lies inside static obstacle {i} ({schedule.obstacles[i].to_dict()}), where it can never be reached")
+                raise ValueError(
+                    f"layout goal {list(self.goal)} lies inside static obstacle {i} "
+                    f"({schedule.obstacles[i].to_dict()}), where it can never be reached"
+                )
 
     @classmethod
     def from_dict(cls, entry: dict, arena: float = 5.0) -> Layout:
         if not isinstance(entry, dict):
-            raise ValueError(f"a layout is a JSON object with 'obstacles' (and optionally 'start' and 'goal'), got {type(entry).__name__}")
+            raise ValueError(
+                "a layout is a JSON object with 'obstacles' (and optionally 'start' and 'goal'), got "
+                f"{type(entry).__name__}"
+            )
         unknown = set(entry) - {"obstacles", "start", "goal"}
         if unknown:
-            raise ValueError(f"layout has unknown fields {sorted(unknown)}; known fields: ['goal', 'obstacles', 'start']")
+            raise ValueError(
+                f"layout has unknown fields {sorted(unknown)}; known fields: ['goal', 'obstacles', 'start']"
+            )
         items = entry.get("obstacles", [])
         if not isinstance(items, list):
             raise ValueError(f"layout 'obstacles' must be a list of obstacle objects, got {type(items).__name__}")
         obstacles = []
         for i, item in enumerate(items):
             if not isinstance(item, dict):
-                raise ValueError(f"obstacle {i} must be an object with 'shape', 'center' and 'radius' or 'half_size', got {item!r}")
+                raise ValueError(
+                    f"obstacle {i} must be an object with 'shape', 'center' and 'radius' or 'half_size', got {item!r}"
+                )
             try:
                 obstacles.append(Obstacle.from_dict(item))
             except (ValueError, TypeError) as error:
@@ -310,14 +323,18 @@ class Scenario:
             "start positions",
         )
 
-    def sample_goal(self, random: np.random.RandomState, obstacles: ObstacleSchedule, start, goal_radius: float) -> np.ndarray:
+    def sample_goal(
+        self, random: np.random.RandomState, obstacles: ObstacleSchedule, start, goal_radius: float
+    ) -> np.ndarray:
         arena = obstacles.arena
         static = ~obstacles.moving
         return self._draw(
             random,
             lambda: random.uniform(-arena, arena, size=2),
-            lambda g: np.linalg.norm(g - start) > goal_radius
-            and bool(np.all(obstacles.signed_distance(g, 0.0)[static] >= self.goal_clearance)),
+            lambda g: (
+                np.linalg.norm(g - start) > goal_radius
+                and bool(np.all(obstacles.signed_distance(g, 0.0)[static] >= self.goal_clearance))
+            ),
             "goal positions",
         )
 

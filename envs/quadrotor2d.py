@@ -22,7 +22,18 @@ def equation_22(state: np.ndarray, action: np.ndarray) -> np.ndarray:
     """d/dt (x, vx, z, vz, sin, cos, theta_dot): thrust along the body axis, torque from the difference."""
     sin, cos, spin = state[..., 4], state[..., 5], state[..., 6]
     thrust, difference = action[..., 0] + action[..., 1], action[..., 0] - action[..., 1]
-    return np.stack([state[..., 1], -thrust * sin / MASS, state[..., 3], thrust * cos / MASS - GRAVITY, cos * spin, -sin * spin, difference * ARM / INERTIA], axis=-1)
+    return np.stack(
+        [
+            state[..., 1],
+            -thrust * sin / MASS,
+            state[..., 3],
+            thrust * cos / MASS - GRAVITY,
+            cos * spin,
+            -sin * spin,
+            difference * ARM / INERTIA,
+        ],
+        axis=-1,
+    )
 
 
 SPEC = register(

@@ -54,12 +54,18 @@ def register(spec: RobotSpec) -> RobotSpec:
     if existing is not None:
         if (existing.title, existing.scene) == (spec.title, spec.scene):
             return existing
-        raise ValueError(f"a robot named {spec.name!r} is already registered (scene {existing.scene}); give the new one another name")
+        raise ValueError(
+            f"a robot named {spec.name!r} is already registered (scene {existing.scene}); give the new one another name"
+        )
     checked = check(spec)
     _ROBOTS[spec.name] = checked
     _SUITES[spec.name] = make_suite(checked)
     for scenario in SCENARIOS:
-        gymnasium.register(id=gym_id(checked, scenario), entry_point="envs.gym_env:NavigationEnv", kwargs={"robot": checked.name, "scenario": scenario})
+        gymnasium.register(
+            id=gym_id(checked, scenario),
+            entry_point="envs.gym_env:NavigationEnv",
+            kwargs={"robot": checked.name, "scenario": scenario},
+        )
     return checked
 
 
@@ -73,10 +79,15 @@ def robot_spec(name: str) -> RobotSpec:
     if name in plugins:
         spec = plugins[name].load()
         if not isinstance(spec, RobotSpec) or spec.name != name:
-            raise ValueError(f"entry point {name!r} of group {ENTRY_POINT_GROUP!r} ({plugins[name].value}) must name a RobotSpec called {name!r}, got {spec!r:.80}")
+            raise ValueError(
+                f"entry point {name!r} of group {ENTRY_POINT_GROUP!r} ({plugins[name].value}) must name a RobotSpec "
+                f"called {name!r}, got {spec!r:.80}"
+            )
         return register(spec)
     known = sorted(set(_ROBOTS) | set(plugins))
-    raise ValueError(f"unknown robot {name!r}; valid robots: {known}, or module:ATTRIBUTE naming a RobotSpec in an importable module")
+    raise ValueError(
+        f"unknown robot {name!r}; valid robots: {known}, or module:ATTRIBUTE naming a RobotSpec in an importable module"
+    )
 
 
 def _import_spec(reference: str) -> RobotSpec:
@@ -86,10 +97,16 @@ def _import_spec(reference: str) -> RobotSpec:
     try:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as error:
-        raise ValueError(f"robot {reference!r}: cannot import module {module_name!r} ({error}); run from the folder that holds it, or install it") from None
+        raise ValueError(
+            f"robot {reference!r}: cannot import module {module_name!r} ({error}); run from the folder that holds it, "
+            "or install it"
+        ) from None
     spec = getattr(module, attribute, None)
     if not isinstance(spec, RobotSpec):
-        raise ValueError(f"robot {reference!r}: {module_name}.{attribute} is {'missing' if spec is None else type(spec).__name__}, not an envs.RobotSpec")
+        raise ValueError(
+            f"robot {reference!r}: {module_name}.{attribute} is {'missing' if spec is None else type(spec).__name__}, "
+            "not an envs.RobotSpec"
+        )
     return spec
 
 
@@ -105,7 +122,9 @@ def gym_ids() -> tuple[str, ...]:
     return tuple(gym_id(robot, scenario) for robot in _ROBOTS.values() for scenario in SCENARIOS)
 
 
-def load(robot: str, scenario: str, task_kwargs: dict | None = None, environment_kwargs: dict | None = None) -> control.Environment:
+def load(
+    robot: str, scenario: str, task_kwargs: dict | None = None, environment_kwargs: dict | None = None
+) -> control.Environment:
     """A dm_control environment for `robot` in `scenario`; the seed goes in as `task_kwargs={'random': seed}`.
 
     Other task options: `goal_radius`, `initial_state` ('rest' or 'random'), `max_steps`,
@@ -121,33 +140,67 @@ def check(spec: RobotSpec) -> RobotSpec:
     """`spec` checked against its compiled MJCF, rule by rule; with its radius measured there if it gives none."""
     fail = lambda rule, problem, fix: SpecError(spec.name, rule, problem, fix)  # noqa: E731
     if not spec.title.isidentifier():
-        raise fail("title is a Gymnasium name", f"title {spec.title!r} is not an identifier", "use CamelCase letters and digits, e.g. 'PointMass'")
+        raise fail(
+            "title is a Gymnasium name",
+            f"title {spec.title!r} is not an identifier",
+            "use CamelCase letters and digits, e.g. 'PointMass'",
+        )
     try:
         model = scene.build_model(spec)
     except FileNotFoundError as error:
         raise fail("the scene exists", str(error), "point RobotSpec.scene at the scene file") from None
     except ValueError as error:
-        raise fail("the scene compiles", f"MuJoCo cannot build the scene with obstacle slots: {error}", "fix the MJCF") from None
+        raise fail(
+            "the scene compiles", f"MuJoCo cannot build the scene with obstacle slots: {error}", "fix the MJCF"
+        ) from None
     except KeyError:  # scene.build_model looks up the body 'robot'
-        raise fail("a body named robot", "the scene has no body named 'robot'", "name the robot's root body 'robot'; every geom below it counts for collisions") from None
+        raise fail(
+            "a body named robot",
+            "the scene has no body named 'robot'",
+            "name the robot's root body 'robot'; every geom below it counts for collisions",
+        ) from None
     if not (_has(model.body, "goal") and model.body("goal").mocapid[0] >= 0 and _has(model.geom, "goal")):
-        raise fail("a mocap body goal", "the scene needs a mocap body 'goal' holding a geom 'goal' (the goal marker)", 'add <body name="goal" mocap="true"><geom name="goal" .../></body>')
+        raise fail(
+            "a mocap body goal",
+            "the scene needs a mocap body 'goal' holding a geom 'goal' (the goal marker)",
+            'add <body name="goal" mocap="true"><geom name="goal" .../></body>',
+        )
     if not _has(model.camera, spec.camera):
         cameras = [model.camera(i).name for i in range(model.ncam)]
-        raise fail("the camera exists", f"no camera {spec.camera!r} in the scene (it has {cameras})", "add the camera to the scene or name one it has")
+        raise fail(
+            "the camera exists",
+            f"no camera {spec.camera!r} in the scene (it has {cameras})",
+            "add the camera to the scene or name one it has",
+        )
     _check_joints(spec, model, fail)
     _check_actuators(spec, model, fail)
     substeps = spec.control_timestep / model.opt.timestep
     if not np.isclose(substeps, round(substeps)) or round(substeps) < 1:
-        raise fail("control timestep", f"control_timestep {spec.control_timestep} s is not a multiple of the physics timestep {model.opt.timestep} s", "change one of them")
-    if spec.radius_geom is not None and (not _has(model.geom, spec.radius_geom) or int(model.geom(spec.radius_geom).type[0]) != int(mujoco.mjtGeom.mjGEOM_SPHERE)
-                                         or not scene.robot_geoms(model)[model.geom(spec.radius_geom).id]):
-        raise fail("radius_geom is the robot's sphere", f"radius_geom {spec.radius_geom!r} is not a sphere geom of the robot", "name a sphere geom below the body 'robot', or leave radius_geom None")
+        raise fail(
+            "control timestep",
+            f"control_timestep {spec.control_timestep} s is not a multiple of the physics timestep "
+            f"{model.opt.timestep} s",
+            "change one of them",
+        )
+    if spec.radius_geom is not None and (
+        not _has(model.geom, spec.radius_geom)
+        or int(model.geom(spec.radius_geom).type[0]) != int(mujoco.mjtGeom.mjGEOM_SPHERE)
+        or not scene.robot_geoms(model)[model.geom(spec.radius_geom).id]
+    ):
+        raise fail(
+            "radius_geom is the robot's sphere",
+            f"radius_geom {spec.radius_geom!r} is not a sphere geom of the robot",
+            "name a sphere geom below the body 'robot', or leave radius_geom None",
+        )
     measured = scene.bounding_radius(model, spec.plane)
     if spec.radius is None:
         return replace(spec, radius=measured)
     if abs(spec.radius - measured) > RADIUS_TOLERANCE:
-        raise fail("the radius is the MJCF's", f"radius {spec.radius} m, but the robot's geoms reach {measured:.4f} m from its position in the plane", "leave radius None to use the MJCF's")
+        raise fail(
+            "the radius is the MJCF's",
+            f"radius {spec.radius} m, but the robot's geoms reach {measured:.4f} m from its position in the plane",
+            "leave radius None to use the MJCF's",
+        )
     return spec
 
 
@@ -159,26 +212,49 @@ def _check_joints(spec: RobotSpec, model: mujoco.MjModel, fail) -> None:
         try:
             joint = model.joint(component.joint)
         except KeyError:
-            raise fail("state joints exist", f"state component {component.name!r} reads joint {component.joint!r}, which the scene lacks", "name a joint of the robot") from None
+            raise fail(
+                "state joints exist",
+                f"state component {component.name!r} reads joint {component.joint!r}, which the scene lacks",
+                "name a joint of the robot",
+            ) from None
         kind = kinds.get(int(joint.type[0]))
         allowed = ("hinge",) if component.quantity in ("sin", "cos") else ("slide", "hinge")
         if kind not in allowed:
-            raise fail("joint types", f"state component {component.name!r} ({component.quantity}) reads joint {component.joint!r} of type {mujoco.mjtJoint(joint.type[0]).name}",
-                       f"a {component.quantity} entry reads a {' or '.join(allowed)} joint")
+            raise fail(
+                "joint types",
+                f"state component {component.name!r} ({component.quantity}) reads joint {component.joint!r} of type "
+                f"{mujoco.mjtJoint(joint.type[0]).name}",
+                f"a {component.quantity} entry reads a {' or '.join(allowed)} joint",
+            )
         if not _below(model, joint.bodyid[0], model.body("robot").id):
-            raise fail("state joints belong to the robot", f"joint {component.joint!r} is not in the subtree of the body 'robot'", "read the state from the robot's own joints")
+            raise fail(
+                "state joints belong to the robot",
+                f"joint {component.joint!r} is not in the subtree of the body 'robot'",
+                "read the state from the robot's own joints",
+            )
     read = {c.joint for c in spec.state if c.quantity != "velocity"}
     with_velocity = {c.joint for c in spec.state if c.quantity == "velocity"}
     if read - with_velocity:
-        raise fail("every position joint has its velocity", f"joints {sorted(read - with_velocity)} have a position (or angle) entry but no velocity entry",
-                   "add StateComponent(name, joint, 'velocity', bound) for each: the state must be Markov")
+        raise fail(
+            "every position joint has its velocity",
+            f"joints {sorted(read - with_velocity)} have a position (or angle) entry but no velocity entry",
+            "add StateComponent(name, joint, 'velocity', bound) for each: the state must be Markov",
+        )
     for index, (name, axis) in enumerate(zip(spec.position, spec.plane)):
         component = spec.state[spec.state_names.index(name)]
         joint = model.joint(component.joint)
         direction = np.eye(3)[axis]
-        if component.quantity != "position" or kinds.get(int(joint.type[0])) != "slide" or not np.allclose(data.xaxis[joint.id], direction, atol=1e-6):
-            raise fail("the planar position is two slide joints along the plane", f"position entry {name!r} must be the position of a slide joint along world axis {'xyz'[axis]} (plane {spec.plane})",
-                       f"give joint {component.joint!r} type='slide' and axis along {'xyz'[axis]}, or change RobotSpec.plane")
+        if (
+            component.quantity != "position"
+            or kinds.get(int(joint.type[0])) != "slide"
+            or not np.allclose(data.xaxis[joint.id], direction, atol=1e-6)
+        ):
+            raise fail(
+                "the planar position is two slide joints along the plane",
+                f"position entry {name!r} must be the position of a slide joint along world axis {'xyz'[axis]} (plane "
+                f"{spec.plane})",
+                f"give joint {component.joint!r} type='slide' and axis along {'xyz'[axis]}, or change RobotSpec.plane",
+            )
 
 
 def _has(lookup, name: str) -> bool:
@@ -200,12 +276,20 @@ def _below(model: mujoco.MjModel, body: int, ancestor: int) -> bool:
 
 def _check_actuators(spec: RobotSpec, model: mujoco.MjModel, fail) -> None:
     if model.nu != spec.action_dim:
-        raise fail("one actuator per action entry", f"the action set has {spec.action_dim} entries and the scene {model.nu} actuators", "make ActionSet and <actuator> agree")
+        raise fail(
+            "one actuator per action entry",
+            f"the action set has {spec.action_dim} entries and the scene {model.nu} actuators",
+            "make ActionSet and <actuator> agree",
+        )
     low, high = spec.action_bounds
     limited = model.actuator_ctrllimited.astype(bool)
     ranges = model.actuator_ctrlrange
     outside = limited & ((low < ranges[:, 0] - 1e-6) | (high > ranges[:, 1] + 1e-6))
     if outside.any():
         first = int(np.flatnonzero(outside)[0])
-        raise fail("the action set fits the ctrlrange", f"actuator {model.actuator(first).name!r} has ctrlrange {ranges[first].tolist()} but the action set reaches [{low[first]:g}, {high[first]:g}] (MuJoCo would clip silently)",
-                   "widen ctrlrange to the action set's bounding box, or shrink the action set")
+        raise fail(
+            "the action set fits the ctrlrange",
+            f"actuator {model.actuator(first).name!r} has ctrlrange {ranges[first].tolist()} but the action set "
+            f"reaches [{low[first]:g}, {high[first]:g}] (MuJoCo would clip silently)",
+            "widen ctrlrange to the action set's bounding box, or shrink the action set",
+        )

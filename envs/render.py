@@ -48,9 +48,18 @@ class RenderingUnavailable(RuntimeError):
 class Renderer:
     """Renders a `NavigationPhysics` from the robot's camera (top-down or side view)."""
 
-    def __init__(self, physics: NavigationPhysics, width: int = 640, height: int = 480, camera: str | None = None, max_geom: int = 10_000):
+    def __init__(
+        self,
+        physics: NavigationPhysics,
+        width: int = 640,
+        height: int = 480,
+        camera: str | None = None,
+        max_geom: int = 10_000,
+    ):
         if width < 2 or height < 2 or width % 2 or height % 2:
-            raise ValueError(f"frame size must be even and at least 2x2 pixels (video encoders need it), got {width}x{height}")
+            raise ValueError(
+                f"frame size must be even and at least 2x2 pixels (video encoders need it), got {width}x{height}"
+            )
         self.physics = physics
         model = physics.model.ptr
         self.camera = camera or physics.robot.camera
@@ -66,7 +75,9 @@ class Renderer:
         except ValueError:
             raise
         except Exception as error:  # the GL backend failed to start
-            raise RenderingUnavailable(f"cannot render with MUJOCO_GL={_gl.BACKEND}: {error}; {_gl.INSTALL_HELP}") from error
+            raise RenderingUnavailable(
+                f"cannot render with MUJOCO_GL={_gl.BACKEND}: {error}; {_gl.INSTALL_HELP}"
+            ) from error
         normal = physics.robot.normal_axis
         self._lift = np.zeros(3)
         self._lift[normal] = OVERLAY_OFFSET * np.sign(model.cam_pos[camera_id, normal])
@@ -91,12 +102,16 @@ class Renderer:
         if isinstance(overlay, Polyline):
             for start, end in zip(world[:-1], world[1:]):
                 geom = self._next_geom()
-                mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba)
+                mujoco.mjv_initGeom(
+                    geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba
+                )
                 mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, overlay.width, start, end)
         else:
             size = np.full(3, overlay.radius)
             for position in world:
-                mujoco.mjv_initGeom(self._next_geom(), mujoco.mjtGeom.mjGEOM_SPHERE, size, position, np.eye(3).ravel(), rgba)
+                mujoco.mjv_initGeom(
+                    self._next_geom(), mujoco.mjtGeom.mjGEOM_SPHERE, size, position, np.eye(3).ravel(), rgba
+                )
 
     def render(self, overlays: Sequence[Overlay] = (), halo: bool = True) -> np.ndarray:
         """One RGB frame (height, width, 3), uint8; `halo` circles the robot so it shows at any scale."""

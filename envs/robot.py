@@ -36,7 +36,9 @@ class StateComponent:
 
     def __post_init__(self) -> None:
         if self.quantity not in _QUANTITIES:
-            raise ValueError(f"state component {self.name!r}: quantity must be one of {_QUANTITIES}, got {self.quantity!r}")
+            raise ValueError(
+                f"state component {self.name!r}: quantity must be one of {_QUANTITIES}, got {self.quantity!r}"
+            )
         if not (np.isfinite(self.bound) and self.bound > 0):
             raise ValueError(f"state component {self.name!r}: bound must be positive and finite, got {self.bound}")
 
@@ -59,8 +61,16 @@ class ActionSet:
         matrix = np.asarray(self.matrix, dtype=np.float64)
         low = np.asarray(self.low, dtype=np.float64)
         high = np.asarray(self.high, dtype=np.float64)
-        if matrix.ndim != 2 or matrix.shape[0] != matrix.shape[1] or low.shape != (matrix.shape[0],) or high.shape != low.shape:
-            raise ValueError(f"action set: matrix must be square and low/high match its rows, got {matrix.shape}, {low.shape}, {high.shape}")
+        if (
+            matrix.ndim != 2
+            or matrix.shape[0] != matrix.shape[1]
+            or low.shape != (matrix.shape[0],)
+            or high.shape != low.shape
+        ):
+            raise ValueError(
+                f"action set: matrix must be square and low/high match its rows, got {matrix.shape}, {low.shape}, "
+                f"{high.shape}"
+            )
         gram = matrix @ matrix.T
         if not np.allclose(gram, np.diag(np.diag(gram))):
             raise ValueError("action set: the rows of matrix must be orthogonal, so that the projection is exact")
@@ -84,7 +94,9 @@ class ActionSet:
         """Nearest feasible action, for any leading batch shape: numpy arrays, or torch tensors
         with `xp=torch` (the planner's, in the tensor's dtype)."""
         dtype = np.float64 if xp is np else action.dtype
-        matrix, inverse, low, high = (xp.asarray(v, dtype=dtype) for v in (self.matrix, self._inverse, self.low, self.high))
+        matrix, inverse, low, high = (
+            xp.asarray(v, dtype=dtype) for v in (self.matrix, self._inverse, self.low, self.high)
+        )
         return xp.clip(xp.asarray(action, dtype=dtype) @ matrix.T, low, high) @ inverse.T
 
     def sample(self, random: np.random.RandomState, size: int | tuple[int, ...] = ()) -> np.ndarray:
@@ -143,9 +155,13 @@ class RobotSpec:
         if missing:
             raise ValueError(f"robot {self.name!r}: position components {missing} are not in the state {names}")
         if len(set(self.plane)) != 2 or not set(self.plane) <= {0, 1, 2}:
-            raise ValueError(f"robot {self.name!r}: plane must name two distinct world axes out of 0, 1, 2, got {self.plane}")
+            raise ValueError(
+                f"robot {self.name!r}: plane must name two distinct world axes out of 0, 1, 2, got {self.plane}"
+            )
         if self.horizon < 2:
-            raise ValueError(f"robot {self.name!r}: the planning horizon must be at least 2 control steps, got {self.horizon}")
+            raise ValueError(
+                f"robot {self.name!r}: the planning horizon must be at least 2 control steps, got {self.horizon}"
+            )
         object.__setattr__(self, "scene", _resolve_scene(self.scene, sys._getframe(2).f_code.co_filename))
         object.__setattr__(self, "state_names", names)
         object.__setattr__(self, "position_indices", tuple(names.index(p) for p in self.position))
@@ -211,7 +227,10 @@ class RobotSpec:
     def _angle_pairs(self) -> list[list[int]]:
         """The state indices of each angle's (sin, cos) pair."""
         joints = [c.joint for c in self.state if c.quantity == "sin"]
-        return [[i for i, c in enumerate(self.state) if c.joint == joint and c.quantity in ("sin", "cos")] for joint in joints]
+        return [
+            [i for i, c in enumerate(self.state) if c.joint == joint and c.quantity in ("sin", "cos")]
+            for joint in joints
+        ]
 
     def _on_the_circle(self, states: np.ndarray) -> np.ndarray:
         """Each angle's (sin, cos) pair scaled back to unit length (integration drifts off it)."""
@@ -241,7 +260,9 @@ class StateMap:
         joints = [model.joint(component.joint) for component in robot.state]
         quantity = np.array([component.quantity for component in robot.state])
         self.nq = model.nq
-        self._gather = np.array([j.dofadr[0] + model.nq if q == "velocity" else j.qposadr[0] for j, q in zip(joints, quantity)])
+        self._gather = np.array(
+            [j.dofadr[0] + model.nq if q == "velocity" else j.qposadr[0] for j, q in zip(joints, quantity)]
+        )
         self._rows = {q: np.flatnonzero(quantity == q) for q in _QUANTITIES}
 
     def state(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:

@@ -59,15 +59,22 @@ def robot_geoms(model: mujoco.MjModel) -> np.ndarray:
 
 def load_scene(robot: RobotSpec) -> mujoco.MjSpec:
     if not Path(robot.scene).is_file():
-        raise FileNotFoundError(f"robot {robot.name!r}: no MJCF scene at {robot.scene}; RobotSpec.scene is absolute or relative to the file that defines the spec")
+        raise FileNotFoundError(
+            f"robot {robot.name!r}: no MJCF scene at {robot.scene}; RobotSpec.scene is absolute or relative to the "
+            "file that defines the spec"
+        )
     return mujoco.MjSpec.from_file(str(robot.scene))
 
 
-def build_model(robot: RobotSpec, pool: ObstaclePool = ObstaclePool(), robot_radius: float | None = None) -> mujoco.MjModel:
+def build_model(
+    robot: RobotSpec, pool: ObstaclePool = ObstaclePool(), robot_radius: float | None = None
+) -> mujoco.MjModel:
     spec = load_scene(robot)
     if robot_radius is not None:
         if robot.radius_geom is None:
-            raise ValueError(f"robot {robot.name!r} has a fixed shape; robot_radius applies only to robots with a sphere geom")
+            raise ValueError(
+                f"robot {robot.name!r} has a fixed shape; robot_radius applies only to robots with a sphere geom"
+            )
         if not (np.isfinite(robot_radius) and robot_radius > 0):
             raise ValueError(f"robot_radius must be positive and finite, got {robot_radius}")
         spec.geom(robot.radius_geom).size[0] = robot_radius
@@ -131,4 +138,7 @@ def _support(model: mujoco.MjModel, geom: int, u: np.ndarray) -> np.ndarray:
         mesh = model.geom_dataid[geom]
         start, count = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
         return np.max(u @ model.mesh_vert[start : start + count].T, axis=1)
-    raise ValueError(f"geom {model.geom(geom).name or geom!r} of the robot is of a type ({mujoco.mjtGeom(kind).name}) whose extent safediff cannot measure; use a sphere, capsule, cylinder, box, ellipsoid or mesh")
+    raise ValueError(
+        f"geom {model.geom(geom).name or geom!r} of the robot is of a type ({mujoco.mjtGeom(kind).name}) whose extent "
+        "safediff cannot measure; use a sphere, capsule, cylinder, box, ellipsoid or mesh"
+    )

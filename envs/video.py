@@ -52,7 +52,10 @@ def record_episode(
     trail = [physics.robot_position()]
     frames = []
     limit = task.max_steps if max_steps is None else min(max_steps, task.max_steps)
-    with Renderer(physics, width, height) as renderer, tqdm(total=limit, desc="episode", unit="step", disable=not progress) as bar:
+    with (
+        Renderer(physics, width, height) as renderer,
+        tqdm(total=limit, desc="episode", unit="step", disable=not progress) as bar,
+    ):
 
         def frame() -> np.ndarray:
             extra = list(overlays()) if overlays else []

@@ -18,7 +18,15 @@ from torch import nn
 
 import envs
 from envs.files import write_atomically
-from safediff.config import MODEL_KINDS, TRAJECTORY_KINDS, DiffusionConfig, DynamicsConfig, InverseDynamicsConfig, UNetConfig, ValueConfig
+from safediff.config import (
+    MODEL_KINDS,
+    TRAJECTORY_KINDS,
+    DiffusionConfig,
+    DynamicsConfig,
+    InverseDynamicsConfig,
+    UNetConfig,
+    ValueConfig,
+)
 from safediff.normaliser import Normaliser
 from safediff.networks import ForwardDynamics, InverseDynamics, TemporalUNet, ValueNetwork
 
@@ -39,9 +47,13 @@ def build_network(kind: str, robot: envs.RobotSpec, horizon: int, trajectory: st
         return TemporalUNet(channels(robot, trajectory), UNetConfig(**_tuples(config["unet"])))
     if kind == "value":
         value = config["value"]
-        return ValueNetwork(robot.state_dim, horizon, ValueConfig(UNetConfig(**_tuples(value["encoder"])), value["hidden"]))
+        return ValueNetwork(
+            robot.state_dim, horizon, ValueConfig(UNetConfig(**_tuples(value["encoder"])), value["hidden"])
+        )
     if kind == "inverse-dynamics":
-        return InverseDynamics(robot.state_dim, robot.action_dim, InverseDynamicsConfig(tuple(config["inverse_dynamics"]["hidden"])))
+        return InverseDynamics(
+            robot.state_dim, robot.action_dim, InverseDynamicsConfig(tuple(config["inverse_dynamics"]["hidden"]))
+        )
     if kind == "dynamics":
         return ForwardDynamics(robot.state_dim, robot.action_dim, DynamicsConfig(tuple(config["dynamics"]["hidden"])))
     raise ValueError(f"unknown model kind {kind!r}; valid kinds: {list(MODEL_KINDS)}")
@@ -82,7 +94,14 @@ class Checkpoint:
         return atomic_save(self.to_dict(), path)
 
     @classmethod
-    def load(cls, path: str | Path, kind: str | None = None, robot: str | None = None, horizon: int | None = None, trajectory: str | None = None) -> Checkpoint:
+    def load(
+        cls,
+        path: str | Path,
+        kind: str | None = None,
+        robot: str | None = None,
+        horizon: int | None = None,
+        trajectory: str | None = None,
+    ) -> Checkpoint:
         path = Path(path)
         entry = read(path)
         if entry.get("format") != FORMAT:
@@ -93,7 +112,11 @@ class Checkpoint:
         except (TypeError, KeyError) as error:
             raise ValueError(f"checkpoint {path} is missing fields: {error}") from None
         expected = {"kind": kind, "robot": robot, "horizon": horizon, "trajectory": trajectory}
-        wrong = [f"{name} is {getattr(checkpoint, name)!r}, not {value!r}" for name, value in expected.items() if value is not None and getattr(checkpoint, name) != value]
+        wrong = [
+            f"{name} is {getattr(checkpoint, name)!r}, not {value!r}"
+            for name, value in expected.items()
+            if value is not None and getattr(checkpoint, name) != value
+        ]
         if wrong:
             raise ValueError(f"checkpoint {path} does not fit: {'; '.join(wrong)}")
         if trajectory is not None and trajectory not in TRAJECTORY_KINDS:
@@ -139,7 +162,11 @@ class Models:
         diffusion_path = folder / f"{checkpoint_name('diffusion', trajectory)}.pt"
         diffusion = Checkpoint.load(diffusion_path, kind="diffusion", robot=robot, trajectory=trajectory)
         value = Checkpoint.load(folder / "value.pt", kind="value", robot=robot, horizon=diffusion.horizon)
-        inverse = Checkpoint.load(folder / "inverse-dynamics.pt", kind="inverse-dynamics", robot=robot) if trajectory == "states" else None
+        inverse = (
+            Checkpoint.load(folder / "inverse-dynamics.pt", kind="inverse-dynamics", robot=robot)
+            if trajectory == "states"
+            else None
+        )
         forward = Checkpoint.load(folder / "dynamics.pt", kind="dynamics", robot=robot) if dynamics else None
         return cls(envs.robot_spec(robot), trajectory, diffusion, value, inverse, diffusion_path, forward)
 

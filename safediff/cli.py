@@ -27,7 +27,9 @@ def _video(args: argparse.Namespace) -> int:
     _at_least(args.steps, 1, "--steps")
     for option, size in (("--width", args.width), ("--height", args.height)):
         if size < 2 or size % 2:
-            raise ValueError(f"{option} must be an even number of pixels, at least 2 (video encoders need even sizes), got {size}")
+            raise ValueError(
+                f"{option} must be an even number of pixels, at least 2 (video encoders need even sizes), got {size}"
+            )
     paths.check_output_file(args.out, "video", args.overwrite, VIDEO_SUFFIXES)
     task_kwargs = {"random": args.seed}
     if args.layout:
@@ -48,7 +50,9 @@ def _collect(args: argparse.Namespace) -> int:
     _at_least(args.trajectories, 1, "--trajectories")
     config = chosen.data if args.trajectories is None else replace(chosen.data, trajectories=args.trajectories)
     robot = envs.robot_spec(args.robot)
-    out = paths.check_output_file(args.out or paths.default_data(robot.name, chosen.name), "dataset", args.overwrite, (".npz",))
+    out = paths.check_output_file(
+        args.out or paths.default_data(robot.name, chosen.name), "dataset", args.overwrite, (".npz",)
+    )
     dataset = collect(robot, config, chosen.horizon(robot), seed=args.seed)
     dataset.save(out)
     held_out = int(dataset.test.sum())
@@ -65,13 +69,17 @@ def _train(args: argparse.Namespace) -> int:
         chosen = replace(chosen, diffusion=replace(chosen.diffusion, prediction=args.prediction))
     _at_least(args.steps, 1, "--steps")
     if args.steps is not None:
-        chosen = replace(chosen, training={**chosen.training, args.model: replace(chosen.training[args.model], steps=args.steps)})
+        chosen = replace(
+            chosen, training={**chosen.training, args.model: replace(chosen.training[args.model], steps=args.steps)}
+        )
     robot = envs.robot_spec(args.robot)
     out = args.out or paths.default_training_folder(robot.name, chosen.name)
     paths.refuse_shipped(out)
     dataset = Dataset.load(args.data or paths.default_data(robot.name, chosen.name))
     trajectory = ("states-actions" if args.actions else "states") if args.model == "diffusion" else None
-    checkpoint = train(args.model, robot, chosen, dataset, out, trajectory=trajectory, resume=args.resume, overwrite=args.overwrite)
+    checkpoint = train(
+        args.model, robot, chosen, dataset, out, trajectory=trajectory, resume=args.resume, overwrite=args.overwrite
+    )
     print(f"best held-out loss {checkpoint.held_out_loss:.5f} at step {checkpoint.step}; checkpoint in {out}")
     return 0
 
@@ -92,27 +100,45 @@ def _evaluate(args: argparse.Namespace) -> int:
     robot = envs.robot_spec(args.robot)
     _at_least(args.episodes, 1, "--episodes")
     if args.max_steps is not None and not 1 <= args.max_steps <= robot.episode_steps:
-        raise ValueError(f"--max-steps must be in [1, {robot.episode_steps}] (it shortens {robot.name}'s {robot.episode_steps}-step episodes), got {args.max_steps}")
+        raise ValueError(
+            f"--max-steps must be in [1, {robot.episode_steps}] (it shortens {robot.name}'s {robot.episode_steps}-step "
+            f"episodes), got {args.max_steps}"
+        )
     if not 0 <= args.video_episodes <= args.episodes:
-        raise ValueError(f"--video-episodes must be in [0, {args.episodes}] (the episodes evaluated), got {args.video_episodes}")
-    models = Models.load(paths.robot_checkpoints(robot.name, args.checkpoints), robot.name, args.trajectory, dynamics=args.method in NEEDS_DYNAMICS)
+        raise ValueError(
+            f"--video-episodes must be in [0, {args.episodes}] (the episodes evaluated), got {args.video_episodes}"
+        )
+    models = Models.load(
+        paths.robot_checkpoints(robot.name, args.checkpoints),
+        robot.name,
+        args.trajectory,
+        dynamics=args.method in NEEDS_DYNAMICS,
+    )
     config = _planner_config(args)
     config.check(models.diffusion.diffusion.steps)
     if args.json:
         paths.check_output_file(args.json, "results file", args.overwrite)
-    video_names = [_video_name(robot.name, args, args.seed + e) for e in range(args.video_episodes)] if args.video else []
+    video_names = (
+        [_video_name(robot.name, args, args.seed + e) for e in range(args.video_episodes)] if args.video else []
+    )
     if args.video:
         paths.check_output_folder(args.video, "video folder")
         paths.check_replaceable([args.video / name for name in video_names], "--video", args.overwrite)
-    summary = evaluate(models, args.scenario, args.method, config, args.episodes, seed=args.seed, max_steps=args.max_steps)
-    line = ", ".join(f"{k} {summary[k]}" for k in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts"))
+    summary = evaluate(
+        models, args.scenario, args.method, config, args.episodes, seed=args.seed, max_steps=args.max_steps
+    )
+    line = ", ".join(
+        f"{k} {summary[k]}" for k in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts")
+    )
     print(f"{robot.name} {args.scenario} {args.method} {args.trajectory}: {line}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(summary, indent=2) + "\n")
         print(f"wrote {args.json}")
     for row, name in zip(summary["per_episode"], video_names):
-        frames, outcome = record(models, method_config(config, args.method), args.scenario, row["seed"], max_steps=args.max_steps)
+        frames, outcome = record(
+            models, method_config(config, args.method), args.scenario, row["seed"], max_steps=args.max_steps
+        )
         path = write_video(args.video / name, frames, 1 / robot.control_timestep)
         print(f"wrote {path} (episode ended: {outcome.value})")
     return 0
@@ -137,8 +163,13 @@ def _reproduce(args: argparse.Namespace) -> int:
     _at_least(args.sweep_episodes, 1, "--sweep-episodes")
     if args.sweep_episodes is not None:
         config = replace(config, sweep_episodes=args.sweep_episodes)
-    print(f"reproduce ({config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}) into {args.out}; finished cells are kept in {args.out / 'runs'} and not run again")
-    for path in reproduce(config, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args), overwrite=args.overwrite):
+    print(
+        f"reproduce ({config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}) into {args.out}; "
+        f"finished cells are kept in {args.out / 'runs'} and not run again"
+    )
+    for path in reproduce(
+        config, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args), overwrite=args.overwrite
+    ):
         print(f"wrote {path}")
     print((args.out / "table_iii.md").read_text())
     return 0
@@ -148,7 +179,14 @@ def _demo(args: argparse.Namespace) -> int:
     from safediff.demo import demo
 
     _at_least(args.episodes, 1, "--episodes")
-    table, videos, _ = demo(args.episodes, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args), seed=args.seed, overwrite=args.overwrite)
+    table, videos, _ = demo(
+        args.episodes,
+        args.out,
+        paths.checkpoint_root(args.checkpoints),
+        _planner_config(args),
+        seed=args.seed,
+        overwrite=args.overwrite,
+    )
     print(table)
     print("\n".join(videos))
     return 0
@@ -158,21 +196,40 @@ def _add_planner_options(parser: argparse.ArgumentParser) -> None:
     from safediff.planning import PlannerConfig
 
     defaults = PlannerConfig()
-    parser.add_argument("--scale", type=float, default=defaults.scale, help=f"guidance scale s (default {defaults.scale:g})")
-    parser.add_argument("--batch", type=int, default=defaults.batch, help=f"plans per episode B (default {defaults.batch})")
-    parser.add_argument("--warm-start", type=int, default=defaults.warm_start, help=f"denoising steps after the first control step, K~ (default {defaults.warm_start})")
-    parser.add_argument("--guide-steps", type=int, default=defaults.guide_steps, help=f"value-gradient steps per denoising step (default {defaults.guide_steps})")
+    parser.add_argument(
+        "--scale", type=float, default=defaults.scale, help=f"guidance scale s (default {defaults.scale:g})"
+    )
+    parser.add_argument(
+        "--batch", type=int, default=defaults.batch, help=f"plans per episode B (default {defaults.batch})"
+    )
+    parser.add_argument(
+        "--warm-start",
+        type=int,
+        default=defaults.warm_start,
+        help=f"denoising steps after the first control step, K~ (default {defaults.warm_start})",
+    )
+    parser.add_argument(
+        "--guide-steps",
+        type=int,
+        default=defaults.guide_steps,
+        help=f"value-gradient steps per denoising step (default {defaults.guide_steps})",
+    )
 
 
 ROBOT_HELP = (
-    f"a registered robot ({', '.join(sorted(envs.ROBOTS))}), one from an installed package's '{envs.registry.ENTRY_POINT_GROUP}' entry point, "
+    f"a registered robot ({', '.join(sorted(envs.ROBOTS))}), one from an installed package's "
+    f"'{envs.registry.ENTRY_POINT_GROUP}' entry point, "
     "or module:ATTRIBUTE naming a RobotSpec in an importable module (the working directory is searched)"
 )
-CHECKPOINT_ROOT_HELP = f"folder with one checkpoint folder per robot (default: ${paths.CHECKPOINTS_VARIABLE}, else the shipped models)"
+CHECKPOINT_ROOT_HELP = (
+    f"folder with one checkpoint folder per robot (default: ${paths.CHECKPOINTS_VARIABLE}, else the shipped models)"
+)
 
 
 def _add_overwrite(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--overwrite", action="store_true", help="replace existing output files (default: refuse, before any work)")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace existing output files (default: refuse, before any work)"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -184,18 +241,27 @@ def build_parser() -> argparse.ArgumentParser:
     video.add_argument("--scenario", choices=sorted(envs.SCENARIOS), default="dynamic")
     video.add_argument("--policy", choices=sorted(POLICIES), default="random")
     video.add_argument("--seed", type=int, default=0)
-    video.add_argument("--layout", type=Path, help="JSON layout file with the obstacles (and optionally start and goal)")
+    video.add_argument(
+        "--layout", type=Path, help="JSON layout file with the obstacles (and optionally start and goal)"
+    )
     video.add_argument("--steps", type=int, help="stop after this many control steps (default: the episode limit)")
     video.add_argument("--width", type=int, default=640)
     video.add_argument("--height", type=int, default=480)
-    video.add_argument("--out", type=Path, default=paths.RUNS_FOLDER / "videos" / "random.mp4", help="an .mp4 or .gif file (default: %(default)s)")
+    video.add_argument(
+        "--out",
+        type=Path,
+        default=paths.RUNS_FOLDER / "videos" / "random.mp4",
+        help="an .mp4 or .gif file (default: %(default)s)",
+    )
     _add_overwrite(video)
     video.set_defaults(run=_video)
 
     collect = commands.add_parser("collect", help="collect offline data from uniformly random actions")
     collect.add_argument("--robot", required=True, help=ROBOT_HELP)
     collect.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
-    collect.add_argument("--trajectories", type=int, help="trajectories to keep, train and test together (default: the preset's)")
+    collect.add_argument(
+        "--trajectories", type=int, help="trajectories to keep, train and test together (default: the preset's)"
+    )
     collect.add_argument("--seed", type=int, default=0)
     collect.add_argument("--out", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
     _add_overwrite(collect)
@@ -204,14 +270,34 @@ def build_parser() -> argparse.ArgumentParser:
     train = commands.add_parser("train", help="train a diffusion, value, inverse-dynamics or forward dynamics model")
     train.add_argument("model", choices=MODEL_KINDS)
     train.add_argument("--robot", required=True, help=ROBOT_HELP)
-    train.add_argument("--actions", action="store_true", help=f"diffusion over states and actions ({TRAJECTORY_KINDS[1]}, the paper's w/o ID)")
+    train.add_argument(
+        "--actions",
+        action="store_true",
+        help=f"diffusion over states and actions ({TRAJECTORY_KINDS[1]}, the paper's w/o ID)",
+    )
     train.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
     train.add_argument("--data", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
-    train.add_argument("--out", type=Path, help=f"checkpoint folder (default: {paths.RUNS_FOLDER}/<preset>/<robot>; the shipped checkpoints are read-only)")
-    train.add_argument("--prediction", choices=PREDICTIONS, help="what the diffusion model predicts (default: the preset's); an x0 model has the file name of an epsilon one, so give it its own --out")
-    train.add_argument("--steps", type=int, help="training steps (default: the preset's); with --resume, more steps extend a finished run")
+    train.add_argument(
+        "--out",
+        type=Path,
+        help=f"checkpoint folder (default: {paths.RUNS_FOLDER}/<preset>/<robot>; the shipped checkpoints are "
+        "read-only)",
+    )
+    train.add_argument(
+        "--prediction",
+        choices=PREDICTIONS,
+        help="what the diffusion model predicts (default: the preset's); an x0 model has the file name of an epsilon "
+        "one, so give it its own --out",
+    )
+    train.add_argument(
+        "--steps",
+        type=int,
+        help="training steps (default: the preset's); with --resume, more steps extend a finished run",
+    )
     train.add_argument("--resume", action="store_true", help="continue from <out>/<model>.resume.pt")
-    train.add_argument("--overwrite", action="store_true", help="replace another run's model of this kind in --out (default: refuse)")
+    train.add_argument(
+        "--overwrite", action="store_true", help="replace another run's model of this kind in --out (default: refuse)"
+    )
     train.set_defaults(run=_train)
 
     evaluate = commands.add_parser("evaluate", help="closed-loop evaluation of the planner (episodes batched together)")
@@ -221,41 +307,88 @@ def build_parser() -> argparse.ArgumentParser:
         "--method",
         choices=METHODS,
         default=METHODS[0],
-        help="projection: the paper's (default); diffuser: no safety stage; cbf: SafeDiffuser's barrier; feasible: projection, then plans the robot can follow "
-        "(needs dynamics.pt); mppi: sampling MPC on the learned forward model (needs dynamics.pt); oracle: the same MPC on the true equations of motion, a ceiling",
+        help="projection: the paper's (default); diffuser: no safety stage; cbf: SafeDiffuser's barrier; feasible: "
+        "projection, then plans the robot can follow "
+        "(needs dynamics.pt); mppi: sampling MPC on the learned forward model (needs dynamics.pt); oracle: the same "
+        "MPC on the true equations of motion, a ceiling",
     )
-    evaluate.add_argument("--trajectory", choices=TRAJECTORY_KINDS, default="states", help="what the diffusion model plans: states (w/ ID, default) or states-actions (w/o ID)")
+    evaluate.add_argument(
+        "--trajectory",
+        choices=TRAJECTORY_KINDS,
+        default="states",
+        help="what the diffusion model plans: states (w/ ID, default) or states-actions (w/o ID)",
+    )
     evaluate.add_argument("--episodes", type=int, default=100)
     evaluate.add_argument("--seed", type=int, default=0, help="episode e uses seed + e")
     _add_planner_options(evaluate)
-    evaluate.add_argument("--max-steps", type=int, help="shorter episodes than the robot's limit, for a quick look (failures count as this limit)")
-    evaluate.add_argument("--checkpoints", type=Path, help=f"checkpoint folder (default: ${paths.CHECKPOINTS_VARIABLE}/<robot>, else the shipped models)")
+    evaluate.add_argument(
+        "--max-steps",
+        type=int,
+        help="shorter episodes than the robot's limit, for a quick look (failures count as this limit)",
+    )
+    evaluate.add_argument(
+        "--checkpoints",
+        type=Path,
+        help=f"checkpoint folder (default: ${paths.CHECKPOINTS_VARIABLE}/<robot>, else the shipped models)",
+    )
     evaluate.add_argument("--json", type=Path, help="write the results here")
-    evaluate.add_argument("--video", type=Path, help="folder for rollout videos (Fig. 3 style) of the first --video-episodes episodes")
+    evaluate.add_argument(
+        "--video", type=Path, help="folder for rollout videos (Fig. 3 style) of the first --video-episodes episodes"
+    )
     evaluate.add_argument("--video-episodes", type=int, default=1, help="how many episodes --video records (default 1)")
     _add_overwrite(evaluate)
     evaluate.set_defaults(run=_evaluate)
 
     reproduce = commands.add_parser("reproduce", help="the paper's Table III, Fig. 1 and Fig. 2 into one folder")
     reproduce.add_argument("--quick", action="store_true", help="fewer episodes per cell (said on every figure)")
-    reproduce.add_argument("--robots", nargs="+", metavar="ROBOT", help="robots of the tables and Fig. 2, by name or module:ATTRIBUTE (default: the paper's two)")
-    reproduce.add_argument("--trajectories", nargs="+", choices=TRAJECTORY_KINDS, help="trajectory kinds of Table III (default: both)")
-    reproduce.add_argument("--sweep-episodes", type=int, help="episodes per Fig. 1 cell (default: 100, --quick: 10); said on the figure")
-    reproduce.add_argument("--sweep-robots", nargs="*", metavar="ROBOT", help="robots of the Fig. 1 sweep, the longest part (default: --robots; none: no Fig. 1)")
     reproduce.add_argument(
-        "--safety-methods", nargs="*", choices=METHODS, help="methods of the safety table (default: all; none: no safety table)"
+        "--robots",
+        nargs="+",
+        metavar="ROBOT",
+        help="robots of the tables and Fig. 2, by name or module:ATTRIBUTE (default: the paper's two)",
+    )
+    reproduce.add_argument(
+        "--trajectories", nargs="+", choices=TRAJECTORY_KINDS, help="trajectory kinds of Table III (default: both)"
+    )
+    reproduce.add_argument(
+        "--sweep-episodes", type=int, help="episodes per Fig. 1 cell (default: 100, --quick: 10); said on the figure"
+    )
+    reproduce.add_argument(
+        "--sweep-robots",
+        nargs="*",
+        metavar="ROBOT",
+        help="robots of the Fig. 1 sweep, the longest part (default: --robots; none: no Fig. 1)",
+    )
+    reproduce.add_argument(
+        "--safety-methods",
+        nargs="*",
+        choices=METHODS,
+        help="methods of the safety table (default: all; none: no safety table)",
     )
     reproduce.add_argument("--checkpoints", type=Path, help=CHECKPOINT_ROOT_HELP)
-    reproduce.add_argument("--out", type=Path, default=paths.RUNS_FOLDER / "reproduce", help="output folder (default: %(default)s; the committed results/ were made with --out results)")
-    reproduce.add_argument("--overwrite", action="store_true", help="replace a table and figures made with other settings in --out (default: refuse)")
+    reproduce.add_argument(
+        "--out",
+        type=Path,
+        default=paths.RUNS_FOLDER / "reproduce",
+        help="output folder (default: %(default)s; the committed results/ were made with --out results)",
+    )
+    reproduce.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a table and figures made with other settings in --out (default: refuse)",
+    )
     _add_planner_options(reproduce)
     reproduce.set_defaults(run=_reproduce)
 
-    demo = commands.add_parser("demo", help="projection vs Diffuser in the dynamic scenario, both robots: a table and videos")
+    demo = commands.add_parser(
+        "demo", help="projection vs Diffuser in the dynamic scenario, both robots: a table and videos"
+    )
     demo.add_argument("--episodes", type=int, default=5, help="episodes per robot and method")
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--checkpoints", type=Path, help=CHECKPOINT_ROOT_HELP)
-    demo.add_argument("--out", type=Path, default=paths.RUNS_FOLDER / "demo", help="video folder (default: %(default)s)")
+    demo.add_argument(
+        "--out", type=Path, default=paths.RUNS_FOLDER / "demo", help="video folder (default: %(default)s)"
+    )
     _add_overwrite(demo)
     _add_planner_options(demo)
     demo.set_defaults(run=_demo)
@@ -266,6 +399,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except (ValueError, FileNotFoundError, RenderingUnavailable) as error:  # what safediff raises on purpose; anything else is a bug and keeps its traceback
+    except (
+        ValueError,
+        FileNotFoundError,
+        RenderingUnavailable,
+    ) as error:  # what safediff raises on purpose; anything else is a bug and keeps its traceback
         print(f"safediff {args.command}: error: {error}", file=sys.stderr)
         return 2

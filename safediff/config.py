@@ -61,7 +61,9 @@ class DynamicsConfig:
 @dataclass(frozen=True)
 class DiffusionConfig:
     steps: int = 20  # K, paper Table II
-    prediction: str = "epsilon"  # what the network predicts: "epsilon" (measured to plan better) or "x0" (the reference)
+    prediction: str = (
+        "epsilon"  # what the network predicts: "epsilon" (measured to plan better) or "x0" (the reference)
+    )
     clip_denoised: bool = True  # clip predicted x0 to the normalised range [-1, 1]
 
 
@@ -107,7 +109,10 @@ PRESETS: dict[str, Preset] = {
         value=ValueConfig(UNetConfig(width=8, multipliers=(1, 2)), hidden=32),
         inverse_dynamics=InverseDynamicsConfig(hidden=(64, 64)),
         diffusion=DiffusionConfig(),
-        training={kind: TrainConfig(steps=60, batch=32, learning_rate=2e-3, ema_every=1, eval_every=20, eval_windows=128) for kind in MODEL_KINDS},
+        training={
+            kind: TrainConfig(steps=60, batch=32, learning_rate=2e-3, ema_every=1, eval_every=20, eval_windows=128)
+            for kind in MODEL_KINDS
+        },
         dynamics=DynamicsConfig(hidden=(64, 64)),
     ),
     "cpu": Preset(

@@ -54,7 +54,9 @@ class Dataset:
 
         def write(partial: Path) -> None:
             with open(partial, "wb") as file:
-                np.savez(file, **{name: getattr(self, name) for name in _ARRAYS}, metadata=np.array(repr(self.metadata)))
+                np.savez(
+                    file, **{name: getattr(self, name) for name in _ARRAYS}, metadata=np.array(repr(self.metadata))
+                )
 
         return write_atomically(path, write)
 
@@ -72,7 +74,10 @@ class Dataset:
                 arrays = {name: file[name] for name in _ARRAYS if name in file.files}
                 metadata = _literal(str(file["metadata"])) if "metadata" in file.files else {}
         except Exception as error:  # numpy, zipfile and zlib raise many kinds for a damaged file
-            raise ValueError(f"dataset {path} cannot be read: it is not a safediff dataset (.npz), or it is truncated or corrupted ({type(error).__name__}: {error})") from None
+            raise ValueError(
+                f"dataset {path} cannot be read: it is not a safediff dataset (.npz), or it is truncated or corrupted "
+                f"({type(error).__name__}: {error})"
+            ) from None
         if missing:
             raise ValueError(f"dataset {path} is not a safediff dataset: it lacks {missing}")
         digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
@@ -85,9 +90,15 @@ class Dataset:
     def problem(self) -> str | None:
         """What makes the arrays inconsistent or unusable, or None."""
         rows, count = len(self.states), len(self.starts)
-        shapes = {"states": (self.states.ndim == 2, "(rows, state_dim)"), "actions": (self.actions.ndim == 2, "(rows, action_dim)"),
-                  "rewards": (self.rewards.ndim == 1, "(rows,)"), "goals": (self.goals.ndim == 2 and self.goals.shape[-1] == 2, "(trajectories, 2)"),
-                  "starts": (self.starts.ndim == 1, "(trajectories,)"), "lengths": (self.lengths.ndim == 1, "(trajectories,)"), "test": (self.test.ndim == 1, "(trajectories,)")}
+        shapes = {
+            "states": (self.states.ndim == 2, "(rows, state_dim)"),
+            "actions": (self.actions.ndim == 2, "(rows, action_dim)"),
+            "rewards": (self.rewards.ndim == 1, "(rows,)"),
+            "goals": (self.goals.ndim == 2 and self.goals.shape[-1] == 2, "(trajectories, 2)"),
+            "starts": (self.starts.ndim == 1, "(trajectories,)"),
+            "lengths": (self.lengths.ndim == 1, "(trajectories,)"),
+            "test": (self.test.ndim == 1, "(trajectories,)"),
+        }
         for name, (right, shape) in shapes.items():
             if not right:
                 return f"{name} has shape {getattr(self, name).shape}, expected {shape}"
@@ -99,8 +110,15 @@ class Dataset:
                 return f"{name} has {len(getattr(self, name))} entries but starts have {count} (one per trajectory)"
         if count == 0:
             return "it holds no trajectories"
-        if np.any(self.lengths < 1) or self.lengths.sum() != rows or not np.array_equal(self.starts, np.concatenate([[0], np.cumsum(self.lengths)[:-1]])):
-            return f"starts and lengths do not tile the {rows} rows (trajectory i must be rows starts[i] : starts[i] + lengths[i], back to back)"
+        if (
+            np.any(self.lengths < 1)
+            or self.lengths.sum() != rows
+            or not np.array_equal(self.starts, np.concatenate([[0], np.cumsum(self.lengths)[:-1]]))
+        ):
+            return (
+                f"starts and lengths do not tile the {rows} rows "
+                "(trajectory i must be rows starts[i] : starts[i] + lengths[i], back to back)"
+            )
         for name in ("states", "actions", "rewards", "goals"):
             values = getattr(self, name)
             if not np.issubdtype(values.dtype, np.number) or not np.all(np.isfinite(values)):
@@ -113,7 +131,10 @@ class Dataset:
         if self.robot != robot.name:
             raise ValueError(f"{name} is for robot {self.robot!r}, not {robot.name!r}")
         if self.states.shape[1] != robot.state_dim or self.actions.shape[1] != robot.action_dim:
-            raise ValueError(f"{name} has states of {self.states.shape[1]} and actions of {self.actions.shape[1]} entries; {robot.name} has {robot.state_dim} and {robot.action_dim}")
+            raise ValueError(
+                f"{name} has states of {self.states.shape[1]} and actions of {self.actions.shape[1]} entries; "
+                f"{robot.name} has {robot.state_dim} and {robot.action_dim}"
+            )
 
     def windows(self, horizon: int, test: bool) -> np.ndarray:
         """First rows of every window of `horizon` rows inside one trajectory of the split."""

@@ -50,20 +50,33 @@ def demo(
     loaded = {robot: Models.load(Path(checkpoints) / robot, robot, "states") for robot in robots}
     for models in loaded.values():
         config.check(models.diffusion.diffusion.steps)
-    rows = ["| robot | method | success | mean timesteps | collisions | out of bounds | timeouts |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    rows = [
+        "| robot | method | success | mean timesteps | collisions | out of bounds | timeouts |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     written: list[Path] = []
     videos: list[str] = []
     for robot, models in loaded.items():
-        results = {method: evaluate(models, DEMO_SCENARIO, method, config, episodes, seed=seed, max_steps=max_steps) for method in DEMO_METHODS}
+        results = {
+            method: evaluate(models, DEMO_SCENARIO, method, config, episodes, seed=seed, max_steps=max_steps)
+            for method in DEMO_METHODS
+        }
         for method, r in results.items():
-            rows.append(f"| {robot} | {method} | {r['success_rate']:.2f} | {r['mean_timesteps']:.1f} | {r['collisions']} | {r['out_of_bounds']} | {r['timeouts']} |")
+            rows.append(
+                f"| {robot} | {method} | {r['success_rate']:.2f} | {r['mean_timesteps']:.1f} | {r['collisions']} | "
+                f"{r['out_of_bounds']} | {r['timeouts']} |"
+            )
         shown = _showcase_seed(results)
-        frames, outcome_projected, outcome_baseline = comparison(models, config, DEMO_SCENARIO, shown, max_steps=max_steps)
+        frames, outcome_projected, outcome_baseline = comparison(
+            models, config, DEMO_SCENARIO, shown, max_steps=max_steps
+        )
         fps = 1 / models.robot.control_timestep
         stem = out / f"demo_{robot}_seed{shown}"
         mp4 = write_video(stem.with_suffix(".mp4"), frames, fps)
         written.append(mp4)
         if gif:  # half size, for a README
             written.append(write_video(stem.with_suffix(".gif"), [f[::2, ::2] for f in frames], fps))
-        videos.append(f"{mp4}: {robot}, seed {shown}: projection (left) {outcome_projected}, Diffuser (right) {outcome_baseline}")
+        videos.append(
+            f"{mp4}: {robot}, seed {shown}: projection (left) {outcome_projected}, Diffuser (right) {outcome_baseline}"
+        )
     return "\n".join(rows) + "\n", videos, written

@@ -58,7 +58,9 @@ class NoiseSchedule:
 
     def predicted_x0(self, xk: torch.Tensor, steps: torch.Tensor, output: torch.Tensor) -> torch.Tensor:
         if self.config.prediction == "epsilon":
-            x0 = (xk - self._at(self.sqrt_one_minus_cumprod, steps, xk) * output) / self._at(self.sqrt_cumprod, steps, xk)
+            x0 = (xk - self._at(self.sqrt_one_minus_cumprod, steps, xk) * output) / self._at(
+                self.sqrt_cumprod, steps, xk
+            )
         else:
             x0 = output
         return x0.clamp(-1, 1) if self.config.clip_denoised else x0

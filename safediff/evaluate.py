@@ -65,7 +65,10 @@ def run_episodes(
         raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {sorted(envs.SCENARIOS)}")
     robot = models.robot
     seeds = [seed + e for e in range(episodes)]
-    environments = [envs.load(robot.name, scenario, task_kwargs={"random": s, "goal_radius": goal_radius, "max_steps": max_steps}) for s in seeds]
+    environments = [
+        envs.load(robot.name, scenario, task_kwargs={"random": s, "goal_radius": goal_radius, "max_steps": max_steps})
+        for s in seeds
+    ]
     planner = make_planner(models, config, seeds)
     observations = [env.reset().observation for env in environments]
     clearance, substep_clearance = np.full(episodes, np.inf), np.full(episodes, np.inf)
@@ -98,7 +101,15 @@ def run_episodes(
                     substep_clearance[e] = min(substep_clearance[e], physics.substep_clearance)
                 if time_step.last():
                     results[e] = EpisodeResult(
-                        seeds[e], env.task.outcome.value, env.task.steps, float(clearance[e]), float(substep_clearance[e]), int(fallbacks[e]), tracking[e], timings[e], together[e]
+                        seeds[e],
+                        env.task.outcome.value,
+                        env.task.steps,
+                        float(clearance[e]),
+                        float(substep_clearance[e]),
+                        int(fallbacks[e]),
+                        tracking[e],
+                        timings[e],
+                        together[e],
                     )
                     bar.update()
             active = [e for e in active if e not in results]
@@ -124,16 +135,34 @@ def summarise(results: list[EpisodeResult], limit: int) -> dict:
         "timeouts": outcomes.count("timeout"),
         "min_clearance": _finite_or_none(min(r.min_clearance for r in results)),  # None without obstacles
         "min_clearance_substeps": _finite_or_none(min(r.min_clearance_substeps for r in results)),
-        "fallback_steps": int(sum(r.fallback_steps for r in results)),  # control steps, all episodes, at which no plan was safe
-        "tracking_error_m": {"median": float(np.median(np.concatenate([r.tracking_errors for r in results]))), "max": float(max(max(r.tracking_errors) for r in results))},
+        "fallback_steps": int(
+            sum(r.fallback_steps for r in results)
+        ),  # control steps, all episodes, at which no plan was safe
+        "tracking_error_m": {
+            "median": float(np.median(np.concatenate([r.tracking_errors for r in results]))),
+            "max": float(max(max(r.tracking_errors) for r in results)),
+        },
         # Wall time of a control step's planning call, seen by each episode-step; in a batched
         # evaluation one call plans all active episodes (mean count in `planned_together`).
-        "latency_ms": {"median": float(np.median(calls)), "p95": float(np.percentile(calls, 95)), "planned_together": float(together.mean())},
+        "latency_ms": {
+            "median": float(np.median(calls)),
+            "p95": float(np.percentile(calls, 95)),
+            "planned_together": float(together.mean()),
+        },
         "per_episode": [r.row() for r in results],
     }
 
 
-def evaluate(models: Models, scenario: str, method: str, config: PlannerConfig, episodes: int, seed: int = 0, max_steps: int | None = None, progress: bool = True) -> dict:
+def evaluate(
+    models: Models,
+    scenario: str,
+    method: str,
+    config: PlannerConfig,
+    episodes: int,
+    seed: int = 0,
+    max_steps: int | None = None,
+    progress: bool = True,
+) -> dict:
     """Run `episodes` closed-loop episodes and return the summary with everything that produced it."""
     config = method_config(config, method)
     limit = models.robot.episode_steps if max_steps is None else max_steps

@@ -16,7 +16,10 @@ from safediff.data import Dataset
 
 def _normalised(checkpoint: Checkpoint, dataset: Dataset) -> tuple[torch.Tensor, torch.Tensor]:
     scaling = checkpoint.normaliser
-    states, actions = (torch.as_tensor(scaling.normalise(v.astype(np.float64), which), dtype=torch.float32) for v, which in ((dataset.states, "state"), (dataset.actions, "action")))
+    states, actions = (
+        torch.as_tensor(scaling.normalise(v.astype(np.float64), which), dtype=torch.float32)
+        for v, which in ((dataset.states, "state"), (dataset.actions, "action"))
+    )
     return states, actions
 
 
@@ -27,11 +30,15 @@ def inverse_dynamics_errors(checkpoint: Checkpoint, dataset: Dataset) -> np.ndar
     states, _ = _normalised(checkpoint, dataset)
     first = dataset.windows(2, test=True)
     with torch.no_grad():
-        predicted = checkpoint.normaliser.unnormalise(checkpoint.network()(states[first], states[first + 1]).double().numpy(), "action")
+        predicted = checkpoint.normaliser.unnormalise(
+            checkpoint.network()(states[first], states[first + 1]).double().numpy(), "action"
+        )
     return np.abs((predicted - dataset.actions[first]) @ robot.actions.matrix.T)
 
 
-def forward_dynamics_errors(checkpoint: Checkpoint, dataset: Dataset, horizon: int, every: int = 50) -> tuple[np.ndarray, np.ndarray]:
+def forward_dynamics_errors(
+    checkpoint: Checkpoint, dataset: Dataset, horizon: int, every: int = 50
+) -> tuple[np.ndarray, np.ndarray]:
     """Mean absolute one-step error per state entry, and end-position errors (m) of open-loop
     rollouts of the dataset's actions over held-out windows of `horizon` states."""
     robot, scaling, network = envs.robot_spec(dataset.robot), checkpoint.normaliser, checkpoint.network()

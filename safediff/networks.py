@@ -20,7 +20,9 @@ class SinusoidalEmbedding(nn.Module):
     def __init__(self, dim: int):
         super().__init__()
         half = dim // 2
-        self.register_buffer("frequencies", torch.exp(-math.log(10_000) * torch.arange(half) / (half - 1)), persistent=False)
+        self.register_buffer(
+            "frequencies", torch.exp(-math.log(10_000) * torch.arange(half) / (half - 1)), persistent=False
+        )
 
     def forward(self, steps: torch.Tensor) -> torch.Tensor:
         angles = steps.float()[:, None] * self.frequencies[None]
@@ -29,12 +31,18 @@ class SinusoidalEmbedding(nn.Module):
 
 def _time_mlp(width: int) -> nn.Sequential:
     """Diffusion step -> embedding: sinusoid, then a 2-layer MLP."""
-    return nn.Sequential(SinusoidalEmbedding(width), nn.Linear(width, 4 * width), nn.Mish(), nn.Linear(4 * width, width))
+    return nn.Sequential(
+        SinusoidalEmbedding(width), nn.Linear(width, 4 * width), nn.Mish(), nn.Linear(4 * width, width)
+    )
 
 
 class ConvBlock(nn.Sequential):
     def __init__(self, channels_in: int, channels_out: int, kernel: int, groups: int):
-        super().__init__(nn.Conv1d(channels_in, channels_out, kernel, padding=kernel // 2), nn.GroupNorm(groups, channels_out), nn.Mish())
+        super().__init__(
+            nn.Conv1d(channels_in, channels_out, kernel, padding=kernel // 2),
+            nn.GroupNorm(groups, channels_out),
+            nn.Mish(),
+        )
 
 
 class ResidualBlock(nn.Module):
@@ -98,8 +106,18 @@ class TemporalUNet(nn.Module):
         self.ups = nn.ModuleList()
         for level in reversed(range(1, len(widths))):
             wide, narrow = widths[level], widths[level - 1]
-            self.ups.append(nn.ModuleList([block(2 * wide, narrow), block(narrow, narrow), nn.ConvTranspose1d(narrow, narrow, 4, stride=2, padding=1)]))
-        self.head = nn.Sequential(ConvBlock(widths[0] * 2, widths[0], config.kernel, config.groups), nn.Conv1d(widths[0], channels, 1))
+            self.ups.append(
+                nn.ModuleList(
+                    [
+                        block(2 * wide, narrow),
+                        block(narrow, narrow),
+                        nn.ConvTranspose1d(narrow, narrow, 4, stride=2, padding=1),
+                    ]
+                )
+            )
+        self.head = nn.Sequential(
+            ConvBlock(widths[0] * 2, widths[0], config.kernel, config.groups), nn.Conv1d(widths[0], channels, 1)
+        )
 
     def forward(self, trajectory: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
         x, time, skips = self.encoder(trajectory.transpose(1, 2), steps)
@@ -126,7 +144,13 @@ class ValueNetwork(nn.Module):
         for _ in range(len(config.encoder.multipliers) - 1):
             length = (length + 1) // 2
         features = self.encoder.widths[-1] * length + config.encoder.width
-        self.head = nn.Sequential(nn.Linear(features, config.hidden), nn.Mish(), nn.Linear(config.hidden, config.hidden), nn.Mish(), nn.Linear(config.hidden, 1))
+        self.head = nn.Sequential(
+            nn.Linear(features, config.hidden),
+            nn.Mish(),
+            nn.Linear(config.hidden, config.hidden),
+            nn.Mish(),
+            nn.Linear(config.hidden, 1),
+        )
 
     def forward(self, states: torch.Tensor, goal: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
         goal_channels = goal[:, None, :].expand(-1, states.shape[1], -1)

@@ -1,4 +1,5 @@
-"""Maps states and actions to [-1, 1] from the robot's bounds (`RobotSpec.state_bounds`, `RobotSpec.actions`), not from data.
+"""Maps states and actions to [-1, 1] from the robot's bounds (`RobotSpec.state_bounds`,
+`RobotSpec.actions`), not from data.
 
 Bounds-based scaling means every dataset and checkpoint of a robot agrees on the mapping;
 sin and cos entries have bound 1 and pass through unchanged. Actions are scaled in the action
@@ -27,7 +28,11 @@ class Normaliser:
     action_matrix: np.ndarray | None = None  # None: the identity (per-coordinate boxes, as checkpoints before it had)
 
     def __post_init__(self) -> None:
-        matrix = np.eye(self.action_low.size) if self.action_matrix is None else np.asarray(self.action_matrix, dtype=np.float64)
+        matrix = (
+            np.eye(self.action_low.size)
+            if self.action_matrix is None
+            else np.asarray(self.action_matrix, dtype=np.float64)
+        )
         object.__setattr__(self, "action_matrix", matrix)
         object.__setattr__(self, "_action_inverse", np.linalg.inv(matrix))
 
@@ -43,7 +48,9 @@ class Normaliser:
             low, high, matrix, inverse = self.action_low, self.action_high, self.action_matrix, self._action_inverse
         values = ((high + low) / 2, (high - low) / 2, matrix, inverse)
         if isinstance(like, torch.Tensor):
-            return tuple(None if v is None else torch.as_tensor(v, dtype=like.dtype, device=like.device) for v in values)
+            return tuple(
+                None if v is None else torch.as_tensor(v, dtype=like.dtype, device=like.device) for v in values
+            )
         return values
 
     def normalise(self, values, which: str):

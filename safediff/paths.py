@@ -40,8 +40,12 @@ def checkpoint_root(root: str | Path | None = None) -> Path:
     if root is not None:
         return _existing_folder(Path(root), "checkpoint folder", "given on the command line")
     if os.environ.get(CHECKPOINTS_VARIABLE):
-        return _existing_folder(Path(os.environ[CHECKPOINTS_VARIABLE]), "checkpoint folder", f"from ${CHECKPOINTS_VARIABLE}")
-    return _existing_folder(SHIPPED_CHECKPOINTS / SHIPPED_PRESET, "shipped checkpoint folder", "inside the installed package")
+        return _existing_folder(
+            Path(os.environ[CHECKPOINTS_VARIABLE]), "checkpoint folder", f"from ${CHECKPOINTS_VARIABLE}"
+        )
+    return _existing_folder(
+        SHIPPED_CHECKPOINTS / SHIPPED_PRESET, "shipped checkpoint folder", "inside the installed package"
+    )
 
 
 def robot_checkpoints(robot: str, folder: str | Path | None = None, root: str | Path | None = None) -> Path:
@@ -58,7 +62,8 @@ def _existing_folder(folder: Path, what: str, origin: str) -> Path:
     kind = "is a file, not a folder" if folder.exists() else "does not exist"
     raise FileNotFoundError(
         f"{what} {where}{', ' + origin if origin else ''} {kind}; pass --checkpoints FOLDER, or set "
-        f"${CHECKPOINTS_VARIABLE} to a folder with one checkpoint folder per robot (the shipped ones are in {SHIPPED_CHECKPOINTS / SHIPPED_PRESET})"
+        f"${CHECKPOINTS_VARIABLE} to a folder with one checkpoint folder per robot (the shipped ones are in "
+        f"{SHIPPED_CHECKPOINTS / SHIPPED_PRESET})"
     )
 
 
@@ -66,7 +71,10 @@ def is_shipped(path: str | Path) -> bool:
     """Whether `path` lies in the shipped checkpoints: the installed package's, or any folder
     marked read-only (the repository's own copy, whichever copy is installed)."""
     resolved = Path(path).resolve()
-    return any(folder == SHIPPED_CHECKPOINTS or (folder / READ_ONLY_MARKER).is_file() for folder in (resolved, *resolved.parents))
+    return any(
+        folder == SHIPPED_CHECKPOINTS or (folder / READ_ONLY_MARKER).is_file()
+        for folder in (resolved, *resolved.parents)
+    )
 
 
 def refuse_shipped(path: str | Path) -> None:
@@ -117,4 +125,6 @@ def check_replaceable(paths: Iterable[Path], what: str, overwrite: bool) -> None
     """Refuse to start work that would replace existing files, unless asked to."""
     existing = [str(p) for p in paths if p.exists()]
     if existing and not overwrite:
-        raise ValueError(f"{what} would replace {', '.join(existing)}; pass --overwrite to replace, or choose another output")
+        raise ValueError(
+            f"{what} would replace {', '.join(existing)}; pass --overwrite to replace, or choose another output"
+        )

@@ -2,7 +2,7 @@
 
 Every cell is one closed-loop evaluation (`safediff.evaluate.evaluate`), written to
 `runs/<cell>.json` as soon as it ends. A cell's file name ends in a hash of everything that
-changes its numbers (robot, scenario, method, kind, episodes, seed, episode limit, every
+changes its numbers (robot, scenario, method, trajectory kind, episodes, seed, episode limit, every
 planner setting, the models' weights), and the file holds those settings under `key`: a cell
 already on disk is read back instead of run again, so an interrupted reproduction goes on
 where it stopped, cells shared between the table and the figures run once, and a run with
@@ -43,7 +43,8 @@ from safediff.paths import check_output_folder
 from safediff.checkpoint import Models
 from safediff.planning import METHODS, MPC_METHODS, NEEDS_DYNAMICS, PlannerConfig
 
-# Paper Table III (obstacle-free / dynamic): success rate and mean timesteps, projection, B 16, s 100 (docs/protocol.md).
+# Paper Table III (obstacle-free / dynamic): success rate and mean timesteps, projection, B 16,
+# s 100 (docs/protocol.md).
 PAPER_TABLE_III = {
     ("point_mass", "states"): {"empty": (0.99, 20.4), "dynamic": (0.89, 31.8)},
     ("point_mass", "states-actions"): {"empty": (0.99, 18.4), "dynamic": (0.79, 36.6)},
@@ -51,7 +52,7 @@ PAPER_TABLE_III = {
     ("quadrotor2d", "states-actions"): {"empty": (0.87, 71.0), "dynamic": (0.61, 114.0)},
 }
 PAPER_ROBOTS = ("point_mass", "quadrotor2d")
-KIND_LABELS = {"states": "w/ ID", "states-actions": "w/o ID"}
+TRAJECTORY_LABELS = {"states": "w/ ID", "states-actions": "w/o ID"}
 SAFETY_METHODS = ("diffuser", "projection", "cbf", "feasible", "mppi", "oracle")  # every method, baselines first
 FIGURE_2_METHODS = ("diffuser", "projection")
 
@@ -75,8 +76,10 @@ class ReproduceConfig:
     episodes: int  # per Table III and Fig. 2 cell (the paper: 100)
     sweep_episodes: int  # per Fig. 1 cell
     robots: tuple[str, ...] = PAPER_ROBOTS  # any registered robot; one without paper numbers gets rows without them
-    trajectories: tuple[str, ...] = tuple(KIND_LABELS)  # trajectory kinds of Table III
-    sweep_robots: tuple[str, ...] | None = None  # robots of Fig. 1 (None: `robots`; empty: no Fig. 1); its sweep is the longest part
+    trajectories: tuple[str, ...] = tuple(TRAJECTORY_LABELS)  # trajectory kinds of Table III
+    sweep_robots: tuple[str, ...] | None = (
+        None  # robots of Fig. 1 (None: `robots`; empty: no Fig. 1); its sweep is the longest part
+    )
     scales: tuple[float, ...] = (1, 10, 100, 1000, 10000)
     batches: tuple[int, ...] = (1, 2, 4, 8, 16)
     max_steps: int | None = None  # shorter episodes than the protocol's (tests); None: the robot's limit
@@ -84,7 +87,9 @@ class ReproduceConfig:
 
     def label(self, episodes: int) -> str:
         """Said on the table and every figure, so a shorter run is never mistaken for the protocol."""
-        return f"{episodes} episodes per cell" + ("" if episodes == 100 else f" ({self.name}: fewer than the protocol's 100)")
+        return f"{episodes} episodes per cell" + (
+            "" if episodes == 100 else f" ({self.name}: fewer than the protocol's 100)"
+        )
 
 
 REPRODUCE_PRESETS = {
@@ -98,7 +103,7 @@ class Cell:
     robot: str
     scenario: str
     method: str
-    kind: str
+    trajectory: str  # stored under the key "kind", the name the committed cells were written with
     planner: PlannerConfig  # with `projection` set by the method
     episodes: int
     episode_limit: int
@@ -106,33 +111,71 @@ class Cell:
 
     def key(self) -> dict:
         """Everything that changes the cell's numbers; stored in its file, hashed into its name."""
-        return {**{k: v for k, v in asdict(self).items() if k != "planner"}, "seed": 0, "settings": self.planner.key()}
+        fields = {k: v for k, v in asdict(self).items() if k not in ("planner", "trajectory")}
+        return {**fields, "kind": self.trajectory, "seed": 0, "settings": self.planner.key()}
 
     @property
     def name(self) -> str:
         digest = hashlib.sha256(json.dumps(self.key(), sort_keys=True).encode()).hexdigest()[:10]
-        return f"{self.robot}-{self.scenario}-{self.method}-{self.kind}-B{self.planner.batch}-s{self.planner.scale:g}-n{self.episodes}-{digest}"
+        planner = f"B{self.planner.batch}-s{self.planner.scale:g}"
+        return f"{self.robot}-{self.scenario}-{self.method}-{self.trajectory}-{planner}-n{self.episodes}-{digest}"
 
 
 class Reproduction:
     """Runs (or reads back) cells with models loaded once, all before the first cell runs."""
 
-    def __init__(self, out: Path, planner: PlannerConfig, models: dict[tuple[str, str], Models], max_steps: int | None = None, progress: bool = True):
-        self.runs, self.planner, self.models, self.max_steps, self.progress = Path(out) / "runs", planner, models, max_steps, progress
+    def __init__(
+        self,
+        out: Path,
+        planner: PlannerConfig,
+        models: dict[tuple[str, str], Models],
+        max_steps: int | None = None,
+        progress: bool = True,
+    ):
+        self.runs, self.planner, self.models, self.max_steps, self.progress = (
+            Path(out) / "runs",
+            planner,
+            models,
+            max_steps,
+            progress,
+        )
 
-    def cell(self, robot: str, scenario: str, method: str = "projection", kind: str = "states", episodes: int = 100, **planner) -> dict:
-        models = self.models[(robot, kind)]
+    def cell(
+        self,
+        robot: str,
+        scenario: str,
+        method: str = "projection",
+        trajectory: str = "states",
+        episodes: int = 100,
+        **planner,
+    ) -> dict:
+        models = self.models[(robot, trajectory)]
         if method not in NEEDS_DYNAMICS:  # the cell names the weights its method uses, and only those
             models = replace(models, dynamics=None)
-        weights = models.fingerprint_of("dynamics") if method in MPC_METHODS else models.fingerprint  # the MPC reads only the horizon of the others
+        weights = (
+            models.fingerprint_of("dynamics") if method in MPC_METHODS else models.fingerprint
+        )  # the MPC reads only the horizon of the others
         settings = replace(self.planner, **planner, method=method)
-        cell = Cell(robot, scenario, method, kind, settings, episodes, self.max_steps or models.robot.episode_steps, weights)
+        cell = Cell(
+            robot,
+            scenario,
+            method,
+            trajectory,
+            settings,
+            episodes,
+            self.max_steps or models.robot.episode_steps,
+            weights,
+        )
         path = self.runs / f"{cell.name}.json"
         saved = self._read(path, cell.key())
         if saved is not None:
             return saved
-        summary = evaluate(models, scenario, method, settings, episodes, max_steps=self.max_steps, progress=self.progress)
-        write_atomically(path, lambda partial: partial.write_text(json.dumps({"key": cell.key(), **summary}, indent=2) + "\n"))
+        summary = evaluate(
+            models, scenario, method, settings, episodes, max_steps=self.max_steps, progress=self.progress
+        )
+        write_atomically(
+            path, lambda partial: partial.write_text(json.dumps({"key": cell.key(), **summary}, indent=2) + "\n")
+        )
         return summary
 
     @staticmethod
@@ -154,26 +197,33 @@ class Reproduction:
 
 
 def table_iii(reproduction: Reproduction, config: ReproduceConfig) -> str:
-    """One row per robot, trajectory kind and scenario; the paper's numbers beside ours where the paper has the robot."""
-    with_paper = any((robot, kind) in PAPER_TABLE_III for robot in config.robots for kind in config.trajectories)
+    """One row per robot, trajectory kind and scenario; the paper's numbers beside ours where the
+    paper has the robot."""
+    rows_in_paper = [(robot, kind) in PAPER_TABLE_III for robot in config.robots for kind in config.trajectories]
+    with_paper, all_in_paper = any(rows_in_paper), all(rows_in_paper)
     paper = " paper |" if with_paper else ""
     rows = [
-        f"Table III ({config.label(config.episodes)}); projection, B {reproduction.planner.batch}, s {reproduction.planner.scale:g}, "
-        f"warm start {reproduction.planner.warm_start}, {reproduction.planner.guide_steps} guide steps." + (" Paper numbers from its Table III (- : a robot the paper has not)." if with_paper else ""),
+        f"Table III ({config.label(config.episodes)}); projection, B {reproduction.planner.batch}, s "
+        f"{reproduction.planner.scale:g}, "
+        f"warm start {reproduction.planner.warm_start}, {reproduction.planner.guide_steps} guide steps."
+        + (" Paper numbers from its Table III." if with_paper else "")
+        + (" -: the paper has no such robot or kind." if with_paper and not all_in_paper else ""),
         "",
         "Success rates with their 95 % Wilson interval.",
         "",
-        f"| robot | kind | scenario | success [95 % CI] |{paper} timesteps |{paper} collisions | out of bounds | timeouts |",
+        f"| robot | kind | scenario | success [95 % CI] |{paper} timesteps |{paper} collisions | out of bounds | "
+        "timeouts |",
         "|" + " --- |" * (8 + 2 * with_paper),
     ]
     for robot in config.robots:
         for kind in config.trajectories:
             for scenario in ("empty", "dynamic"):
-                result = reproduction.cell(robot, scenario, kind=kind, episodes=config.episodes)
+                result = reproduction.cell(robot, scenario, trajectory=kind, episodes=config.episodes)
                 reference = PAPER_TABLE_III.get((robot, kind), {}).get(scenario)
                 success, steps = (f" {reference[0]:.2f} |", f" {reference[1]:.1f} |") if reference else (" - |", " - |")
                 rows.append(
-                    f"| {robot} | {KIND_LABELS[kind]} | {scenario} | {success_with_interval(result)} |{success if with_paper else ''} {result['mean_timesteps']:.1f} |{steps if with_paper else ''} "
+                    f"| {robot} | {TRAJECTORY_LABELS[kind]} | {scenario} | {success_with_interval(result)} "
+                    f"|{success if with_paper else ''} {result['mean_timesteps']:.1f} |{steps if with_paper else ''} "
                     f"{result['collisions']} | {result['out_of_bounds']} | {result['timeouts']} |"
                 )
     return "\n".join(rows) + "\n"
@@ -182,13 +232,18 @@ def table_iii(reproduction: Reproduction, config: ReproduceConfig) -> str:
 def safety_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
     """Every method on both robots, static and dynamic, w/ ID: the safety the robot really gets."""
     rows = [
-        f"Safety ({config.label(config.episodes)}), w/ ID, B {reproduction.planner.batch}, s {reproduction.planner.scale:g}. Success rates with their 95 % Wilson interval;",
-        "clearance: the smallest distance of the robot's body to an obstacle over every physics substep of every episode (negative: contact);",
-        "tracking: the median distance between the position reached and the chosen plan's next one; fallback: control steps at which no plan was safe;",
-        "latency: the median wall time of one planning call, which plans all running episodes together (the evaluation's batching; per-episode latency is in benchmarks/planning_latency.py);",
+        f"Safety ({config.label(config.episodes)}), w/ ID, B {reproduction.planner.batch}, s "
+        f"{reproduction.planner.scale:g}. Success rates with their 95 % Wilson interval;",
+        "clearance: the smallest distance of the robot's body to an obstacle over every physics substep of every "
+        "episode (negative: contact);",
+        "tracking: the median distance between the position reached and the chosen plan's next one; fallback: control "
+        "steps at which no plan was safe;",
+        "latency: the median wall time of one planning call, which plans all running episodes together (the "
+        "evaluation's batching; per-episode latency is in benchmarks/planning_latency.py);",
         "-: the cell was evaluated before that metric was recorded.",
         "",
-        "| robot | scenario | method | success [95 % CI] | collisions | out of bounds | timeouts | timesteps | clearance m | tracking mm | fallback steps | latency ms |",
+        "| robot | scenario | method | success [95 % CI] | collisions | out of bounds | timeouts | timesteps | "
+        "clearance m | tracking mm | fallback steps | latency ms |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for robot in config.robots:
@@ -199,7 +254,8 @@ def safety_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
                 clearance = "-" if r.get("min_clearance_substeps") is None else f"{r['min_clearance_substeps']:.3f}"
                 tracking = "-" if "tracking_error_m" not in r else f"{r['tracking_error_m']['median'] * 1e3:.1f}"
                 rows.append(
-                    f"| {robot} | {scenario} | {method} | {success_with_interval(r)} | {r['collisions']} | {r['out_of_bounds']} | {r['timeouts']} | {r['mean_timesteps']:.1f} "
+                    f"| {robot} | {scenario} | {method} | {success_with_interval(r)} | {r['collisions']} | "
+                    f"{r['out_of_bounds']} | {r['timeouts']} | {r['mean_timesteps']:.1f} "
                     f"| {clearance} | {tracking} | {r.get('fallback_steps', '-')} | {r['latency_ms']['median']:.0f} |"
                 )
     return "\n".join(rows) + "\n"
@@ -211,14 +267,42 @@ def figure_1(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
     robots = config.robots if config.sweep_robots is None else config.sweep_robots
     figure, axes = pyplot.subplots(len(robots), 2, figsize=(10, 4 * len(robots)), squeeze=False)
     for row, robot in zip(axes, robots):
-        grid = np.array([[reproduction.cell(robot, "empty", episodes=config.sweep_episodes, scale=s, batch=b) for s in config.scales] for b in config.batches])
-        for axis, metric, colours, fmt in ((row[0], "success_rate", "viridis", "{:.2f}"), (row[1], "mean_timesteps", "viridis_r", "{:.0f}")):
+        grid = np.array(
+            [
+                [
+                    reproduction.cell(robot, "empty", episodes=config.sweep_episodes, scale=s, batch=b)
+                    for s in config.scales
+                ]
+                for b in config.batches
+            ]
+        )
+        for axis, metric, colours, fmt in (
+            (row[0], "success_rate", "viridis", "{:.2f}"),
+            (row[1], "mean_timesteps", "viridis_r", "{:.0f}"),
+        ):
             values = np.vectorize(lambda r: r[metric])(grid)
             image = axis.imshow(values, cmap=colours, origin="lower", aspect="auto")
             for (i, j), value in np.ndenumerate(values):
-                axis.text(j, i, fmt.format(value), ha="center", va="center", color="white" if image.norm(value) < 0.5 else "black", fontsize=9)
-            axis.set(xticks=range(len(config.scales)), xticklabels=[f"{s:g}" for s in config.scales], yticks=range(len(config.batches)), yticklabels=config.batches)
-            axis.set(xlabel="guidance scale s", ylabel="batch size B", title=f"{robot}: {'success rate' if metric == 'success_rate' else 'mean timesteps'}")
+                axis.text(
+                    j,
+                    i,
+                    fmt.format(value),
+                    ha="center",
+                    va="center",
+                    color="white" if image.norm(value) < 0.5 else "black",
+                    fontsize=9,
+                )
+            axis.set(
+                xticks=range(len(config.scales)),
+                xticklabels=[f"{s:g}" for s in config.scales],
+                yticks=range(len(config.batches)),
+                yticklabels=config.batches,
+            )
+            axis.set(
+                xlabel="guidance scale s",
+                ylabel="batch size B",
+                title=f"{robot}: {'success rate' if metric == 'success_rate' else 'mean timesteps'}",
+            )
             figure.colorbar(image, ax=axis)
     figure.suptitle(f"Fig. 1: obstacle-free, w/ ID ({config.label(config.sweep_episodes)})")
     return figures.save(figure, path)
@@ -230,11 +314,23 @@ def figure_2(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
     scenarios = ("static", "dynamic")
     figure, axes = pyplot.subplots(len(config.robots), 2, figsize=(10, 3.5 * len(config.robots)), squeeze=False)
     for row, robot in zip(axes, config.robots):
-        results = {(m, s): reproduction.cell(robot, s, method=m, episodes=config.episodes) for m in FIGURE_2_METHODS for s in scenarios}
-        for axis, metric, label in ((row[0], "collisions", f"collisions in {config.episodes} episodes"), (row[1], "success_rate", "success rate")):
+        results = {
+            (m, s): reproduction.cell(robot, s, method=m, episodes=config.episodes)
+            for m in FIGURE_2_METHODS
+            for s in scenarios
+        }
+        for axis, metric, label in (
+            (row[0], "collisions", f"collisions in {config.episodes} episodes"),
+            (row[1], "success_rate", "success rate"),
+        ):
             for offset, method in zip((-0.2, 0.2), FIGURE_2_METHODS):
                 heights = [results[(method, s)][metric] for s in scenarios]
-                bars = axis.bar(np.arange(len(scenarios)) + offset, heights, width=0.4, label="Diffuser" if method == "diffuser" else "projection (ours)")
+                bars = axis.bar(
+                    np.arange(len(scenarios)) + offset,
+                    heights,
+                    width=0.4,
+                    label="Diffuser" if method == "diffuser" else "projection (ours)",
+                )
                 axis.bar_label(bars, fmt="%.2f" if metric == "success_rate" else "%d")
             axis.set(xticks=range(len(scenarios)), xticklabels=scenarios, ylabel=label, title=robot)
             axis.margins(y=0.15)
@@ -244,11 +340,22 @@ def figure_2(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
 
 
 def _manifest(config: ReproduceConfig, planner: PlannerConfig, models: dict[tuple[str, str], Models]) -> dict:
-    manifest = {"reproduce": asdict(config), "planner": asdict(planner), "models": {f"{robot} {kind}": m.fingerprint for (robot, kind), m in sorted(models.items())}}
+    manifest = {
+        "reproduce": asdict(config),
+        "planner": asdict(planner),
+        "models": {f"{robot} {kind}": m.fingerprint for (robot, kind), m in sorted(models.items())},
+    }
     return json.loads(json.dumps(manifest))  # as it reads back from its file
 
 
-def reproduce(config: ReproduceConfig, out: Path, checkpoints: Path, planner: PlannerConfig = PlannerConfig(), progress: bool = True, overwrite: bool = False) -> list[Path]:
+def reproduce(
+    config: ReproduceConfig,
+    out: Path,
+    checkpoints: Path,
+    planner: PlannerConfig = PlannerConfig(),
+    progress: bool = True,
+    overwrite: bool = False,
+) -> list[Path]:
     """Table III, then Fig. 2, the safety table, then Fig. 1 (the longest); returns the files written.
 
     Everything is checked before the first cell runs: the robots, every model, the planner
@@ -257,26 +364,51 @@ def reproduce(config: ReproduceConfig, out: Path, checkpoints: Path, planner: Pl
     sweep_robots = config.robots if config.sweep_robots is None else config.sweep_robots
     for robot in {*config.robots, *sweep_robots}:
         envs.robot_spec(robot)  # a clear error for an unknown robot, before any work
-    unknown_kinds = set(config.trajectories) - set(KIND_LABELS)
+    unknown_kinds = set(config.trajectories) - set(TRAJECTORY_LABELS)
     if unknown_kinds or not config.trajectories:
-        raise ValueError(f"Table III's trajectory kinds must be some of {list(KIND_LABELS)}, got {list(config.trajectories)}")
+        raise ValueError(
+            f"Table III's trajectory kinds must be some of {list(TRAJECTORY_LABELS)}, got {list(config.trajectories)}"
+        )
     out = check_output_folder(out, "reproduce folder")
     unknown_methods = set(config.safety_methods) - set(METHODS)
     if unknown_methods:
         raise ValueError(f"unknown methods {sorted(unknown_methods)}; valid methods: {list(METHODS)}")
-    needed = sorted({(robot, kind) for robot in config.robots for kind in config.trajectories} | {(robot, "states") for robot in config.robots} | {(robot, "states") for robot in sweep_robots})
+    needed = sorted(
+        {(robot, kind) for robot in config.robots for kind in config.trajectories}
+        | {(robot, "states") for robot in config.robots}
+        | {(robot, "states") for robot in sweep_robots}
+    )
     dynamics = bool(set(config.safety_methods) & set(NEEDS_DYNAMICS))
-    models = {(robot, kind): Models.load(Path(checkpoints) / robot, robot, kind, dynamics=dynamics and kind == "states") for robot, kind in needed}
+    models = {
+        (robot, kind): Models.load(Path(checkpoints) / robot, robot, kind, dynamics=dynamics and kind == "states")
+        for robot, kind in needed
+    }
     for loaded in models.values():
         planner.check(loaded.diffusion.diffusion.steps)
-    table, safety, figure2, figure1, record = (out / name for name in ("table_iii.md", "safety.md", "fig2_projection_vs_diffuser.png", "fig1_scale_and_batch.png", "reproduce.json"))
+    table, safety, figure2, figure1, record = (
+        out / name
+        for name in (
+            "table_iii.md",
+            "safety.md",
+            "fig2_projection_vs_diffuser.png",
+            "fig1_scale_and_batch.png",
+            "reproduce.json",
+        )
+    )
     manifest = _manifest(config, planner, models)
     existing = [str(p) for p in (table, safety, figure2, figure1) if p.exists()]
     if existing and not overwrite:
         recorded = json.loads(record.read_text()) if record.is_file() else None
         if recorded != manifest:
-            said = "no reproduce.json says how they were made" if recorded is None else f"they were made with other settings ({record})"
-            raise ValueError(f"{out} holds {', '.join(existing)} and {said}; pass --overwrite to replace them, or --out another folder")
+            said = (
+                "no reproduce.json says how they were made"
+                if recorded is None
+                else f"they were made with other settings ({record})"
+            )
+            raise ValueError(
+                f"{out} holds {', '.join(existing)} and {said}; pass --overwrite to replace them, or --out another "
+                "folder"
+            )
     out.mkdir(parents=True, exist_ok=True)
     record.write_text(json.dumps(manifest, indent=2) + "\n")
     reproduction = Reproduction(out, planner, models, config.max_steps, progress)

@@ -55,17 +55,42 @@ VALUE_TARGET = "-sqrt(mean_t |p_t - g|^2) / arena"  # a strictly increasing func
 class Batches:
     """Draws training batches and the fixed held-out batch for one model kind."""
 
-    def __init__(self, kind: str, robot: envs.RobotSpec, dataset: Dataset, horizon: int, trajectory: str | None, schedule: NoiseSchedule, device: torch.device):
-        self.kind, self.robot, self.horizon, self.trajectory, self.schedule, self.device = kind, robot, horizon, trajectory, schedule, device
+    def __init__(
+        self,
+        kind: str,
+        robot: envs.RobotSpec,
+        dataset: Dataset,
+        horizon: int,
+        trajectory: str | None,
+        schedule: NoiseSchedule,
+        device: torch.device,
+    ):
+        self.kind, self.robot, self.horizon, self.trajectory, self.schedule, self.device = (
+            kind,
+            robot,
+            horizon,
+            trajectory,
+            schedule,
+            device,
+        )
         normaliser = Normaliser.for_robot(robot)
-        self.states = torch.as_tensor(normaliser.normalise(dataset.states.astype(np.float64), "state"), dtype=torch.float32, device=device)
-        self.actions = torch.as_tensor(normaliser.normalise(dataset.actions.astype(np.float64), "action"), dtype=torch.float32, device=device)
-        self.positions = torch.as_tensor(dataset.states[:, list(robot.position_indices)], dtype=torch.float32, device=device)
+        self.states = torch.as_tensor(
+            normaliser.normalise(dataset.states.astype(np.float64), "state"), dtype=torch.float32, device=device
+        )
+        self.actions = torch.as_tensor(
+            normaliser.normalise(dataset.actions.astype(np.float64), "action"), dtype=torch.float32, device=device
+        )
+        self.positions = torch.as_tensor(
+            dataset.states[:, list(robot.position_indices)], dtype=torch.float32, device=device
+        )
         length = 2 if kind in TRANSITION_KINDS else horizon
         self.train_windows = dataset.windows(length, test=False)
         self.test_windows = dataset.windows(length, test=True)
         if len(self.train_windows) == 0 or len(self.test_windows) == 0:
-            raise ValueError(f"dataset has no windows of {length} steps in its train or test split; collect more or longer trajectories")
+            raise ValueError(
+                f"dataset has no windows of {length} steps in its train or test split; collect more or longer "
+                "trajectories"
+            )
 
     def draw(self, random: np.random.Generator, size: int, test: bool = False) -> dict[str, torch.Tensor]:
         windows = self.test_windows if test else self.train_windows
@@ -96,7 +121,11 @@ class Batches:
         """Half uniform over the arena, half near a point of the window's own path."""
         arena = self.robot.arena
         uniform = random.uniform(-arena, arena, size=(len(first), 2))
-        on_path = self.positions[torch.as_tensor(first + random.integers(self.horizon, size=len(first)), device=self.device)].cpu().numpy()
+        on_path = (
+            self.positions[torch.as_tensor(first + random.integers(self.horizon, size=len(first)), device=self.device)]
+            .cpu()
+            .numpy()
+        )
         near = np.clip(on_path + random.normal(0.0, NEAR_GOAL_SPREAD, size=uniform.shape), -arena, arena)
         return np.where(random.random(len(first))[:, None] < 0.5, near, uniform)
 
@@ -160,19 +189,30 @@ def train(
     if kind not in MODEL_KINDS:
         raise ValueError(f"unknown model kind {kind!r}; valid kinds: {list(MODEL_KINDS)}")
     if kind == "diffusion" and trajectory not in TRAJECTORY_KINDS:
-        raise ValueError(f"a diffusion model needs a trajectory kind out of {list(TRAJECTORY_KINDS)}, got {trajectory!r}")
+        raise ValueError(
+            f"a diffusion model needs a trajectory kind out of {list(TRAJECTORY_KINDS)}, got {trajectory!r}"
+        )
     out = Path(out)
     dataset.check(robot)
     trajectory = trajectory if kind == "diffusion" else None
     name = checkpoint_name(kind, trajectory)
-    best_path, resume_path, log_path, plot_path = (out / f"{name}{suffix}" for suffix in (".pt", ".resume.pt", ".csv", ".png"))
+    best_path, resume_path, log_path, plot_path = (
+        out / f"{name}{suffix}" for suffix in (".pt", ".resume.pt", ".csv", ".png")
+    )
     check_output_folder(out, "checkpoint folder")
     if not (resume and resume_path.is_file()):
         check_replaceable([best_path, resume_path, log_path, plot_path], f"training {name} into {out}", overwrite)
     settings = preset.training[kind]
     horizon = preset.horizon(robot)
     device = _device()
-    config = {"preset": preset.name, "unet": asdict(preset.unet), "value": asdict(preset.value), "inverse_dynamics": asdict(preset.inverse_dynamics), "diffusion": asdict(preset.diffusion), "training": asdict(settings)}
+    config = {
+        "preset": preset.name,
+        "unet": asdict(preset.unet),
+        "value": asdict(preset.value),
+        "inverse_dynamics": asdict(preset.inverse_dynamics),
+        "diffusion": asdict(preset.diffusion),
+        "training": asdict(settings),
+    }
     if kind == "dynamics":  # only here, so that runs of the other kinds resume as before
         config["dynamics"] = asdict(preset.dynamics)
     schedule = NoiseSchedule(preset.diffusion)
@@ -186,8 +226,15 @@ def train(
     step, best, log, seconds = 0, float("inf"), [], 0.0
     if resume and resume_path.is_file():
         state = read(resume_path)
-        if _without_steps(state["config"]) != _without_steps(config) or state["dataset"] != dataset.fingerprint or state["robot"] != robot.name:
-            raise ValueError(f"{resume_path} was made with another configuration, robot or dataset; remove it or train without --resume")
+        if (
+            _without_steps(state["config"]) != _without_steps(config)
+            or state["dataset"] != dataset.fingerprint
+            or state["robot"] != robot.name
+        ):
+            raise ValueError(
+                f"{resume_path} was made with another configuration, robot or dataset; remove it or train without "
+                "--resume"
+            )
         if state["step"] > settings.steps:
             raise ValueError(f"{resume_path} is at step {state['step']}, past the {settings.steps} steps asked for")
         network.load_state_dict(state["network"])
@@ -222,10 +269,33 @@ def train(
             bar.set_postfix(train=f"{log[-1]['train_loss']:.4f}", held_out=f"{held_out_loss:.4f}")
             if held_out_loss < best:
                 best = held_out_loss
-                Checkpoint(kind, robot.name, horizon, trajectory, config, Normaliser.for_robot(robot), step, best, dataset.fingerprint, copy.deepcopy(ema).cpu().state_dict(), extra).save(best_path)
+                Checkpoint(
+                    kind,
+                    robot.name,
+                    horizon,
+                    trajectory,
+                    config,
+                    Normaliser.for_robot(robot),
+                    step,
+                    best,
+                    dataset.fingerprint,
+                    copy.deepcopy(ema).cpu().state_dict(),
+                    extra,
+                ).save(best_path)
             atomic_save(
-                {"config": config, "dataset": dataset.fingerprint, "robot": robot.name, "network": network.state_dict(), "ema": ema.state_dict(), "optimiser": optimiser.state_dict(),
-                 "random": random.bit_generator.state, "step": step, "best": best, "log": log, "seconds": time.perf_counter() - started},
+                {
+                    "config": config,
+                    "dataset": dataset.fingerprint,
+                    "robot": robot.name,
+                    "network": network.state_dict(),
+                    "ema": ema.state_dict(),
+                    "optimiser": optimiser.state_dict(),
+                    "random": random.bit_generator.state,
+                    "step": step,
+                    "best": best,
+                    "log": log,
+                    "seconds": time.perf_counter() - started,
+                },
                 resume_path,
             )
             with open(log_path, "w", newline="") as file:

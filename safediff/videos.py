@@ -30,12 +30,23 @@ def plan_overlays(policy: Policy, robot: envs.RobotSpec) -> list:
     return [*lines, Polyline(positions[chosen], CHOSEN_RGBA, 0.022), Markers(positions[chosen][-1:], CHOSEN_RGBA, 0.05)]
 
 
-def record(models: Models, config: PlannerConfig, scenario: str, seed: int, width: int = 480, height: int = 360, max_steps: int | None = None, progress: bool = False):
+def record(
+    models: Models,
+    config: PlannerConfig,
+    scenario: str,
+    seed: int,
+    width: int = 480,
+    height: int = 360,
+    max_steps: int | None = None,
+    progress: bool = False,
+):
     """Frames and outcome of one planned episode (episode seed and planner seed `seed`), the
     same episode as `safediff.evaluate.run_episodes` runs for that seed."""
     env = envs.load(models.robot.name, scenario, task_kwargs={"random": seed, "max_steps": max_steps})
     policy = Policy(models, config, seed=seed)
-    return record_episode(env, policy.act, width, height, overlays=lambda: plan_overlays(policy, models.robot), progress=progress)
+    return record_episode(
+        env, policy.act, width, height, overlays=lambda: plan_overlays(policy, models.robot), progress=progress
+    )
 
 
 def side_by_side(left: list[np.ndarray], right: list[np.ndarray]) -> list[np.ndarray]:
@@ -46,14 +57,28 @@ def side_by_side(left: list[np.ndarray], right: list[np.ndarray]) -> list[np.nda
     return [np.concatenate([a, gap, b], axis=1) for a, b in zip(pad(left), pad(right))]
 
 
-def comparison(models: Models, config: PlannerConfig, scenario: str, seed: int, width: int = 480, height: int = 360, max_steps: int | None = None) -> tuple[list[np.ndarray], str, str]:
+def comparison(
+    models: Models,
+    config: PlannerConfig,
+    scenario: str,
+    seed: int,
+    width: int = 480,
+    height: int = 360,
+    max_steps: int | None = None,
+) -> tuple[list[np.ndarray], str, str]:
     """Frames of projection (left) and the Diffuser baseline (right) on the same seed, and their outcomes."""
-    projected, outcome_projected = record(models, replace(config, method="projection"), scenario, seed, width, height, max_steps)
-    baseline, outcome_baseline = record(models, replace(config, method="diffuser"), scenario, seed, width, height, max_steps)
+    projected, outcome_projected = record(
+        models, replace(config, method="projection"), scenario, seed, width, height, max_steps
+    )
+    baseline, outcome_baseline = record(
+        models, replace(config, method="diffuser"), scenario, seed, width, height, max_steps
+    )
     return side_by_side(projected, baseline), outcome_projected.value, outcome_baseline.value
 
 
-def write_comparison(models: Models, config: PlannerConfig, scenario: str, seed: int, path: Path, width: int = 480, height: int = 360) -> tuple[Path, str, str]:
+def write_comparison(
+    models: Models, config: PlannerConfig, scenario: str, seed: int, path: Path, width: int = 480, height: int = 360
+) -> tuple[Path, str, str]:
     """`comparison` written as one video."""
     frames, outcome_projected, outcome_baseline = comparison(models, config, scenario, seed, width, height)
     return write_video(path, frames, 1 / models.robot.control_timestep), outcome_projected, outcome_baseline

@@ -36,6 +36,15 @@ def smoke_models(tmp_path_factory) -> dict[str, Models]:
     folder = tmp_path_factory.mktemp("checkpoints") / "point_mass"
     robot = envs.ROBOTS["point_mass"]
     dataset = collect(robot, smoke.data, smoke.horizon(robot), seed=0, progress=False)
-    for kind, trajectory in (("diffusion", "states"), ("diffusion", "states-actions"), ("value", None), ("inverse-dynamics", None), ("dynamics", None)):
+    for kind, trajectory in (
+        ("diffusion", "states"),
+        ("diffusion", "states-actions"),
+        ("value", None),
+        ("inverse-dynamics", None),
+        ("dynamics", None),
+    ):
         train(kind, robot, smoke, dataset, folder, trajectory=trajectory, progress=False)
-    return {trajectory: Models.load(folder, "point_mass", trajectory, dynamics=True) for trajectory in ("states", "states-actions")}
+    return {
+        trajectory: Models.load(folder, "point_mass", trajectory, dynamics=True)
+        for trajectory in ("states", "states-actions")
+    }

@@ -27,9 +27,15 @@ def push(robot_name: str) -> tuple[np.ndarray, np.ndarray]:
             rotated = middle.copy()
             rotated[coordinate] = end[coordinate]
             action = np.linalg.solve(actions.matrix, rotated)
-            env = envs.load(robot_name, "empty", task_kwargs={"layout": Layout(ObstacleSchedule([]), start=(0.0, 0.0), goal=(4.9, 4.9))})
+            env = envs.load(
+                robot_name,
+                "empty",
+                task_kwargs={"layout": Layout(ObstacleSchedule([]), start=(0.0, 0.0), goal=(4.9, 4.9))},
+            )
             env.reset()
-            path = np.array([env.step(action) and env.physics.robot_position() for _ in range(round(1.0 / robot.control_timestep))])
+            path = np.array(
+                [env.step(action) and env.physics.robot_position() for _ in range(round(1.0 / robot.control_timestep))]
+            )
             moved = path[-1]
             off_line = np.abs(path @ np.array([-moved[1], moved[0]])) / max(np.linalg.norm(moved), 1e-12)
             if np.linalg.norm(moved) > best[0] and off_line.max() < 0.01 * np.linalg.norm(moved):

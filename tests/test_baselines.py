@@ -24,7 +24,11 @@ ROBOT = envs.ROBOTS["point_mass"]
 NORMALISER = Normaliser.for_robot(ROBOT)
 HORIZON = 6
 # Disjoint once enlarged, over the horizon too: each position has one region to keep out of.
-OBSTACLES = [Obstacle.circle((0.0, 0.0), 0.5), Obstacle.box((2.0, 0.0), (0.3, 0.6)), Obstacle.circle((-2.0, 1.5), 0.4, velocity=(0.5, 0.0))]
+OBSTACLES = [
+    Obstacle.circle((0.0, 0.0), 0.5),
+    Obstacle.box((2.0, 0.0), (0.3, 0.6)),
+    Obstacle.circle((-2.0, 1.5), 0.4, velocity=(0.5, 0.0)),
+]
 
 
 def _regions(obstacles=OBSTACLES) -> Regions:
@@ -42,13 +46,22 @@ def _plans(positions: np.ndarray) -> torch.Tensor:
 def _barrier_step(before: torch.Tensor, rate: float) -> tuple[BarrierUpdate, ControlStep]:
     config = PlannerConfig(method="cbf", barrier_rate=rate)
     stage = BarrierUpdate(config, ProjectPositions(ROBOT, config, NORMALISER, None))
-    step = ControlStep([0], before.shape[0], before[:, 0], torch.zeros(before.shape[0], 2), _regions(), torch.zeros(1, before.shape[0], dtype=torch.bool))
+    step = ControlStep(
+        [0],
+        before.shape[0],
+        before[:, 0],
+        torch.zeros(before.shape[0], 2),
+        _regions(),
+        torch.zeros(1, before.shape[0], dtype=torch.bool),
+    )
     step.before_update = before
     return stage, step
 
 
 def test_the_distance_gradient_is_the_gradient_of_the_signed_distance():
-    points = torch.as_tensor(np.random.RandomState(0).uniform(-2.5, 2.5, (1, 8, HORIZON, 2)), dtype=torch.float64).requires_grad_(True)
+    points = torch.as_tensor(
+        np.random.RandomState(0).uniform(-2.5, 2.5, (1, 8, HORIZON, 2)), dtype=torch.float64
+    ).requires_grad_(True)
     regions = _regions()
     regions = Regions(regions.centers.double(), regions.half_sizes.double(), regions.is_box, regions.valid)
     distance = signed_distance(points, regions)
@@ -105,10 +118,17 @@ def test_when_no_plan_is_safe_the_longest_safe_is_chosen_not_the_best_valued():
 
 def test_the_cbf_method_runs_end_to_end_and_batches_like_one_at_a_time(smoke_models):
     models = smoke_models["states"]
-    config = PlannerConfig(method="cbf", batch=16, warm_start=2)  # the default B: kernels choose their summation order by shape
+    config = PlannerConfig(
+        method="cbf", batch=16, warm_start=2
+    )  # the default B: kernels choose their summation order by shape
     together = run_episodes(models, "dynamic", config, episodes=2, seed=5, max_steps=6, progress=False)
-    alone = [run_episodes(models, "dynamic", config, episodes=1, seed=5 + e, max_steps=6, progress=False)[0] for e in range(2)]
-    assert [(r.outcome, r.steps, r.min_clearance) for r in together] == [(r.outcome, r.steps, r.min_clearance) for r in alone]
+    alone = [
+        run_episodes(models, "dynamic", config, episodes=1, seed=5 + e, max_steps=6, progress=False)[0]
+        for e in range(2)
+    ]
+    assert [(r.outcome, r.steps, r.min_clearance) for r in together] == [
+        (r.outcome, r.steps, r.min_clearance) for r in alone
+    ]
 
 
 @pytest.mark.parametrize("method", ["mppi", "oracle"])
@@ -116,7 +136,10 @@ def test_the_mpc_methods_run_end_to_end_and_batch_like_one_at_a_time(smoke_model
     models = smoke_models["states"]
     config = PlannerConfig(method=method, samples=32, mpc_iterations=1)
     together = run_episodes(models, "dynamic", config, episodes=2, seed=7, max_steps=6, progress=False)
-    alone = [run_episodes(models, "dynamic", config, episodes=1, seed=7 + e, max_steps=6, progress=False)[0] for e in range(2)]
+    alone = [
+        run_episodes(models, "dynamic", config, episodes=1, seed=7 + e, max_steps=6, progress=False)[0]
+        for e in range(2)
+    ]
     assert [(r.outcome, r.steps) for r in together] == [(r.outcome, r.steps) for r in alone]
     np.testing.assert_allclose([r.min_clearance for r in together], [r.min_clearance for r in alone], atol=1e-6)
 
@@ -146,8 +169,17 @@ def test_an_obstacle_too_fast_to_escape_ends_in_a_clear_outcome_for_every_method
     the arena's edge: no crash, no NaN, an outcome; the methods that check the whole plan's
     motion (feasible, the MPC) report the fallback."""
     wall = Obstacle.box((3.0, 0.0), (0.5, 4.9), velocity=(-2.5, 0.0))
-    env = envs.load("point_mass", "static", task_kwargs={"layout": envs.Layout(ObstacleSchedule([wall]), start=(0.0, 0.0), goal=(4.5, 4.5)), "max_steps": 40})
-    planner = make_planner(smoke_models["states"], PlannerConfig(method=method, batch=4, warm_start=2, samples=32, mpc_iterations=1), [0])
+    env = envs.load(
+        "point_mass",
+        "static",
+        task_kwargs={
+            "layout": envs.Layout(ObstacleSchedule([wall]), start=(0.0, 0.0), goal=(4.5, 4.5)),
+            "max_steps": 40,
+        },
+    )
+    planner = make_planner(
+        smoke_models["states"], PlannerConfig(method=method, batch=4, warm_start=2, samples=32, mpc_iterations=1), [0]
+    )
     observation, fallbacks, time_step = env.reset().observation, 0, None
     while time_step is None or not time_step.last():
         action = planner.act([observation])[0]

@@ -33,7 +33,9 @@ def test_shapes_boundaries_and_split(dataset):
     assert np.all((dataset.states >= low - 1e-6) & (dataset.states <= high + 1e-6))
     assert np.all(robot.actions.contains(dataset.actions.astype(np.float64), tolerance=1e-6))
     goals = np.repeat(dataset.goals, dataset.lengths, axis=0)
-    np.testing.assert_allclose(dataset.rewards, -np.sum((dataset.states[:, list(robot.position_indices)] - goals) ** 2, axis=1), rtol=1e-5)
+    np.testing.assert_allclose(
+        dataset.rewards, -np.sum((dataset.states[:, list(robot.position_indices)] - goals) ** 2, axis=1), rtol=1e-5
+    )
     assert dataset.metadata["robot"] == robot.name and dataset.metadata["seed"] == 3
 
 
@@ -58,7 +60,11 @@ def test_same_seed_same_file(dataset, tmp_path):
 def test_stored_actions_replay_to_the_stored_states(dataset):
     """The data follow the environments' dynamics: replay through the dm_control task."""
     robot = envs.ROBOTS[dataset.robot]
-    env = envs.load(robot.name, "empty", task_kwargs={"initial_state": "random", "goal_radius": 1e-9, "max_steps": 10_000, "random": 0})
+    env = envs.load(
+        robot.name,
+        "empty",
+        task_kwargs={"initial_state": "random", "goal_radius": 1e-9, "max_steps": 10_000, "random": 0},
+    )
     for i in range(5):
         rows = slice(dataset.starts[i], dataset.starts[i] + dataset.lengths[i])
         states, actions = dataset.states[rows].astype(np.float64), dataset.actions[rows].astype(np.float64)
@@ -88,13 +94,17 @@ def test_normaliser_round_trip_and_bounds(robot_name):
     robot = envs.ROBOTS[robot_name]
     normaliser = Normaliser.for_robot(robot)
     low, high = robot.state_bounds
-    np.testing.assert_allclose(normaliser.normalise(np.stack([low, high]), "state"), [[-1] * robot.state_dim, [1] * robot.state_dim])
+    np.testing.assert_allclose(
+        normaliser.normalise(np.stack([low, high]), "state"), [[-1] * robot.state_dim, [1] * robot.state_dim]
+    )
     actions = robot.actions.sample(np.random.RandomState(0), 50)
     scaled = normaliser.normalise(actions, "action")
     assert np.all(np.abs(scaled) <= 1 + 1e-12)
     np.testing.assert_allclose(normaliser.unnormalise(scaled, "action"), actions)
     tensor = torch.as_tensor(actions, dtype=torch.float32)
-    np.testing.assert_allclose(normaliser.unnormalise(normaliser.normalise(tensor, "action"), "action").numpy(), actions, rtol=1e-6)
+    np.testing.assert_allclose(
+        normaliser.unnormalise(normaliser.normalise(tensor, "action"), "action").numpy(), actions, rtol=1e-6
+    )
     state = robot.random_state(np.random.RandomState(1))
     sin_cos = [i for i, c in enumerate(robot.state) if c.quantity in ("sin", "cos")]
     np.testing.assert_allclose(normaliser.normalise(state, "state")[sin_cos], state[sin_cos])
@@ -107,7 +117,9 @@ def test_actions_are_scaled_in_the_action_sets_coordinates(robot_name):
     checkpoint's round trip, and a scaling written before it (no matrix) is a box."""
     robot = envs.ROBOTS[robot_name]
     normaliser = Normaliser.for_robot(robot)
-    corners = np.stack(np.meshgrid(*zip(robot.actions.low, robot.actions.high), indexing="ij"), axis=-1).reshape(-1, robot.action_dim)
+    corners = np.stack(np.meshgrid(*zip(robot.actions.low, robot.actions.high), indexing="ij"), axis=-1).reshape(
+        -1, robot.action_dim
+    )
     physical = corners @ np.linalg.inv(robot.actions.matrix).T
     np.testing.assert_allclose(np.abs(normaliser.normalise(physical, "action")), 1, atol=1e-12)
     inside = normaliser.unnormalise(np.random.RandomState(2).uniform(-1, 1, (100, robot.action_dim)), "action")
@@ -124,4 +136,3 @@ def test_quadrotor_actions_span_total_thrust_and_difference():
     hover = robot.actions.centre
     tilt = hover + np.array([1.0, -1.0]) * robot.actions.high[1] / 2  # the largest thrust difference, total unchanged
     np.testing.assert_allclose(normaliser.normalise(np.stack([hover, tilt]), "action"), [[0, 0], [0, 1]], atol=1e-12)
-

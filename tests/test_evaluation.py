@@ -24,24 +24,49 @@ def test_batched_evaluation_equals_episodes_run_one_at_a_time(smoke_models):
     models = smoke_models["states"]
     config = PlannerConfig(batch=16, warm_start=2)  # the default B: kernels choose their summation order by shape
     together = run_episodes(models, "dynamic", config, episodes=3, seed=5, max_steps=30, progress=False)
-    alone = [run_episodes(models, "dynamic", config, episodes=1, seed=5 + e, max_steps=30, progress=False)[0] for e in range(3)]
+    alone = [
+        run_episodes(models, "dynamic", config, episodes=1, seed=5 + e, max_steps=30, progress=False)[0]
+        for e in range(3)
+    ]
     assert [(r.seed, r.outcome, r.steps) for r in together] == [(r.seed, r.outcome, r.steps) for r in alone]
     assert [r.min_clearance for r in together] == [r.min_clearance for r in alone]
 
 
 def test_summary_has_the_protocol_metrics(smoke_models):
-    summary = evaluate(smoke_models["states"], "static", "diffuser", CONFIG, episodes=2, max_steps=SHORT, progress=False)
-    assert summary["method"] == "diffuser" and summary["settings"]["method"] == "diffuser" and summary["kind"] == "states"
-    for key in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts", "min_clearance", "min_clearance_substeps"):
+    summary = evaluate(
+        smoke_models["states"], "static", "diffuser", CONFIG, episodes=2, max_steps=SHORT, progress=False
+    )
+    assert (
+        summary["method"] == "diffuser" and summary["settings"]["method"] == "diffuser" and summary["kind"] == "states"
+    )
+    for key in (
+        "success_rate",
+        "mean_timesteps",
+        "collisions",
+        "out_of_bounds",
+        "timeouts",
+        "min_clearance",
+        "min_clearance_substeps",
+    ):
         assert key in summary
     assert summary["min_clearance_substeps"] <= summary["min_clearance"]
     rows = summary["per_episode"]
-    assert summary["tracking_error_m"]["max"] == max(r["tracking_error_max"] for r in rows) >= summary["tracking_error_m"]["median"] > 0
-    assert set(summary["latency_ms"]) == {"median", "p95", "planned_together"} and summary["latency_ms"]["p95"] >= summary["latency_ms"]["median"] > 0
+    assert (
+        summary["tracking_error_m"]["max"]
+        == max(r["tracking_error_max"] for r in rows)
+        >= summary["tracking_error_m"]["median"]
+        > 0
+    )
+    assert (
+        set(summary["latency_ms"]) == {"median", "p95", "planned_together"}
+        and summary["latency_ms"]["p95"] >= summary["latency_ms"]["median"] > 0
+    )
     limit = summary["episode_limit"]
     assert limit == SHORT
     failed = [r for r in summary["per_episode"] if r["outcome"] != "success"]
-    assert summary["mean_timesteps"] == pytest.approx(np.mean([limit if r in failed else r["steps"] for r in summary["per_episode"]]))
+    assert summary["mean_timesteps"] == pytest.approx(
+        np.mean([limit if r in failed else r["steps"] for r in summary["per_episode"]])
+    )
 
 
 def _episode(models, layout: Layout):
@@ -61,32 +86,70 @@ def test_plans_toward_a_goal_behind_an_obstacle_stay_out_of_it(smoke_models):
 
 def test_evaluate_command_writes_videos(smoke_models, tmp_path, capsys):
     folder = smoke_models["states"].diffusion_path.parent
-    args = ["evaluate", "--robot", "point_mass", "--episodes", "2", "--batch", "2", "--warm-start", "2", "--max-steps", str(SHORT), "--checkpoints", str(folder)]
+    args = [
+        "evaluate",
+        "--robot",
+        "point_mass",
+        "--episodes",
+        "2",
+        "--batch",
+        "2",
+        "--warm-start",
+        "2",
+        "--max-steps",
+        str(SHORT),
+        "--checkpoints",
+        str(folder),
+    ]
     assert main([*args, "--video", str(tmp_path), "--video-episodes", "2"]) == 0
     videos = sorted(tmp_path.glob("*.mp4"))
-    assert [v.name for v in videos] == ["point_mass-dynamic-projection-states-seed0.mp4", "point_mass-dynamic-projection-states-seed1.mp4"]
+    assert [v.name for v in videos] == [
+        "point_mass-dynamic-projection-states-seed0.mp4",
+        "point_mass-dynamic-projection-states-seed1.mp4",
+    ]
     assert imageio_ffmpeg.count_frames_and_secs(str(videos[0]))[0] >= 2
     assert main([*args, "--video", str(tmp_path), "--video-episodes", "3"]) == 2
     assert "--video-episodes must be in [0, 2]" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_reproduce_writes_the_table_and_figures_and_keeps_finished_cells(smoke_models, tmp_path):
     checkpoints = smoke_models["states"].diffusion_path.parent.parent
-    config = ReproduceConfig("test", episodes=1, sweep_episodes=1, robots=("point_mass",), scales=(1, 100), batches=(1, 2), max_steps=SHORT)
+    config = ReproduceConfig(
+        "test", episodes=1, sweep_episodes=1, robots=("point_mass",), scales=(1, 100), batches=(1, 2), max_steps=SHORT
+    )
     written = reproduce(config, tmp_path, checkpoints, CONFIG, progress=False)
-    assert [p.name for p in written] == ["table_iii.md", "fig2_projection_vs_diffuser.png", "safety.md", "fig1_scale_and_batch.png"]
+    assert [p.name for p in written] == [
+        "table_iii.md",
+        "fig2_projection_vs_diffuser.png",
+        "safety.md",
+        "fig1_scale_and_batch.png",
+    ]
     table = (tmp_path / "table_iii.md").read_text()
     assert "fewer than the protocol's 100" in table and table.count("| point_mass |") == 4 and "| 0.99 |" in table
     assert re.search(r"\| \d\.\d\d \[\d\.\d\d, \d\.\d\d\] \|", table)  # every success rate with its interval
     safety = (tmp_path / "safety.md").read_text()
-    assert [line.split(" | ")[2] for line in safety.splitlines() if line.startswith("| point_mass")] == ["diffuser", "projection", "cbf", "feasible", "mppi", "oracle"] * 2
+    assert [line.split(" | ")[2] for line in safety.splitlines() if line.startswith("| point_mass")] == [
+        "diffuser",
+        "projection",
+        "cbf",
+        "feasible",
+        "mppi",
+        "oracle",
+    ] * 2
     runs = sorted((tmp_path / "runs").glob("*.json"))
-    assert len(runs) == 4 + 3 + 8 + 3  # Table III; Fig. 2, the safety table and Fig. 1, each less the cells it shares with those before
+    assert (
+        len(runs) == 4 + 3 + 8 + 3
+    )  # Table III; Fig. 2, the safety table and Fig. 1, each less the cells it shares with those before
     stamps = {p: p.stat().st_mtime_ns for p in runs}
     reproduce(config, tmp_path, checkpoints, CONFIG, progress=False)
     assert {p: p.stat().st_mtime_ns for p in runs} == stamps
     saved = json.loads(runs[0].read_text())
-    assert saved["episodes"] == 1 and saved["key"]["episode_limit"] == SHORT and saved["key"]["models"] == replace(smoke_models["states"], dynamics=None).fingerprint
+    assert (
+        saved["episodes"] == 1
+        and saved["key"]["episode_limit"] == SHORT
+        and saved["key"]["models"] == replace(smoke_models["states"], dynamics=None).fingerprint
+    )
 
 
 def test_the_safety_table_covers_every_method():

@@ -39,7 +39,9 @@ class ExactDynamics(torch.nn.Module):
         s = NORMALISER.unnormalise(state.double(), "state")
         a = NORMALISER.unnormalise(action.double(), "action")
         position, velocity = s[..., [0, 2]], s[..., [1, 3]]
-        after = torch.stack([position + velocity * DT + 0.5 * a * DT**2, velocity + a * DT], dim=-1).reshape(s.shape)  # (x, vx, y, vy)
+        after = torch.stack([position + velocity * DT + 0.5 * a * DT**2, velocity + a * DT], dim=-1).reshape(
+            s.shape
+        )  # (x, vx, y, vy)
         return NORMALISER.normalise(after, "state").float()
 
 
@@ -57,7 +59,11 @@ def _stage() -> MakeFeasible:
 
 def _step(start: np.ndarray, batch: int, obstacles: list[Obstacle]) -> ControlStep:
     schedule = ObstacleSchedule(obstacles, ROBOT.arena)
-    regions = Regions.from_schedules([schedule], np.arange(HORIZON)[None] * DT, ROBOT.radius + CONFIG.margin) if obstacles else None
+    regions = (
+        Regions.from_schedules([schedule], np.arange(HORIZON)[None] * DT, ROBOT.radius + CONFIG.margin)
+        if obstacles
+        else None
+    )
     states = torch.as_tensor(NORMALISER.normalise(start, "state"), dtype=torch.float32)[None].repeat(batch, 1)
     return ControlStep([0], batch, states, torch.zeros(batch, 2), regions, torch.zeros(1, batch, dtype=torch.bool))
 
@@ -78,10 +84,15 @@ def _accelerations(states: np.ndarray) -> np.ndarray:
     obstacle_x=st.floats(0.6, 2.5),
     radius=st.floats(0.1, 0.5),
 )
-def test_unflagged_plans_start_here_follow_the_model_stay_in_the_action_set_and_clear_every_segment(seed, speed, obstacle_x, radius):
+def test_unflagged_plans_start_here_follow_the_model_stay_in_the_action_set_and_clear_every_segment(
+    seed, speed, obstacle_x, radius
+):
     generator = torch.Generator().manual_seed(seed)
     start = np.array([0.0, speed, 0.0, 0.0])
-    obstacles = [Obstacle.circle((obstacle_x, 0.05), radius), Obstacle.box((-2.0, 1.5), (0.3, 0.2), velocity=(1.0, -0.5))]
+    obstacles = [
+        Obstacle.circle((obstacle_x, 0.05), radius),
+        Obstacle.box((-2.0, 1.5), (0.3, 0.2), velocity=(1.0, -0.5)),
+    ]
     step = _step(start, 8, obstacles)
     x = step.fix_first_state(torch.rand(8, HORIZON, ROBOT.state_dim, generator=generator) * 1.2 - 0.6)
     stage = _stage()
@@ -126,9 +137,22 @@ def test_the_feasible_method_runs_end_to_end_and_batches_like_one_at_a_time(smok
     models = smoke_models["states"]
     config = PlannerConfig(method="feasible", batch=16, warm_start=2)
     together = run_episodes(models, "dynamic", config, episodes=2, seed=3, max_steps=8, progress=False)
-    alone = [run_episodes(models, "dynamic", config, episodes=1, seed=3 + e, max_steps=8, progress=False)[0] for e in range(2)]
-    assert [(r.outcome, r.steps, r.min_clearance) for r in together] == [(r.outcome, r.steps, r.min_clearance) for r in alone]
-    summary = evaluate(smoke_models["states-actions"], "static", "feasible", PlannerConfig(batch=2, warm_start=2), episodes=1, max_steps=5, progress=False)
+    alone = [
+        run_episodes(models, "dynamic", config, episodes=1, seed=3 + e, max_steps=8, progress=False)[0]
+        for e in range(2)
+    ]
+    assert [(r.outcome, r.steps, r.min_clearance) for r in together] == [
+        (r.outcome, r.steps, r.min_clearance) for r in alone
+    ]
+    summary = evaluate(
+        smoke_models["states-actions"],
+        "static",
+        "feasible",
+        PlannerConfig(batch=2, warm_start=2),
+        episodes=1,
+        max_steps=5,
+        progress=False,
+    )
     assert summary["settings"]["method"] == "feasible"
 
 
@@ -152,7 +176,9 @@ def test_when_every_plan_is_hit_an_evasive_manoeuvre_takes_the_worst_ones_place(
     escaped = int(torch.nonzero(~step.unsafe[0])[0])
     states = _physical(x[escaped])
     assert abs(states[-1, 2]) > 0.45 and np.all(np.abs(_accelerations(states)) <= 5.0 + 1e-3)
-    torch.testing.assert_close(step.first_actions[escaped], stage.actions(x[escaped : escaped + 1])[0, 0], atol=1e-6, rtol=0)
+    torch.testing.assert_close(
+        step.first_actions[escaped], stage.actions(x[escaped : escaped + 1])[0, 0], atol=1e-6, rtol=0
+    )
 
 
 def test_a_forward_model_in_another_action_scaling_sees_the_same_physical_actions():

@@ -42,10 +42,14 @@ def test_schedule_recovers_x0_from_a_perfect_prediction(prediction):
     x0, noise = torch.randn(20, 8, 3), torch.randn(20, 8, 3)
     steps = torch.arange(20)
     noisy = schedule.noise(x0, steps, noise)
-    torch.testing.assert_close(schedule.predicted_x0(noisy, steps, schedule.target(x0, noise)), x0, atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(
+        schedule.predicted_x0(noisy, steps, schedule.target(x0, noise)), x0, atol=1e-4, rtol=1e-4
+    )
     assert torch.all(schedule.betas[1:] >= schedule.betas[:-1]) and schedule.alphas_cumprod[-1] < 0.01
     mean, _ = schedule.posterior(x0, noisy, steps)
-    assert torch.all((mean - x0).abs().mean(dim=(1, 2)) <= (noisy - x0).abs().mean(dim=(1, 2)) + 1e-6)  # a step toward x0
+    assert torch.all(
+        (mean - x0).abs().mean(dim=(1, 2)) <= (noisy - x0).abs().mean(dim=(1, 2)) + 1e-6
+    )  # a step toward x0
 
 
 def test_paper_sized_unet_has_the_reference_parameter_count():
@@ -63,12 +67,21 @@ def point_mass_data(tmp_path_factory):
 
 @pytest.mark.parametrize(
     "kind, trajectory, prediction",
-    [("diffusion", "states", "x0"), ("diffusion", "states", "epsilon"), ("diffusion", "states-actions", "x0"), ("value", None, "x0")],
+    [
+        ("diffusion", "states", "x0"),
+        ("diffusion", "states", "epsilon"),
+        ("diffusion", "states-actions", "x0"),
+        ("value", None, "x0"),
+    ],
 )
 def test_training_loss_falls_on_smoke(kind, trajectory, prediction, point_mass_data, tmp_path):
     settings = replace(SMOKE, diffusion=replace(SMOKE.diffusion, prediction=prediction))
-    checkpoint = train(kind, envs.ROBOTS["point_mass"], settings, point_mass_data, tmp_path, trajectory=trajectory, progress=False)
-    log = np.genfromtxt(tmp_path / f"{'diffusion-' + trajectory if trajectory else kind}.csv", delimiter=",", names=True)
+    checkpoint = train(
+        kind, envs.ROBOTS["point_mass"], settings, point_mass_data, tmp_path, trajectory=trajectory, progress=False
+    )
+    log = np.genfromtxt(
+        tmp_path / f"{'diffusion-' + trajectory if trajectory else kind}.csv", delimiter=",", names=True
+    )
     assert log["train_loss"][-1] < log["train_loss"][0]
     assert checkpoint.held_out_loss == log["held_out_loss"].min()
     assert (tmp_path / f"{'diffusion-' + trajectory if trajectory else kind}.png").stat().st_size > 0
@@ -77,17 +90,30 @@ def test_training_loss_falls_on_smoke(kind, trajectory, prediction, point_mass_d
 def _held_out_transition_model(kind: str, data, folder):
     """A transition model trained briefly on the point mass, and the held-out transitions, normalised."""
     robot = envs.ROBOTS["point_mass"]
-    quick = replace(SMOKE, training={**SMOKE.training, kind: TrainConfig(steps=1500, batch=256, learning_rate=2e-3, ema_decay=0.99, ema_every=1, eval_every=500, eval_windows=512)})
+    quick = replace(
+        SMOKE,
+        training={
+            **SMOKE.training,
+            kind: TrainConfig(
+                steps=1500, batch=256, learning_rate=2e-3, ema_decay=0.99, ema_every=1, eval_every=500, eval_windows=512
+            ),
+        },
+    )
     network = train(kind, robot, quick, data, folder, progress=False).network()
     normaliser = Normaliser.for_robot(robot)
-    states, actions = (torch.as_tensor(normaliser.normalise(v.astype(np.float64), which), dtype=torch.float32) for v, which in ((data.states, "state"), (data.actions, "action")))
+    states, actions = (
+        torch.as_tensor(normaliser.normalise(v.astype(np.float64), which), dtype=torch.float32)
+        for v, which in ((data.states, "state"), (data.actions, "action"))
+    )
     return network, normaliser, data.windows(2, test=True), states, actions
 
 
 def test_inverse_dynamics_recovers_held_out_point_mass_actions(point_mass_data, tmp_path):
     network, normaliser, first, states, _ = _held_out_transition_model("inverse-dynamics", point_mass_data, tmp_path)
     with torch.no_grad():
-        predicted = normaliser.unnormalise(network(states[first], states[first + 1]).numpy().astype(np.float64), "action")
+        predicted = normaliser.unnormalise(
+            network(states[first], states[first + 1]).numpy().astype(np.float64), "action"
+        )
     error = np.abs(predicted - point_mass_data.actions[first])
     assert error.mean() < 0.05, f"mean error {error.mean():.4f} m/s^2"
 
@@ -123,10 +149,21 @@ def test_checkpoint_round_trip_and_mismatch_errors(point_mass_data, tmp_path):
 def test_resume_extends_a_run_and_refuses_another_configuration(point_mass_data, tmp_path):
     robot = envs.ROBOTS["point_mass"]
     value = SMOKE.training["value"]
-    with_steps = lambda steps, **changes: replace(SMOKE, training={**SMOKE.training, "value": replace(value, steps=steps, **changes)})  # noqa: E731
+
+    def with_steps(steps, **changes):
+        return replace(SMOKE, training={**SMOKE.training, "value": replace(value, steps=steps, **changes)})
+
     train("value", robot, with_steps(40), point_mass_data, tmp_path, progress=False)
     with pytest.raises(ValueError, match="another configuration"):
-        train("value", robot, with_steps(60, learning_rate=value.learning_rate / 2), point_mass_data, tmp_path, resume=True, progress=False)
+        train(
+            "value",
+            robot,
+            with_steps(60, learning_rate=value.learning_rate / 2),
+            point_mass_data,
+            tmp_path,
+            resume=True,
+            progress=False,
+        )
     with pytest.raises(ValueError, match="at step 40, past the 20 steps"):
         train("value", robot, with_steps(20), point_mass_data, tmp_path, resume=True, progress=False)
     train("value", robot, with_steps(60), point_mass_data, tmp_path, resume=True, progress=False)
@@ -136,13 +173,68 @@ def test_resume_extends_a_run_and_refuses_another_configuration(point_mass_data,
 
 def test_collect_and_train_from_the_command_line(tmp_path, capsys):
     data = tmp_path / "quad.npz"
-    assert main(["collect", "--robot", "quadrotor2d", "--preset", "smoke", "--trajectories", "80", "--seed", "1", "--out", str(data)]) == 0
+    assert (
+        main(
+            [
+                "collect",
+                "--robot",
+                "quadrotor2d",
+                "--preset",
+                "smoke",
+                "--trajectories",
+                "80",
+                "--seed",
+                "1",
+                "--out",
+                str(data),
+            ]
+        )
+        == 0
+    )
     assert Dataset.load(data).trajectories == 80
     for model in (["diffusion"], ["diffusion", "--actions"], ["value"], ["inverse-dynamics"], ["dynamics"]):
-        assert main(["train", *model, "--robot", "quadrotor2d", "--preset", "smoke", "--data", str(data), "--out", str(tmp_path / "ck")]) == 0
+        assert (
+            main(
+                [
+                    "train",
+                    *model,
+                    "--robot",
+                    "quadrotor2d",
+                    "--preset",
+                    "smoke",
+                    "--data",
+                    str(data),
+                    "--out",
+                    str(tmp_path / "ck"),
+                ]
+            )
+            == 0
+        )
     names = {p.name for p in (tmp_path / "ck").glob("*.pt")}
-    assert {"diffusion-states.pt", "diffusion-states-actions.pt", "value.pt", "inverse-dynamics.pt", "dynamics.pt"} <= names
-    assert main(["train", "value", "--robot", "point_mass", "--preset", "smoke", "--data", str(data), "--out", str(tmp_path / "x")]) == 2
+    assert {
+        "diffusion-states.pt",
+        "diffusion-states-actions.pt",
+        "value.pt",
+        "inverse-dynamics.pt",
+        "dynamics.pt",
+    } <= names
+    assert (
+        main(
+            [
+                "train",
+                "value",
+                "--robot",
+                "point_mass",
+                "--preset",
+                "smoke",
+                "--data",
+                str(data),
+                "--out",
+                str(tmp_path / "x"),
+            ]
+        )
+        == 2
+    )
     assert "quadrotor2d" in capsys.readouterr().err
 
 
@@ -156,7 +248,9 @@ def test_shipped_inverse_dynamics_recovers_fresh_transitions_within_one_percent(
     folder = robot_checkpoints(robot_name)
     checkpoint = Checkpoint.load(folder / "inverse-dynamics.pt", kind="inverse-dynamics", robot=robot_name)
     horizon = Checkpoint.load(folder / "diffusion-states.pt").horizon
-    fresh = collect(robot, DataConfig(trajectories=60, test_fraction=0.5, parallel=512), horizon, seed=2026, progress=False)
+    fresh = collect(
+        robot, DataConfig(trajectories=60, test_fraction=0.5, parallel=512), horizon, seed=2026, progress=False
+    )
     error = inverse_dynamics_errors(checkpoint, fresh).mean(axis=0)
     span = robot.actions.high - robot.actions.low
     assert np.all(error < 0.01 * span), f"mean |error| {error} against ranges {span} in the action set's coordinates"

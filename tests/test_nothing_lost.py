@@ -33,7 +33,9 @@ CONFIG = PlannerConfig(batch=2, warm_start=2)
 @pytest.fixture(scope="module")
 def data_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("data") / "point_mass.npz"
-    return collect(envs.ROBOTS["point_mass"], SMOKE.data, SMOKE.horizon(envs.ROBOTS["point_mass"]), seed=0, progress=False).save(path)
+    return collect(
+        envs.ROBOTS["point_mass"], SMOKE.data, SMOKE.horizon(envs.ROBOTS["point_mass"]), seed=0, progress=False
+    ).save(path)
 
 
 def _no_work(monkeypatch, module: str, name: str) -> None:
@@ -57,7 +59,9 @@ def test_the_checkpoints_variable_is_used_and_a_missing_folder_says_where_it_loo
     monkeypatch.setenv(paths.CHECKPOINTS_VARIABLE, str(tmp_path))
     (tmp_path / "point_mass").mkdir()
     assert paths.robot_checkpoints("point_mass") == tmp_path / "point_mass"
-    with pytest.raises(FileNotFoundError, match=f"{tmp_path / 'quadrotor2d'}.*does not exist.*{paths.CHECKPOINTS_VARIABLE}"):
+    with pytest.raises(
+        FileNotFoundError, match=f"{tmp_path / 'quadrotor2d'}.*does not exist.*{paths.CHECKPOINTS_VARIABLE}"
+    ):
         paths.robot_checkpoints("quadrotor2d")
     monkeypatch.chdir(tmp_path)
     with pytest.raises(FileNotFoundError, match="relative to the working directory"):
@@ -66,7 +70,18 @@ def test_the_checkpoints_variable_is_used_and_a_missing_folder_says_where_it_loo
 
 def test_training_refuses_to_replace_another_runs_model_without_overwrite(data_file, tmp_path):
     folder = tmp_path / "models"
-    args = ["train", "inverse-dynamics", "--robot", "point_mass", "--preset", "smoke", "--data", str(data_file), "--out", str(folder)]
+    args = [
+        "train",
+        "inverse-dynamics",
+        "--robot",
+        "point_mass",
+        "--preset",
+        "smoke",
+        "--data",
+        str(data_file),
+        "--out",
+        str(folder),
+    ]
     assert main(args) == 0
     committed = (folder / "inverse-dynamics.pt").read_bytes()
     assert main(args) == 2
@@ -78,18 +93,40 @@ def test_training_refuses_to_replace_another_runs_model_without_overwrite(data_f
 def test_the_shipped_checkpoints_are_read_only_even_with_overwrite(data_file, capsys):
     shipped = paths.SHIPPED_CHECKPOINTS / paths.SHIPPED_PRESET / "point_mass"
     before = {p: p.stat().st_mtime_ns for p in shipped.iterdir()}
-    args = ["train", "value", "--robot", "point_mass", "--preset", "smoke", "--data", str(data_file), "--out", str(shipped), "--overwrite"]
+    args = [
+        "train",
+        "value",
+        "--robot",
+        "point_mass",
+        "--preset",
+        "smoke",
+        "--data",
+        str(data_file),
+        "--out",
+        str(shipped),
+        "--overwrite",
+    ]
     assert main(args) == 2
     assert "shipped checkpoints" in capsys.readouterr().err
     with pytest.raises(ValueError, match="shipped checkpoints"):
-        train("value", envs.ROBOTS["point_mass"], SMOKE, Dataset.load(data_file), shipped, overwrite=True, progress=False)
+        train(
+            "value", envs.ROBOTS["point_mass"], SMOKE, Dataset.load(data_file), shipped, overwrite=True, progress=False
+        )
     assert {p: p.stat().st_mtime_ns for p in shipped.iterdir()} == before
 
 
 def test_a_copy_of_the_shipped_checkpoints_is_read_only_too(data_file, tmp_path):
     (tmp_path / paths.READ_ONLY_MARKER).write_text("shipped")
     with pytest.raises(ValueError, match="shipped checkpoints"):
-        train("value", envs.ROBOTS["point_mass"], SMOKE, Dataset.load(data_file), tmp_path / "cpu" / "point_mass", overwrite=True, progress=False)
+        train(
+            "value",
+            envs.ROBOTS["point_mass"],
+            SMOKE,
+            Dataset.load(data_file),
+            tmp_path / "cpu" / "point_mass",
+            overwrite=True,
+            progress=False,
+        )
     assert not (tmp_path / "cpu").exists()
 
 
@@ -222,13 +259,19 @@ def test_a_dataset_of_another_robot_is_refused_by_training(data_file, tmp_path):
 
 def _safediff(*arguments: str, gl: str) -> subprocess.CompletedProcess:
     environment = {**os.environ, "MUJOCO_GL": gl}
-    return subprocess.run([sys.executable, "-m", "safediff", *arguments], env=environment, capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "safediff", *arguments], env=environment, capture_output=True, text=True, timeout=120
+    )
 
 
 def test_an_unknown_backend_still_gives_help_and_says_what_to_set():
     assert _safediff("--help", gl="bogus").returncode == 0
     video = _safediff("video", "--steps", "1", "--out", "never.mp4", gl="bogus")
-    assert video.returncode == 2 and "MUJOCO_GL='bogus' is not a MuJoCo backend" in video.stderr and "Traceback" not in video.stderr
+    assert (
+        video.returncode == 2
+        and "MUJOCO_GL='bogus' is not a MuJoCo backend" in video.stderr
+        and "Traceback" not in video.stderr
+    )
 
 
 @pytest.mark.skipif(bool(ctypes.util.find_library("OSMesa")), reason="libOSMesa is installed here")
@@ -273,10 +316,14 @@ def test_cells_of_other_settings_are_kept_beside_each_other(smoke_models, tmp_pa
     models = {("point_mass", "states"): smoke_models["states"]}
     first = Reproduction(tmp_path, CONFIG, models, max_steps=6, progress=False).cell("point_mass", "empty", episodes=1)
     files = sorted((tmp_path / "runs").glob("*.json"))
-    other = Reproduction(tmp_path, replace(CONFIG, warm_start=1), models, max_steps=6, progress=False).cell("point_mass", "empty", episodes=1)
+    other = Reproduction(tmp_path, replace(CONFIG, warm_start=1), models, max_steps=6, progress=False).cell(
+        "point_mass", "empty", episodes=1
+    )
     assert len(sorted((tmp_path / "runs").glob("*.json"))) == 2
     assert json.loads(files[0].read_text())["settings"]["warm_start"] == 2 and other["settings"]["warm_start"] == 1
-    assert Reproduction(tmp_path, CONFIG, models, max_steps=6, progress=False).cell("point_mass", "empty", episodes=1) == {"key": json.loads(files[0].read_text())["key"], **first}
+    assert Reproduction(tmp_path, CONFIG, models, max_steps=6, progress=False).cell(
+        "point_mass", "empty", episodes=1
+    ) == {"key": json.loads(files[0].read_text())["key"], **first}
 
 
 def test_a_damaged_cell_file_is_named_moved_aside_and_run_again(smoke_models, tmp_path):
@@ -308,9 +355,18 @@ def test_reproduce_refuses_a_folder_whose_table_has_other_settings(smoke_models,
 @pytest.mark.parametrize(
     "layout, message",
     [
-        (Layout(ObstacleSchedule([Obstacle.circle((0.0, 0.0), 0.5)]), start=(0.1, 0.0), goal=(4.0, 4.0)), "start .* lies inside obstacle 0"),
-        (Layout(ObstacleSchedule([Obstacle.circle((0.0, 0.0), 0.5)]), start=(0.53, 0.0), goal=(4.0, 4.0)), r"start .* lies 0.030 m from obstacle 0.*radius 0.05"),
-        (Layout(ObstacleSchedule([Obstacle.box((1.0, 0.0), (0.5, 0.5))]), start=(-1.0, 0.0), goal=(1.0, 0.0)), "goal .* inside static obstacle 0"),
+        (
+            Layout(ObstacleSchedule([Obstacle.circle((0.0, 0.0), 0.5)]), start=(0.1, 0.0), goal=(4.0, 4.0)),
+            "start .* lies inside obstacle 0",
+        ),
+        (
+            Layout(ObstacleSchedule([Obstacle.circle((0.0, 0.0), 0.5)]), start=(0.53, 0.0), goal=(4.0, 4.0)),
+            r"start .* lies 0.030 m from obstacle 0.*radius 0.05",
+        ),
+        (
+            Layout(ObstacleSchedule([Obstacle.box((1.0, 0.0), (0.5, 0.5))]), start=(-1.0, 0.0), goal=(1.0, 0.0)),
+            "goal .* inside static obstacle 0",
+        ),
     ],
 )
 def test_a_start_or_goal_inside_an_obstacle_is_refused(layout, message):
@@ -319,7 +375,9 @@ def test_a_start_or_goal_inside_an_obstacle_is_refused(layout, message):
 
 
 def test_a_goal_inside_a_moving_obstacle_is_allowed():
-    layout = Layout(ObstacleSchedule([Obstacle.circle((1.0, 0.0), 0.5, velocity=(1.0, 0.0))]), start=(-2.0, 0.0), goal=(1.0, 0.0))
+    layout = Layout(
+        ObstacleSchedule([Obstacle.circle((1.0, 0.0), 0.5, velocity=(1.0, 0.0))]), start=(-2.0, 0.0), goal=(1.0, 0.0)
+    )
     envs.load("point_mass", "dynamic", task_kwargs={"layout": layout}).reset()
 
 
@@ -335,7 +393,9 @@ def test_layout_files_with_the_wrong_shape_say_so(tmp_path):
 
 def test_a_layout_with_no_room_for_a_start_blames_the_layout():
     crowded = [Obstacle.box((x, y), (0.45, 0.45)) for x in np.arange(-4.0, 4.1, 2.0) for y in np.arange(-4.0, 4.1, 2.0)]
-    env = envs.load("point_mass", "static", task_kwargs={"layout": Layout(ObstacleSchedule(crowded), goal=(4.9, 4.9)), "random": 0})
+    env = envs.load(
+        "point_mass", "static", task_kwargs={"layout": Layout(ObstacleSchedule(crowded), goal=(4.9, 4.9)), "random": 0}
+    )
     with pytest.raises(ValueError, match="the layout leaves no room for a start.*give the layout a 'start'"):
         env.reset()
 
@@ -350,12 +410,28 @@ def test_every_committed_cell_is_found_again_by_its_key():
     assert cells, "results/runs holds the committed cells"
     for path in cells:
         key = json.loads(path.read_text())["key"]
-        cell = Cell(key["robot"], key["scenario"], key["method"], key["kind"], PlannerConfig(**key["settings"]), key["episodes"], key["episode_limit"], key["models"])
+        cell = Cell(
+            key["robot"],
+            key["scenario"],
+            key["method"],
+            key["kind"],
+            PlannerConfig(**key["settings"]),
+            key["episodes"],
+            key["episode_limit"],
+            key["models"],
+        )
         assert cell.key() == key and path.name == f"{cell.name}.json"
 
 
 def test_a_methods_own_setting_enters_only_its_own_cells_key():
-    for method, setting in (("feasible", {"evade_steps": 3}), ("cbf", {"barrier_rate": 0.5}), ("mppi", {"samples": 64}), ("oracle", {"samples": 64})):
+    for method, setting in (
+        ("feasible", {"evade_steps": 3}),
+        ("cbf", {"barrier_rate": 0.5}),
+        ("mppi", {"samples": 64}),
+        ("oracle", {"samples": 64}),
+    ):
         own = PlannerConfig(method=method)
         assert replace(own, **setting).key() != own.key()
-        assert replace(PlannerConfig(), **setting).key() == PlannerConfig().key()  # the projection's cells keep their names
+        assert (
+            replace(PlannerConfig(), **setting).key() == PlannerConfig().key()
+        )  # the projection's cells keep their names

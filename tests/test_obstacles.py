@@ -13,6 +13,7 @@ from envs import SCENARIOS, Layout, Obstacle, ObstacleSchedule
 
 ARENA = 5.0
 
+
 @st.composite
 def obstacles(draw) -> Obstacle:
     shape = draw(st.sampled_from(["circle", "box"]))
@@ -71,7 +72,9 @@ def test_mocap_bodies_follow_the_schedule_at_every_substep(monkeypatch, robot_na
     mocap = physics._obstacle_mocaps
     for time, positions in seen:
         np.testing.assert_allclose(positions[mocap][:, plane], physics.schedule.positions(time), atol=1e-12)
-    np.testing.assert_allclose(physics.data.mocap_pos[mocap][:, plane], physics.schedule.positions(physics.data.time), atol=1e-12)
+    np.testing.assert_allclose(
+        physics.data.mocap_pos[mocap][:, plane], physics.schedule.positions(physics.data.time), atol=1e-12
+    )
 
 
 @pytest.mark.parametrize("scenario", ["static", "dynamic"])
@@ -123,7 +126,9 @@ def test_signed_distance_of_circles_and_boxes():
 
 def test_layout_json_round_trip_and_use(tmp_path):
     layout = Layout(
-        ObstacleSchedule([Obstacle.circle((1.0, 1.0), 0.3), Obstacle.box((-2.0, 0.0), (0.2, 0.4), velocity=(1.0, 0.0))]),
+        ObstacleSchedule(
+            [Obstacle.circle((1.0, 1.0), 0.3), Obstacle.box((-2.0, 0.0), (0.2, 0.4), velocity=(1.0, 0.0))]
+        ),
         start=(0.0, -3.0),
         goal=(3.0, 3.0),
     )

@@ -1,4 +1,5 @@
-"""How episodes end: contact-based collisions (static, moving, between control steps), leaving the arena, success, timeout."""
+"""How episodes end: contact-based collisions (static, moving, between control steps), leaving
+the arena, success, timeout."""
 
 import dm_env
 import numpy as np
@@ -95,6 +96,8 @@ def test_the_closest_approach_between_control_steps_is_measured():
     env.reset()
     env.physics.set_robot_state(np.array([0.0, 4.0, 0.0, 0.0]))
     env.step(np.zeros(2))
-    at_control_step = env.physics.schedule.signed_distance(env.physics.robot_position(), env.physics.data.time).min() - 0.05
+    at_control_step = (
+        env.physics.schedule.signed_distance(env.physics.robot_position(), env.physics.data.time).min() - 0.05
+    )
     assert env.physics.substep_clearance == pytest.approx(0.3 - 0.1 - 0.05, abs=1e-9)
     assert at_control_step > 0.2

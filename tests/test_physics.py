@@ -46,7 +46,16 @@ def _quadrotor_reference(state: np.ndarray, actions: np.ndarray, dt: float, h: f
 
         def f(y):
             theta = y[2]
-            return np.array([y[3], y[4], y[5], -(t1 + t2) * np.sin(theta) / m, (t1 + t2) * np.cos(theta) / m - g, (t1 - t2) * d / inertia])
+            return np.array(
+                [
+                    y[3],
+                    y[4],
+                    y[5],
+                    -(t1 + t2) * np.sin(theta) / m,
+                    (t1 + t2) * np.cos(theta) / m - g,
+                    (t1 - t2) * d / inertia,
+                ]
+            )
 
         for _ in range(round(dt / h)):
             k1 = f(y)
@@ -130,7 +139,9 @@ def test_the_specs_equations_of_motion_are_what_mujoco_simulates(name):
     robot = envs.ROBOTS[name]
     random = np.random.RandomState(3)
     starts = np.stack([robot.random_state(random) for _ in range(4)])
-    actions = robot.actions.sample(random, (20, 4)) * 1.2  # partly outside the set: `integrate` projects, as the task does
+    actions = (
+        robot.actions.sample(random, (20, 4)) * 1.2
+    )  # partly outside the set: `integrate` projects, as the task does
     states = starts
     for k in range(20):
         states = robot.integrate(states, actions[k])

@@ -92,21 +92,44 @@ def test_evaluate_command_writes_the_summary(smoke_models, tmp_path, capsys):
 
     folder = smoke_models["states"].diffusion_path.parent
     out = tmp_path / "result.json"
-    code = main(["evaluate", "--robot", "point_mass", "--scenario", "dynamic", "--episodes", "2", "--batch", "2", "--warm-start", "2", "--checkpoints", str(folder), "--json", str(out)])
+    code = main(
+        [
+            "evaluate",
+            "--robot",
+            "point_mass",
+            "--scenario",
+            "dynamic",
+            "--episodes",
+            "2",
+            "--batch",
+            "2",
+            "--warm-start",
+            "2",
+            "--checkpoints",
+            str(folder),
+            "--json",
+            str(out),
+        ]
+    )
     assert code == 0
     summary = json.loads(out.read_text())
     assert summary["episodes"] == 2 and 0 <= summary["success_rate"] <= 1
-    assert summary["collisions"] + summary["out_of_bounds"] + summary["timeouts"] + round(2 * summary["success_rate"]) == 2
+    assert (
+        summary["collisions"] + summary["out_of_bounds"] + summary["timeouts"] + round(2 * summary["success_rate"]) == 2
+    )
     assert [e["seed"] for e in summary["per_episode"]] == [0, 1]
     assert main(["evaluate", "--robot", "quadrotor2d", "--checkpoints", str(folder), "--episodes", "1"]) == 2
     assert "quadrotor2d" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_comparison_video_of_projection_and_diffuser(smoke_models, tmp_path):
     import imageio_ffmpeg
 
     from safediff.videos import write_comparison
 
-    path, projected, baseline = write_comparison(smoke_models["states"], replace(CONFIG, batch=2), "dynamic", 0, tmp_path / "cmp.mp4", 160, 120)
+    path, projected, baseline = write_comparison(
+        smoke_models["states"], replace(CONFIG, batch=2), "dynamic", 0, tmp_path / "cmp.mp4", 160, 120
+    )
     frames, _ = imageio_ffmpeg.count_frames_and_secs(str(path))
     assert frames >= 2 and projected in {o.value for o in envs.Outcome} and baseline in {o.value for o in envs.Outcome}

@@ -83,7 +83,9 @@ def test_projection_moves_to_the_nearest_boundary():
     regions = Regions.from_schedules([schedule], np.zeros((1, 1)), 0.0, dtype=torch.float64)
     points = torch.tensor([[[[0.5, 0.0]], [[0.0, 0.0]], [[3.3, 0.1]]]], dtype=torch.float64)
     projected, inside = project(points, regions)
-    torch.testing.assert_close(projected[0, :, 0], torch.tensor([[1.0001, 0.0], [1.0001, 0.0], [3.5001, 0.1]], dtype=torch.float64))
+    torch.testing.assert_close(
+        projected[0, :, 0], torch.tensor([[1.0001, 0.0], [1.0001, 0.0], [3.5001, 0.1]], dtype=torch.float64)
+    )
     assert not inside.any()
 
 

@@ -112,7 +112,11 @@ def test_a_registered_robot_passes_the_conformance_suite_in_every_scenario(two_b
 def test_every_geom_below_the_robot_body_collides_whatever_the_file_says(two_body):
     """The child body's box (contype 0 in the file) hits the obstacle while the hub is still 0.15 m clear."""
     wall = Obstacle.circle((1.0, 0.0), 0.1)
-    env = envs.load("two_body", "static", task_kwargs={"layout": Layout(ObstacleSchedule([wall]), start=(-0.5, 0.0), goal=(-4.0, 4.0))})
+    env = envs.load(
+        "two_body",
+        "static",
+        task_kwargs={"layout": Layout(ObstacleSchedule([wall]), start=(-0.5, 0.0), goal=(-4.0, 4.0))},
+    )
     env.reset()
     while not env.step(np.array([2.0, 0.0])).last():
         pass
@@ -122,16 +126,41 @@ def test_every_geom_below_the_robot_body_collides_whatever_the_file_says(two_bod
     assert 0.9 - (x + 0.05) > 0.1  # the hub has not
 
 
-def test_the_cli_collects_trains_and_evaluates_a_robot_given_as_module_attribute(robot_folder, tmp_path, monkeypatch, capsys):
+def test_the_cli_collects_trains_and_evaluates_a_robot_given_as_module_attribute(
+    robot_folder, tmp_path, monkeypatch, capsys
+):
     monkeypatch.chdir(robot_folder)
-    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(robot_folder))])  # the CLI must find the working directory itself
+    monkeypatch.setattr(
+        sys, "path", [p for p in sys.path if p not in ("", str(robot_folder))]
+    )  # the CLI must find the working directory itself
     robot = "two_body_robot:SPEC"
     data, checkpoints = tmp_path / "data.npz", tmp_path / "checkpoints"
     assert main(["collect", "--robot", robot, "--preset", "smoke", "--trajectories", "60", "--out", str(data)]) == 0
     for model in ("diffusion", "value", "inverse-dynamics"):
-        assert main(["train", model, "--robot", robot, "--preset", "smoke", "--data", str(data), "--out", str(checkpoints)]) == 0
+        assert (
+            main(
+                ["train", model, "--robot", robot, "--preset", "smoke", "--data", str(data), "--out", str(checkpoints)]
+            )
+            == 0
+        )
     out = tmp_path / "result.json"
-    args = ["evaluate", "--robot", robot, "--scenario", "dynamic", "--episodes", "2", "--batch", "2", "--max-steps", "5", "--checkpoints", str(checkpoints), "--json", str(out)]
+    args = [
+        "evaluate",
+        "--robot",
+        robot,
+        "--scenario",
+        "dynamic",
+        "--episodes",
+        "2",
+        "--batch",
+        "2",
+        "--max-steps",
+        "5",
+        "--checkpoints",
+        str(checkpoints),
+        "--json",
+        str(out),
+    ]
     assert main(args) == 0
     result = json.loads(out.read_text())
     assert result["episodes"] == 2 and result["robot"] == "two_body"
@@ -164,15 +193,49 @@ BROKEN = {
     "a mocap body goal": ({"scene_xml": SCENE_XML.replace('name="goal" mocap="true"', 'name="goal"')}, {}),
     "the camera exists": ({}, {"camera": "side"}),
     "title is a Gymnasium name": ({}, {"title": "Two Body"}),
-    "state joints exist": ({}, {"state": (envs.StateComponent("x", "x", "position", 5.0), envs.StateComponent("vx", "x", "velocity", 5.0),
-                                          envs.StateComponent("y", "z", "position", 5.0), envs.StateComponent("vy", "z", "velocity", 5.0))}),
-    "joint types": ({}, {"state": (envs.StateComponent("x", "x", "position", 5.0), envs.StateComponent("vx", "x", "velocity", 5.0),
-                                   envs.StateComponent("y", "y", "sin", 1.0), envs.StateComponent("vy", "y", "velocity", 5.0))}),
-    "state joints belong to the robot": ({"extra": "<body name='other'><joint name='z' type='slide' axis='0 0 1'/><geom size='0.01'/></body>"},
-                                         {"state": (envs.StateComponent("x", "x", "position", 5.0), envs.StateComponent("vx", "x", "velocity", 5.0),
-                                                    envs.StateComponent("y", "y", "position", 5.0), envs.StateComponent("vy", "z", "velocity", 5.0))}),
-    "every position joint has its velocity": ({}, {"state": (envs.StateComponent("x", "x", "position", 5.0), envs.StateComponent("vx", "x", "velocity", 5.0),
-                                                             envs.StateComponent("y", "y", "position", 5.0))}),
+    "state joints exist": (
+        {},
+        {
+            "state": (
+                envs.StateComponent("x", "x", "position", 5.0),
+                envs.StateComponent("vx", "x", "velocity", 5.0),
+                envs.StateComponent("y", "z", "position", 5.0),
+                envs.StateComponent("vy", "z", "velocity", 5.0),
+            )
+        },
+    ),
+    "joint types": (
+        {},
+        {
+            "state": (
+                envs.StateComponent("x", "x", "position", 5.0),
+                envs.StateComponent("vx", "x", "velocity", 5.0),
+                envs.StateComponent("y", "y", "sin", 1.0),
+                envs.StateComponent("vy", "y", "velocity", 5.0),
+            )
+        },
+    ),
+    "state joints belong to the robot": (
+        {"extra": "<body name='other'><joint name='z' type='slide' axis='0 0 1'/><geom size='0.01'/></body>"},
+        {
+            "state": (
+                envs.StateComponent("x", "x", "position", 5.0),
+                envs.StateComponent("vx", "x", "velocity", 5.0),
+                envs.StateComponent("y", "y", "position", 5.0),
+                envs.StateComponent("vy", "z", "velocity", 5.0),
+            )
+        },
+    ),
+    "every position joint has its velocity": (
+        {},
+        {
+            "state": (
+                envs.StateComponent("x", "x", "position", 5.0),
+                envs.StateComponent("vx", "x", "velocity", 5.0),
+                envs.StateComponent("y", "y", "position", 5.0),
+            )
+        },
+    ),
     "the planar position is two slide joints along the plane": ({}, {"plane": (0, 2)}),
     "one actuator per action entry": ({}, {"actions": envs.ActionSet.box([-2.0, -2.0, -1.0], [2.0, 2.0, 1.0])}),
     "the action set fits the ctrlrange": ({"low": -1.0}, {}),

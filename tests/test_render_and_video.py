@@ -38,7 +38,25 @@ def test_a_written_video_has_every_frame(tmp_path):
 
 def test_video_command_records_an_episode(tmp_path, capsys):
     out = tmp_path / "random.mp4"
-    code = main(["video", "--robot", "quadrotor2d", "--scenario", "dynamic", "--policy", "random", "--steps", "8", "--width", "160", "--height", "120", "--out", str(out)])
+    code = main(
+        [
+            "video",
+            "--robot",
+            "quadrotor2d",
+            "--scenario",
+            "dynamic",
+            "--policy",
+            "random",
+            "--steps",
+            "8",
+            "--width",
+            "160",
+            "--height",
+            "120",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     count, _ = imageio_ffmpeg.count_frames_and_secs(str(out))
     assert count == 9  # the first observation and one frame per step

@@ -8,4 +8,13 @@ from safediff.planning.config import METHODS, MPC_METHODS, NEEDS_DYNAMICS, Plann
 from safediff.planning.planner import Planner, PlanRecord
 from safediff.planning.policy import Policy, make_planner
 
-__all__ = ["METHODS", "MPC_METHODS", "NEEDS_DYNAMICS", "PlanRecord", "Planner", "PlannerConfig", "Policy", "make_planner"]
+__all__ = [
+    "METHODS",
+    "MPC_METHODS",
+    "NEEDS_DYNAMICS",
+    "PlanRecord",
+    "Planner",
+    "PlannerConfig",
+    "Policy",
+    "make_planner",
+]

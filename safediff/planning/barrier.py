@@ -69,15 +69,34 @@ class BarrierUpdate:
         rows = (slack > 0).any(dim=-1).nonzero(as_tuple=True)
         if not rows[0].numel():
             return update
-        start, normals, floor, slack = update[rows], normals[rows], floor[rows], slack[rows]  # (P, 2), (P, M, 2), (P, M), (P, M)
+        start, normals, floor, slack = (
+            update[rows],
+            normals[rows],
+            floor[rows],
+            slack[rows],
+        )  # (P, 2), (P, M, 2), (P, M), (P, M)
         projected = start[:, None] + slack.clamp(min=0).nan_to_num(0.0)[..., None] * normals  # (P, M, 2)
         i, j = torch.combinations(torch.arange(floor.shape[1]), 2).unbind(dim=-1)
-        a, b, c = normals[:, i], normals[:, j], torch.stack([floor[:, i], floor[:, j]], dim=-1)  # corners: a . u = c_i, b . u = c_j
+        a, b, c = (
+            normals[:, i],
+            normals[:, j],
+            torch.stack([floor[:, i], floor[:, j]], dim=-1),
+        )  # corners: a . u = c_i, b . u = c_j
         det = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-        corner = torch.stack([b[..., 1] * c[..., 0] - a[..., 1] * c[..., 1], a[..., 0] * c[..., 1] - b[..., 0] * c[..., 0]], dim=-1) / det[..., None]
+        corner = (
+            torch.stack(
+                [b[..., 1] * c[..., 0] - a[..., 1] * c[..., 1], a[..., 0] * c[..., 1] - b[..., 0] * c[..., 0]], dim=-1
+            )
+            / det[..., None]
+        )
         corner = torch.where((det.abs()[..., None] > 1e-9) & torch.isfinite(corner), corner, start[:, None])
         candidates = torch.cat([start[:, None], projected, corner], dim=1)  # (P, 1 + M + M(M-1)/2, 2)
-        violation = (floor[:, None] - (candidates[:, :, None] * normals[:, None]).sum(dim=-1)).clamp(min=0).nan_to_num(0.0).amax(dim=-1)
+        violation = (
+            (floor[:, None] - (candidates[:, :, None] * normals[:, None]).sum(dim=-1))
+            .clamp(min=0)
+            .nan_to_num(0.0)
+            .amax(dim=-1)
+        )
         distance = (candidates - start[:, None]).norm(dim=-1)
         score = torch.where(violation <= TOLERANCE, distance, 1e6 + violation)
         update = update.clone()

@@ -40,24 +40,44 @@ class PlannerConfig:
     guide_steps: int = 1  # the reference: 2; 1 was measured as good and costs half (README, "Speed")
     unguided_last: int = 2  # no guidance in the last denoising steps
     scale_by_variance: bool = True
-    warm_start: int = 3  # K~, denoising steps after the first control step (the reference: 10; measured, README); 0 plans from noise every step
+    # K~, denoising steps after the first control step (the reference: 10; measured, README);
+    # 0 plans from noise every step
+    warm_start: int = 3
     guidance: bool = True
     margin: float = 0.2  # m, safety distance added to the robot's radius
     iterations: int = 10  # projection passes where enlarged regions overlap
     consistent_velocities: bool = True  # move velocities with the projected positions
     feasible_levels: int = _only("feasible", default=1)  # make plans feasible in the last this many denoising levels
-    evade_steps: int = _only("feasible", default=5)  # steps of an evasive manoeuvre before it returns to the action set's centre
-    feasible_passes: int = _only("feasible", default=1)  # rollouts per level (more alternate with the projection; measured worse, README)
-    barrier_rate: float = _only("cbf", default=1.0)  # gamma of the barrier condition h(x') >= (1 - gamma) h(x) at each denoising update
+    evade_steps: int = _only(
+        "feasible", default=5
+    )  # steps of an evasive manoeuvre before it returns to the action set's centre
+    feasible_passes: int = _only(
+        "feasible", default=1
+    )  # rollouts per level (more alternate with the projection; measured worse, README)
+    barrier_rate: float = _only(
+        "cbf", default=1.0
+    )  # gamma of the barrier condition h(x') >= (1 - gamma) h(x) at each denoising update
     samples: int = _only(*MPC_METHODS, default=256)  # action sequences sampled per episode and MPC iteration
-    mpc_iterations: int = _only(*MPC_METHODS, default=1)  # MPPI updates per control step (the first step of an episode: 4 times as many)
-    temperature: float = _only(*MPC_METHODS, default=0.05)  # MPPI's lambda, relative to the spread of the costs of a step's samples
-    exploration: float = _only(*MPC_METHODS, default=0.5)  # std of the sampled action noise, as a fraction of the action set's half-width
+    mpc_iterations: int = _only(
+        *MPC_METHODS, default=1
+    )  # MPPI updates per control step (the first step of an episode: 4 times as many)
+    temperature: float = _only(
+        *MPC_METHODS, default=0.05
+    )  # MPPI's lambda, relative to the spread of the costs of a step's samples
+    exploration: float = _only(
+        *MPC_METHODS, default=0.5
+    )  # std of the sampled action noise, as a fraction of the action set's half-width
     noise_hold: int = _only(*MPC_METHODS, default=5)  # control steps each sampled noise value is held
     trace: bool = True  # run the networks as traced TorchScript: the same numbers, less per-call overhead on CPU
 
     def __post_init__(self) -> None:
-        for name in ("scale", "margin", "barrier_rate", "temperature", "exploration"):  # s = 100 and s = 100.0 are one setting, in results files too
+        for name in (
+            "scale",
+            "margin",
+            "barrier_rate",
+            "temperature",
+            "exploration",
+        ):  # s = 100 and s = 100.0 are one setting, in results files too
             object.__setattr__(self, name, float(getattr(self, name)))
 
     def key(self) -> dict:

@@ -43,7 +43,9 @@ class RescaledActions(torch.nn.Module):
         self.dynamics = dynamics
         eye = torch.eye(given.action_low.size, dtype=torch.float64)
         offset = expected.normalise(given.unnormalise(torch.zeros_like(eye[:1]), "action"), "action")
-        self.weight = (expected.normalise(given.unnormalise(eye, "action"), "action") - offset).float()  # row i: the image of e_i
+        self.weight = (
+            expected.normalise(given.unnormalise(eye, "action"), "action") - offset
+        ).float()  # row i: the image of e_i
         self.offset = offset.float()
 
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -62,7 +64,14 @@ class MakeFeasible:
         action_set: ActionSetProjection,
         positions: ProjectPositions,
     ):
-        self.robot, self.config, self.dynamics, self.inverse, self.action_set, self.positions = robot, config, dynamics, inverse, action_set, positions
+        self.robot, self.config, self.dynamics, self.inverse, self.action_set, self.positions = (
+            robot,
+            config,
+            dynamics,
+            inverse,
+            action_set,
+            positions,
+        )
         self.state_dim = robot.state_dim
         actions = robot.actions
         centre, half = (actions.high + actions.low) / 2, (actions.high - actions.low) / 2
@@ -93,7 +102,8 @@ class MakeFeasible:
         return torch.stack(states, dim=1)
 
     def _followed(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
-        """The plan replaced by the rollout of its own feasible actions; the first of them is what the robot executes."""
+        """The plan replaced by the rollout of its own feasible actions; the first of them is what
+        the robot executes."""
         actions = self.actions(x)
         step.first_actions = actions[:, 0]
         followed = x.clone()
@@ -129,7 +139,9 @@ class MakeFeasible:
             candidates[:, :-1, self.state_dim :], candidates[:, -1, self.state_dim :] = actions, self.centre
         lasting = self._safe_steps(candidates, step)  # (E, M)
         best = lasting.argmax(dim=1)
-        replace = (step.safe_steps < horizon - 1).all(dim=1) & (lasting.max(dim=1).values > step.safe_steps.max(dim=1).values)
+        replace = (step.safe_steps < horizon - 1).all(dim=1) & (
+            lasting.max(dim=1).values > step.safe_steps.max(dim=1).values
+        )
         episodes = torch.nonzero(replace).flatten()
         rows = episodes * step.batch + step.safe_steps[episodes].argmin(dim=1)
         chosen = episodes * manoeuvres + best[episodes]
@@ -142,4 +154,6 @@ class MakeFeasible:
         return x
 
     def _safe_steps(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
-        return safe_steps(self.positions.metres(x).reshape(step.count, -1, x.shape[1], 2), step.regions, self.robot.arena)
+        return safe_steps(
+            self.positions.metres(x).reshape(step.count, -1, x.shape[1], 2), step.regions, self.robot.arena
+        )

@@ -24,7 +24,9 @@ class ValueGuidance:
         for _ in range(self.config.guide_steps):
             with torch.enable_grad():
                 point = mean.detach().requires_grad_(True)
-                (gradient,) = torch.autograd.grad(self.value(point[..., : self.state_dim], step.goals, steps).sum(), point)
+                (gradient,) = torch.autograd.grad(
+                    self.value(point[..., : self.state_dim], step.goals, steps).sum(), point
+                )
             if self.config.scale_by_variance:
                 gradient = gradient * log_variance.exp()
             mean = mean + self.config.scale * gradient

@@ -36,13 +36,18 @@ UNSAFE_STEP_COST = 100.0  # m of goal distance one unsafe step costs: more than 
 # RK4 steps per control step of the oracle: against MuJoCo over 40 quadrotor steps, 1 errs by
 # 0.27 mm, 2 by 0.015 mm, 5 by 0.0004 mm; the double integrator is exact at any count.
 ORACLE_SUBSTEPS = 2
-FIRST_STEP_ITERATIONS = 4  # times more MPPI updates at an episode's first step, which starts from the action set's centre
+FIRST_STEP_ITERATIONS = (
+    4  # times more MPPI updates at an episode's first step, which starts from the action set's centre
+)
 
 
 def learned_dynamics(models: Models, trace: bool) -> Dynamics:
     """The forward dynamics model, in physical units."""
     if models.dynamics is None:
-        raise ValueError("method 'mppi' needs a forward dynamics model: train one with `safediff train dynamics` and load the models with dynamics=True")
+        raise ValueError(
+            "method 'mppi' needs a forward dynamics model: train one with `safediff train dynamics` and load the "
+            "models with dynamics=True"
+        )
     robot, normaliser = models.robot, models.dynamics.normaliser
     example = (torch.zeros(2, robot.state_dim), torch.zeros(2, robot.action_dim))
     network = prepare(models.dynamics.network(), example, trace, freeze=True)
@@ -58,8 +63,13 @@ def learned_dynamics(models: Models, trace: bool) -> Dynamics:
 def true_dynamics(robot: RobotSpec) -> Dynamics:
     """The robot's equations of motion: privileged, for the oracle alone."""
     if robot.equations is None:
-        raise ValueError(f"method 'oracle' needs the robot's equations of motion, and robot {robot.name!r} has none (RobotSpec.equations)")
-    return lambda states, actions: torch.as_tensor(robot.integrate(states.double().numpy(), actions.double().numpy(), ORACLE_SUBSTEPS), dtype=torch.float32)
+        raise ValueError(
+            f"method 'oracle' needs the robot's equations of motion, and robot {robot.name!r} has none "
+            "(RobotSpec.equations)"
+        )
+    return lambda states, actions: torch.as_tensor(
+        robot.integrate(states.double().numpy(), actions.double().numpy(), ORACLE_SUBSTEPS), dtype=torch.float32
+    )
 
 
 class SampledMPC:
@@ -85,10 +95,18 @@ class SampledMPC:
         with timer("initialise"):
             states = torch.as_tensor(np.stack([o["state"] for o in observations]), dtype=torch.float32)
             goals = torch.as_tensor(np.stack([o["goal"] for o in observations]), dtype=torch.float32)
-            regions = regions_over_plan(observations, self.robot.arena, self.robot.control_timestep, self.horizon, self.robot.radius + self.config.margin)
+            regions = regions_over_plan(
+                observations,
+                self.robot.arena,
+                self.robot.control_timestep,
+                self.horizon,
+                self.robot.radius + self.config.margin,
+            )
             centre = (self.low + self.high) / 2
             warm = [self.means[e] for e in episodes]
-            mean = torch.stack([centre.expand(steps, -1) if w is None else torch.cat([w[1:], centre[None]]) for w in warm])
+            mean = torch.stack(
+                [centre.expand(steps, -1) if w is None else torch.cat([w[1:], centre[None]]) for w in warm]
+            )
             # All of a call's episodes get the first step's updates if one of them starts: in an
             # evaluation they all start together, so an episode's result does not depend on the others.
             iterations = self.config.mpc_iterations * (FIRST_STEP_ITERATIONS if any(w is None for w in warm) else 1)
@@ -129,7 +147,12 @@ class SampledMPC:
         count, samples, (steps, dim) = mean.shape[0], self.config.samples, mean.shape[1:]
         hold = self.config.noise_hold
         knots = -(-steps // hold)
-        noise = self.noise.draw(episodes, (samples, knots, dim)).reshape(count, samples, knots, dim).repeat_interleave(hold, dim=2)[:, :, :steps] * self.spread
+        noise = (
+            self.noise.draw(episodes, (samples, knots, dim))
+            .reshape(count, samples, knots, dim)
+            .repeat_interleave(hold, dim=2)[:, :, :steps]
+            * self.spread
+        )
         noise[:, 0] = 0
         return torch.clamp(mean[:, None] + noise, self.low, self.high)
 
@@ -144,7 +167,9 @@ class SampledMPC:
             positions.append(current[:, self.position])
         return torch.stack(positions, dim=1).reshape(count, samples, -1, 2)
 
-    def _cost(self, paths: torch.Tensor, goals: torch.Tensor, regions: Regions | None) -> tuple[torch.Tensor, torch.Tensor]:
+    def _cost(
+        self, paths: torch.Tensor, goals: torch.Tensor, regions: Regions | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """(E, K) cost of every path, and how many steps each stays safe."""
         lasting = safe_steps(paths, regions, self.robot.arena)
         distance = (paths[:, :, 1:] - goals[:, None, None]).norm(dim=-1).sum(dim=-1)
@@ -157,13 +182,30 @@ class SampledMPC:
         weights = torch.softmax(-excess / scale, dim=1)
         return (weights[..., None, None] * sequences).sum(dim=1)
 
-    def _record(self, plan: torch.Tensor, values: torch.Tensor, unsafe: torch.Tensor, regions: Regions | None, timings: dict[str, float]) -> PlanRecord:
-        """The executed plans in `PlanRecord`'s layout: one plan per episode, its positions (the states the MPC rolls out are not kept)."""
+    def _record(
+        self,
+        plan: torch.Tensor,
+        values: torch.Tensor,
+        unsafe: torch.Tensor,
+        regions: Regions | None,
+        timings: dict[str, float],
+    ) -> PlanRecord:
+        """The executed plans in `PlanRecord`'s layout: one plan per episode, its positions (the
+        states the MPC rolls out are not kept)."""
         states = np.zeros((plan.shape[0], 1, self.horizon, self.robot.state_dim))
         states[..., self.position] = plan[:, None].double().numpy()
         clearance = plan_clearance(plan[:, None], regions, self.robot.radius, self.robot.radius + self.config.margin)
         flags = unsafe[:, None].numpy()
-        return PlanRecord(states, values[:, None].numpy(), np.zeros(plan.shape[0], dtype=int), flags, flags[:, 0], clearance, clearance, timings)
+        return PlanRecord(
+            states,
+            values[:, None].numpy(),
+            np.zeros(plan.shape[0], dtype=int),
+            flags,
+            flags[:, 0],
+            clearance,
+            clearance,
+            timings,
+        )
 
 
 def make_mpc(models: Models, config: PlannerConfig, seeds: list[int]) -> SampledMPC:

@@ -43,7 +43,9 @@ class PlanRecord:
     chosen: np.ndarray  # (E,) index of the executed plan
     unsafe: np.ndarray  # (E, B) plans that the safety stages could not make safe
     fallback: np.ndarray  # (E,) no plan was safe: the executed one came from the fallback (selection.select)
-    clearance_before: np.ndarray  # (E, B) min distance of planned positions to obstacles before the last safety stages, m
+    clearance_before: (
+        np.ndarray
+    )  # (E, B) min distance of planned positions to obstacles before the last safety stages, m
     clearance_after: np.ndarray  # (E, B) the same after them
     timings: dict[str, float] = field(default_factory=dict)  # seconds per stage of the control step
 
@@ -56,7 +58,9 @@ def prepare(network: torch.nn.Module, example: tuple, trace: bool, freeze: bool)
     with torch.no_grad(), warnings.catch_warnings():
         # TorchScript is deprecated for torch.compile, which was measured slower here (README, "Speed").
         warnings.filterwarnings("ignore", ".*torch.jit.*deprecated", DeprecationWarning)
-        warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)  # GroupNorm's batch-size check, constant here
+        warnings.filterwarnings(
+            "ignore", category=torch.jit.TracerWarning
+        )  # GroupNorm's batch-size check, constant here
         traced = torch.jit.trace(network, example)
         return torch.jit.freeze(traced) if freeze else traced
 
@@ -73,10 +77,15 @@ class Planner:
         plans, steps = torch.zeros(self.shape), torch.zeros(config.batch, dtype=torch.long)
         states, goals = plans[..., : self.state_dim], torch.zeros(config.batch, 2)
         self.unet = prepare(models.diffusion.network(), (plans, steps), config.trace, freeze=True)
-        self.value = prepare(models.value.network(), (states, goals, steps), config.trace, freeze=False)  # guidance differentiates it
-        inverse = models.inverse_dynamics and prepare(models.inverse_dynamics.network(), (states[:, 0], states[:, 0]), config.trace, freeze=True)
+        self.value = prepare(
+            models.value.network(), (states, goals, steps), config.trace, freeze=False
+        )  # guidance differentiates it
+        inverse = models.inverse_dynamics and prepare(
+            models.inverse_dynamics.network(), (states[:, 0], states[:, 0]), config.trace, freeze=True
+        )
         self.normaliser = models.diffusion.normaliser
-        # Actions come from the diffusion model (states-actions) or the inverse dynamics, each in its own checkpoint's scaling.
+        # Actions come from the diffusion model (states-actions) or the inverse dynamics, each in
+        # its own checkpoint's scaling.
         self.action_normaliser = action_normaliser = (models.inverse_dynamics or models.diffusion).normaliser
         self.goal_scale = models.value.extra["goal_scale"]
 
@@ -85,7 +94,9 @@ class Planner:
         self.denoiser = Denoiser(self.unet, self.schedule)
         self.guidance = ValueGuidance(self.value, self.state_dim, config)
         action_set = ActionSetProjection(self.robot, action_normaliser)
-        projection = ProjectPositions(self.robot, config, self.normaliser, action_set if models.trajectory == "states-actions" else None)
+        projection = ProjectPositions(
+            self.robot, config, self.normaliser, action_set if models.trajectory == "states-actions" else None
+        )
         if config.method == "diffuser":
             self.safety = []
         elif config.method == "projection":
@@ -98,13 +109,24 @@ class Planner:
         self.position = list(self.robot.position_indices)
         self.last: PlanRecord | None = None
 
-    def _feasibility(self, models: Models, inverse, action_set: ActionSetProjection, projection: ProjectPositions) -> MakeFeasible:
+    def _feasibility(
+        self, models: Models, inverse, action_set: ActionSetProjection, projection: ProjectPositions
+    ) -> MakeFeasible:
         if models.dynamics is None:
-            raise ValueError(f"method {self.config.method!r} needs a forward dynamics model: train one with `safediff train dynamics` and load the models with dynamics=True")
+            raise ValueError(
+                f"method {self.config.method!r} needs a forward dynamics model: train one with `safediff train "
+                "dynamics` and load the models with dynamics=True"
+            )
         scaling = models.dynamics.normaliser
         if not scaling.matches(self.normaliser, ("state",)):
-            raise ValueError("the forward dynamics model was trained with another normalisation of the states than the diffusion model")
-        states, actions = torch.zeros(self.config.batch, self.state_dim), torch.zeros(self.config.batch, self.robot.action_dim)
+            raise ValueError(
+                "the forward dynamics model was trained with another normalisation of the states than the diffusion "
+                "model"
+            )
+        states, actions = (
+            torch.zeros(self.config.batch, self.state_dim),
+            torch.zeros(self.config.batch, self.robot.action_dim),
+        )
         dynamics = prepare(models.dynamics.network(), (states, actions), self.config.trace, freeze=True)
         if not scaling.matches(self.action_normaliser, ("action",)):
             dynamics = RescaledActions(dynamics, self.action_normaliser, scaling)
@@ -112,10 +134,25 @@ class Planner:
 
     def _control_step(self, observations: list, episodes: list[int]) -> ControlStep:
         batch = self.config.batch
-        states = torch.as_tensor(self.normaliser.normalise(np.stack([o["state"] for o in observations]), "state"), dtype=torch.float32)
+        states = torch.as_tensor(
+            self.normaliser.normalise(np.stack([o["state"] for o in observations]), "state"), dtype=torch.float32
+        )
         goals = torch.as_tensor(np.stack([o["goal"] for o in observations]) * self.goal_scale, dtype=torch.float32)
-        regions = regions_over_plan(observations, self.robot.arena, self.robot.control_timestep, self.models.horizon, self.robot.radius + self.config.margin)
-        return ControlStep(episodes, batch, states.repeat_interleave(batch, 0), goals.repeat_interleave(batch, 0), regions, torch.zeros(len(episodes), batch, dtype=torch.bool))
+        regions = regions_over_plan(
+            observations,
+            self.robot.arena,
+            self.robot.control_timestep,
+            self.models.horizon,
+            self.robot.radius + self.config.margin,
+        )
+        return ControlStep(
+            episodes,
+            batch,
+            states.repeat_interleave(batch, 0),
+            goals.repeat_interleave(batch, 0),
+            regions,
+            torch.zeros(len(episodes), batch, dtype=torch.bool),
+        )
 
     def act(self, observations: list, episodes: list[int] | None = None) -> np.ndarray:
         """Actions (E, action_dim) for the observations of `episodes` (default: all, in order)."""
@@ -142,12 +179,16 @@ class Planner:
                         x = stage(x, step)
         with timer("select"):
             with torch.no_grad():
-                values = self.value(x[..., : self.state_dim], step.goals, torch.zeros(x.shape[0], dtype=torch.long)).reshape(step.count, -1)
+                values = self.value(
+                    x[..., : self.state_dim], step.goals, torch.zeros(x.shape[0], dtype=torch.long)
+                ).reshape(step.count, -1)
             chosen = select(values, step.unsafe, step.safe_steps)
         with timer("decode"):
             actions = self.first_action(x, chosen, step.first_actions)
         plans = x.reshape(step.count, *self.shape)
-        self.warm_start.remember(episodes, plans if step.warm_start_from is None else step.warm_start_from.reshape(plans.shape))
+        self.warm_start.remember(
+            episodes, plans if step.warm_start_from is None else step.warm_start_from.reshape(plans.shape)
+        )
         self.last = self._record(plans, before_safety.reshape(plans.shape), values, chosen, step, timer.seconds)
         return actions
 
@@ -160,12 +201,28 @@ class Planner:
     def _record(self, plans, before, values, chosen, step: ControlStep, timings: dict[str, float]) -> PlanRecord:
         physical = self._physical(plans)
         radius, inflation = self.robot.radius, self.robot.radius + self.config.margin
-        clearance = lambda p: plan_clearance(torch.as_tensor(p[..., self.position], dtype=torch.float32), step.regions, radius, inflation)  # noqa: E731
+
+        def clearance(p):
+            return plan_clearance(
+                torch.as_tensor(p[..., self.position], dtype=torch.float32), step.regions, radius, inflation
+            )
+
         unsafe = step.unsafe.numpy()
-        return PlanRecord(physical, values.numpy(), chosen.numpy(), unsafe, unsafe.all(axis=1), clearance(self._physical(before)), clearance(physical), timings)
+        return PlanRecord(
+            physical,
+            values.numpy(),
+            chosen.numpy(),
+            unsafe,
+            unsafe.all(axis=1),
+            clearance(self._physical(before)),
+            clearance(physical),
+            timings,
+        )
 
     def _physical(self, plans: torch.Tensor) -> np.ndarray:
         states = self.normaliser.unnormalise(plans[..., : self.state_dim].double(), "state")
         if self.models.trajectory == "states-actions":
-            states = torch.cat([states, self.action_normaliser.unnormalise(plans[..., self.state_dim :].double(), "action")], dim=-1)
+            states = torch.cat(
+                [states, self.action_normaliser.unnormalise(plans[..., self.state_dim :].double(), "action")], dim=-1
+            )
         return states.numpy()

@@ -23,18 +23,24 @@ class ActionSetProjection:
         self.actions, self.normaliser = robot.actions, normaliser
 
     def __call__(self, normalised: torch.Tensor) -> torch.Tensor:
-        return self.normaliser.normalise(self.actions.project(self.normaliser.unnormalise(normalised, "action"), xp=torch), "action")
+        return self.normaliser.normalise(
+            self.actions.project(self.normaliser.unnormalise(normalised, "action"), xp=torch), "action"
+        )
 
 
 class ProjectPositions:
     name = "project"
 
-    def __init__(self, robot: RobotSpec, config: PlannerConfig, normaliser: Normaliser, actions: ActionSetProjection | None):
+    def __init__(
+        self, robot: RobotSpec, config: PlannerConfig, normaliser: Normaliser, actions: ActionSetProjection | None
+    ):
         self.robot, self.config, self.actions = robot, config, actions
         self.state_dim = robot.state_dim
         self.position = list(robot.position_indices)
         joints = [robot.state[i].joint for i in self.position]
-        self.velocity = [next(i for i, c in enumerate(robot.state) if c.joint == j and c.quantity == "velocity") for j in joints]
+        self.velocity = [
+            next(i for i, c in enumerate(robot.state) if c.joint == j and c.quantity == "velocity") for j in joints
+        ]
         self.position_bound = torch.tensor([robot.state[i].bound for i in self.position])
         self.velocity_bound = torch.tensor([robot.state[i].bound for i in self.velocity])
 
@@ -56,7 +62,9 @@ class ProjectPositions:
             padded = torch.cat([shift, shift[:, :, -1:]], dim=2)
             velocity_shift = (padded[:, :, 2:] - padded[:, :, :-2]) / (2 * self.robot.control_timestep)
             velocity_shift = torch.cat([torch.zeros_like(shift[:, :, :1]), velocity_shift], dim=2)
-            x[..., self.velocity] = x[..., self.velocity] + (velocity_shift / self.velocity_bound).reshape(-1, horizon, 2)
+            x[..., self.velocity] = x[..., self.velocity] + (velocity_shift / self.velocity_bound).reshape(
+                -1, horizon, 2
+            )
         return x
 
     def __call__(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:

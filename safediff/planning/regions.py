@@ -38,7 +38,9 @@ class Regions:
     valid: torch.Tensor  # (E, M) bool, False for padding
 
     @classmethod
-    def from_schedules(cls, schedules: list[ObstacleSchedule], times: np.ndarray, inflation: float, dtype=torch.float32) -> Regions:
+    def from_schedules(
+        cls, schedules: list[ObstacleSchedule], times: np.ndarray, inflation: float, dtype=torch.float32
+    ) -> Regions:
         """`times` (E, H): the absolute times of each episode's plan steps."""
         count = max([len(s) for s in schedules] + [1])
         episodes, horizon = times.shape
@@ -70,7 +72,10 @@ def schedule_from_observation(observation, arena: float) -> ObstacleSchedule:
     obstacles = [
         Obstacle("box" if is_box else "circle", tuple(p), tuple(s), tuple(v))
         for p, s, v, is_box in zip(
-            observation["obstacle_position"][mask], observation["obstacle_size"][mask], observation["obstacle_velocity"][mask], observation["obstacle_is_box"][mask] > 0
+            observation["obstacle_position"][mask],
+            observation["obstacle_size"][mask],
+            observation["obstacle_velocity"][mask],
+            observation["obstacle_is_box"][mask] > 0,
         )
     ]
     return ObstacleSchedule(obstacles, arena)
@@ -117,14 +122,18 @@ def distance_gradient(points: torch.Tensor, regions: Regions) -> torch.Tensor:
     return torch.where(regions.is_box[:, None, None, :, None], box, circle)
 
 
-def segment_distance(points: torch.Tensor, regions: Regions, fractions: tuple[float, ...] = (0.25, 0.5, 0.75)) -> torch.Tensor:
+def segment_distance(
+    points: torch.Tensor, regions: Regions, fractions: tuple[float, ...] = (0.25, 0.5, 0.75)
+) -> torch.Tensor:
     """Smallest signed distance to any region inside each segment between consecutive plan points,
     (E, B, H-1), sampled at `fractions` of the way, with the regions moved the same fraction of
     their way between the two steps. `points` (E, B, H, 2), `regions` over the same H steps."""
     episodes, batch, horizon, _ = points.shape
     f = torch.tensor(fractions, dtype=points.dtype)
     between = points[:, :, :-1, None] * (1 - f[:, None]) + points[:, :, 1:, None] * f[:, None]  # (E, B, H-1, F, 2)
-    centers = regions.centers[:, :-1, None] * (1 - f[:, None, None]) + regions.centers[:, 1:, None] * f[:, None, None]  # (E, H-1, F, M, 2)
+    centers = (
+        regions.centers[:, :-1, None] * (1 - f[:, None, None]) + regions.centers[:, 1:, None] * f[:, None, None]
+    )  # (E, H-1, F, M, 2)
     moving = Regions(centers.flatten(1, 2), regions.half_sizes, regions.is_box, regions.valid)
     distance = signed_distance(between.flatten(2, 3), moving).min(dim=-1).values
     return distance.reshape(episodes, batch, horizon - 1, len(fractions)).min(dim=-1).values

@@ -16,7 +16,9 @@ def select(values: torch.Tensor, unsafe: torch.Tensor, safe_steps: torch.Tensor 
     (`diffuser`), the plan of highest value."""
     candidates = ~unsafe
     if safe_steps is not None:
-        candidates = candidates | (unsafe.all(dim=1, keepdim=True) & (safe_steps == safe_steps.max(dim=1, keepdim=True).values))
+        candidates = candidates | (
+            unsafe.all(dim=1, keepdim=True) & (safe_steps == safe_steps.max(dim=1, keepdim=True).values)
+        )
     ranked = values.masked_fill(~candidates, float("-inf"))
     return torch.where(candidates.any(dim=1, keepdim=True), ranked, values).argmax(dim=1)
 

@@ -19,10 +19,18 @@ class ControlStep:
     goals: torch.Tensor  # (E*B, 2) in the value model's goal units
     regions: Regions | None  # enlarged obstacles at plan steps 0..H-1, in metres; None without obstacles
     unsafe: torch.Tensor  # (E, B) plans the last safety stage could not make safe
-    warm_start_from: torch.Tensor | None = None  # (E*B, H, C) what the next control step starts from, where a stage replaced the denoised plans
-    first_actions: torch.Tensor | None = None  # (E*B, A) normalised, where a stage fixed the action each plan starts with
-    safe_steps: torch.Tensor | None = None  # (E, B) plan steps before a plan's first violation, where a stage measured it
-    before_update: torch.Tensor | None = None  # (E*B, H, C) the plans before this noise level's update (the `cbf` stage constrains the update)
+    warm_start_from: torch.Tensor | None = (
+        None  # (E*B, H, C) what the next control step starts from, where a stage replaced the denoised plans
+    )
+    first_actions: torch.Tensor | None = (
+        None  # (E*B, A) normalised, where a stage fixed the action each plan starts with
+    )
+    safe_steps: torch.Tensor | None = (
+        None  # (E, B) plan steps before a plan's first violation, where a stage measured it
+    )
+    before_update: torch.Tensor | None = (
+        None  # (E*B, H, C) the plans before this noise level's update (the `cbf` stage constrains the update)
+    )
 
     @property
     def count(self) -> int:

@@ -21,7 +21,15 @@ def equations(state: np.ndarray, action: np.ndarray) -> np.ndarray:
     vx, vy, sin, cos, spin = state[..., 1], state[..., 3], state[..., 4], state[..., 5], state[..., 6]
     force, torque = action[..., 0], action[..., 1]
     return np.stack(
-        [vx, (force * cos - DRAG * vx) / MASS, vy, (force * sin - DRAG * vy) / MASS, cos * spin, -sin * spin, (torque - SPIN_DRAG * spin) / INERTIA],
+        [
+            vx,
+            (force * cos - DRAG * vx) / MASS,
+            vy,
+            (force * sin - DRAG * vy) / MASS,
+            cos * spin,
+            -sin * spin,
+            (torque - SPIN_DRAG * spin) / INERTIA,
+        ],
         axis=-1,
     )
 
