@@ -9,12 +9,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import envs
 from envs.video import write_video
 from safediff.evaluate import evaluate
 from safediff.paths import check_output_folder, check_replaceable
 from safediff.checkpoint import Models
 from safediff.planning import PlannerConfig
+from safediff.reproduce import PAPER_ROBOTS
 from safediff.videos import comparison
 
 DEMO_SCENARIO = "dynamic"
@@ -34,7 +34,7 @@ def demo(
     config: PlannerConfig = PlannerConfig(),
     seed: int = 0,
     gif: bool = True,
-    robots: tuple[str, ...] = tuple(envs.ROBOTS),
+    robots: tuple[str, ...] = PAPER_ROBOTS,
     max_steps: int | None = None,
     overwrite: bool = False,
 ) -> tuple[str, list[str], list[Path]]:

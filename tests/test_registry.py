@@ -1,6 +1,7 @@
 """Robots from outside the package: registration, the rules a spec must satisfy, several bodies,
 and the whole pipeline (collect, train, evaluate) through the CLI with `--robot module:ATTRIBUTE`."""
 
+import importlib.metadata
 import json
 import sys
 import textwrap
@@ -267,3 +268,21 @@ def test_robot_radius_gives_a_spec_that_agrees_with_the_geom():
     env = envs.load("point_mass", "empty", task_kwargs={"robot_radius": 0.2, "random": 0})
     assert env.task.robot.radius == pytest.approx(0.2) and env.physics.robot.radius == pytest.approx(0.2)
     assert envs.ROBOTS["point_mass"].radius == pytest.approx(0.05)
+
+
+def test_an_installed_package_provides_a_robot_through_its_entry_point(robot_folder, monkeypatch):
+    """The plugin convention: a package declares `[project.entry-points."safediff.robots"]`; the robot
+    is registered the first time its name is asked for."""
+    module = robot_folder / "plugin_robot.py"
+    module.write_text(
+        textwrap.dedent(MODULE).replace('name="two_body"', 'name="plugin_robot"').replace('"TwoBody"', '"PluginRobot"')
+    )
+    monkeypatch.syspath_prepend(str(robot_folder))
+    entry = importlib.metadata.EntryPoint(
+        name="plugin_robot", value="plugin_robot:SPEC", group=envs.registry.ENTRY_POINT_GROUP
+    )
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: [entry] if group == entry.group else [])
+    assert "plugin_robot" not in envs.ROBOTS
+    spec = envs.robot_spec("plugin_robot")
+    assert envs.ROBOTS["plugin_robot"] is spec and spec.radius == pytest.approx(ARM_REACH, abs=1e-4)
+    assert envs.load("plugin_robot", "dynamic", task_kwargs={"random": 0}).reset().observation["state"].shape == (4,)
