@@ -177,6 +177,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 def _demo(args: argparse.Namespace) -> int:
     from safediff.demo import demo
+    from safediff.reproduce import PAPER_ROBOTS
 
     _at_least(args.episodes, 1, "--episodes")
     table, videos, _ = demo(
@@ -185,6 +186,7 @@ def _demo(args: argparse.Namespace) -> int:
         paths.checkpoint_root(args.checkpoints),
         _planner_config(args),
         seed=args.seed,
+        robots=tuple(envs.robot_spec(robot).name for robot in args.robots) if args.robots else PAPER_ROBOTS,
         overwrite=args.overwrite,
     )
     print(table)
@@ -381,10 +383,14 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.set_defaults(run=_reproduce)
 
     demo = commands.add_parser(
-        "demo", help="projection vs Diffuser in the dynamic scenario, both robots: a table and videos"
+        "demo",
+        help="projection vs Diffuser in the dynamic scenario, the paper's robots or --robots: a table and videos",
     )
     demo.add_argument("--episodes", type=int, default=5, help="episodes per robot and method")
     demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument(
+        "--robots", nargs="+", metavar="ROBOT", help="by name or module:ATTRIBUTE (default: the paper's two)"
+    )
     demo.add_argument("--checkpoints", type=Path, help=CHECKPOINT_ROOT_HELP)
     demo.add_argument(
         "--out", type=Path, default=paths.RUNS_FOLDER / "demo", help="video folder (default: %(default)s)"
