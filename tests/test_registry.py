@@ -185,6 +185,12 @@ def _spec(**changes) -> envs.RobotSpec:
     return replace(namespace["SPEC"], **{"name": "broken", "title": "Broken", **changes})
 
 
+def _state(*second_joint) -> dict:
+    """A state of the x joint's two entries, then `second_joint`'s (name, joint, quantity, bound) entries."""
+    entries = (("x", "x", "position", 5.0), ("vx", "x", "velocity", 5.0), *second_joint)
+    return {"state": tuple(envs.StateComponent(*entry) for entry in entries)}
+
+
 MISSING = "nowhere.xml"
 BROKEN = {
     # rule: how to break it (keyword arguments of _write_robot, changes to the spec)
@@ -194,49 +200,13 @@ BROKEN = {
     "a mocap body goal": ({"scene_xml": SCENE_XML.replace('name="goal" mocap="true"', 'name="goal"')}, {}),
     "the camera exists": ({}, {"camera": "side"}),
     "title is a Gymnasium name": ({}, {"title": "Two Body"}),
-    "state joints exist": (
-        {},
-        {
-            "state": (
-                envs.StateComponent("x", "x", "position", 5.0),
-                envs.StateComponent("vx", "x", "velocity", 5.0),
-                envs.StateComponent("y", "z", "position", 5.0),
-                envs.StateComponent("vy", "z", "velocity", 5.0),
-            )
-        },
-    ),
-    "joint types": (
-        {},
-        {
-            "state": (
-                envs.StateComponent("x", "x", "position", 5.0),
-                envs.StateComponent("vx", "x", "velocity", 5.0),
-                envs.StateComponent("y", "y", "sin", 1.0),
-                envs.StateComponent("vy", "y", "velocity", 5.0),
-            )
-        },
-    ),
+    "state joints exist": ({}, _state(("y", "z", "position", 5.0), ("vy", "z", "velocity", 5.0))),
+    "joint types": ({}, _state(("y", "y", "sin", 1.0), ("vy", "y", "velocity", 5.0))),
     "state joints belong to the robot": (
         {"extra": "<body name='other'><joint name='z' type='slide' axis='0 0 1'/><geom size='0.01'/></body>"},
-        {
-            "state": (
-                envs.StateComponent("x", "x", "position", 5.0),
-                envs.StateComponent("vx", "x", "velocity", 5.0),
-                envs.StateComponent("y", "y", "position", 5.0),
-                envs.StateComponent("vy", "z", "velocity", 5.0),
-            )
-        },
+        _state(("y", "y", "position", 5.0), ("vy", "z", "velocity", 5.0)),
     ),
-    "every position joint has its velocity": (
-        {},
-        {
-            "state": (
-                envs.StateComponent("x", "x", "position", 5.0),
-                envs.StateComponent("vx", "x", "velocity", 5.0),
-                envs.StateComponent("y", "y", "position", 5.0),
-            )
-        },
-    ),
+    "every position joint has its velocity": ({}, _state(("y", "y", "position", 5.0))),
     "the planar position is two slide joints along the plane": ({}, {"plane": (0, 2)}),
     "one actuator per action entry": ({}, {"actions": envs.ActionSet.box([-2.0, -2.0, -1.0], [2.0, 2.0, 1.0])}),
     "the action set fits the ctrlrange": ({"low": -1.0}, {}),
