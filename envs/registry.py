@@ -226,7 +226,7 @@ def _check_joints(spec: RobotSpec, model: mujoco.MjModel, fail) -> None:
                 f"{mujoco.mjtJoint(joint.type[0]).name}",
                 f"a {component.quantity} entry reads a {' or '.join(allowed)} joint",
             )
-        if not _below(model, joint.bodyid[0], model.body("robot").id):
+        if not scene.robot_bodies(model)[joint.bodyid[0]]:
             raise fail(
                 "state joints belong to the robot",
                 f"joint {component.joint!r} is not in the subtree of the body 'robot'",
@@ -263,15 +263,6 @@ def _has(lookup, name: str) -> bool:
     except KeyError:
         return False
     return True
-
-
-def _below(model: mujoco.MjModel, body: int, ancestor: int) -> bool:
-    """Whether `body` is `ancestor` or one of its descendants."""
-    while body > 0:
-        if body == ancestor:
-            return True
-        body = model.body_parentid[body]
-    return False
 
 
 def _check_actuators(spec: RobotSpec, model: mujoco.MjModel, fail) -> None:

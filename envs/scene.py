@@ -48,13 +48,18 @@ def parked_position(robot: RobotSpec) -> np.ndarray:
     return position
 
 
-def robot_geoms(model: mujoco.MjModel) -> np.ndarray:
-    """Which geoms belong to the subtree of the body `robot` (a boolean per geom)."""
+def robot_bodies(model: mujoco.MjModel) -> np.ndarray:
+    """Which bodies belong to the subtree of the body `robot` (a boolean per body)."""
     in_subtree = np.zeros(model.nbody, dtype=bool)
     in_subtree[model.body("robot").id] = True
     for body in range(1, model.nbody):  # a parent's id is always smaller than its child's
         in_subtree[body] |= in_subtree[model.body_parentid[body]]
-    return in_subtree[model.geom_bodyid]
+    return in_subtree
+
+
+def robot_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """Which geoms belong to the subtree of the body `robot` (a boolean per geom)."""
+    return robot_bodies(model)[model.geom_bodyid]
 
 
 def load_scene(robot: RobotSpec) -> mujoco.MjSpec:

@@ -18,6 +18,11 @@ from safediff.planning.config import METHODS, NEEDS_DYNAMICS
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
 
+def _robot_names(robots: list[str]) -> tuple[str, ...]:
+    """Registered names of robots given by name, entry point or module:ATTRIBUTE (registering them)."""
+    return tuple(envs.robot_spec(robot).name for robot in robots)
+
+
 def _at_least(value: int | None, low: int, option: str, why: str = "") -> None:
     if value is not None and value < low:
         raise ValueError(f"{option} must be at least {low}{why}, got {value}")
@@ -153,11 +158,11 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     config = REPRODUCE_PRESETS["quick" if args.quick else "full"]
     if args.robots:
-        config = replace(config, robots=tuple(envs.robot_spec(robot).name for robot in args.robots))
+        config = replace(config, robots=_robot_names(args.robots))
     if args.trajectories:
         config = replace(config, trajectories=tuple(args.trajectories))
     if args.sweep_robots is not None:
-        config = replace(config, sweep_robots=tuple(envs.robot_spec(robot).name for robot in args.sweep_robots))
+        config = replace(config, sweep_robots=_robot_names(args.sweep_robots))
     if args.safety_methods is not None:
         config = replace(config, safety_methods=tuple(args.safety_methods))
     _at_least(args.sweep_episodes, 1, "--sweep-episodes")
@@ -186,7 +191,7 @@ def _demo(args: argparse.Namespace) -> int:
         paths.checkpoint_root(args.checkpoints),
         _planner_config(args),
         seed=args.seed,
-        robots=tuple(envs.robot_spec(robot).name for robot in args.robots) if args.robots else PAPER_ROBOTS,
+        robots=_robot_names(args.robots) if args.robots else PAPER_ROBOTS,
         overwrite=args.overwrite,
     )
     print(table)
