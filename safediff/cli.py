@@ -129,8 +129,13 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.video:
         paths.check_output_folder(args.video, "video folder")
         paths.check_replaceable([args.video / name for name in video_names], "--video", args.overwrite)
+    runner = {}
+    if args.ray is not None:
+        from safediff.cluster import episode_runner
+
+        runner = {"runner": episode_runner(args.ray)}
     summary = evaluate(
-        models, args.scenario, args.method, config, args.episodes, seed=args.seed, max_steps=args.max_steps
+        models, args.scenario, args.method, config, args.episodes, seed=args.seed, max_steps=args.max_steps, **runner
     )
     line = ", ".join(
         f"{k} {summary[k]}" for k in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts")
@@ -173,7 +178,12 @@ def _reproduce(args: argparse.Namespace) -> int:
         f"finished cells are kept in {args.out / 'runs'} and not run again"
     )
     for path in reproduce(
-        config, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args), overwrite=args.overwrite
+        config,
+        args.out,
+        paths.checkpoint_root(args.checkpoints),
+        _planner_config(args),
+        overwrite=args.overwrite,
+        ray=args.ray,
     ):
         print(f"wrote {path}")
     print((args.out / "table_iii.md").read_text())
@@ -231,6 +241,19 @@ ROBOT_HELP = (
 CHECKPOINT_ROOT_HELP = (
     f"folder with one checkpoint folder per robot (default: ${paths.CHECKPOINTS_VARIABLE}, else the shipped models)"
 )
+
+
+def _add_ray(parser: argparse.ArgumentParser, what: str) -> None:
+    from safediff.cluster import INSTALL, LOCAL
+
+    parser.add_argument(
+        "--ray",
+        nargs="?",
+        const=LOCAL,
+        metavar="ADDRESS",
+        help=f"run {what} as Ray tasks on the cluster at ADDRESS (HOST:PORT of its head node), or alone on a Ray "
+        f"started on this machine; needs {INSTALL}",
+    )
 
 
 def _add_overwrite(parser: argparse.ArgumentParser) -> None:
@@ -343,6 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--video", type=Path, help="folder for rollout videos (Fig. 3 style) of the first --video-episodes episodes"
     )
     evaluate.add_argument("--video-episodes", type=int, default=1, help="how many episodes --video records (default 1)")
+    _add_ray(evaluate, "chunks of the episodes (one per CPU of the cluster)")
     _add_overwrite(evaluate)
     evaluate.set_defaults(run=_evaluate)
 
@@ -384,6 +408,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="replace a table and figures made with other settings in --out (default: refuse)",
     )
+    _add_ray(reproduce, "every missing cell")
     _add_planner_options(reproduce)
     reproduce.set_defaults(run=_reproduce)
 

@@ -6,6 +6,7 @@ result does not depend on which others run beside it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
@@ -162,11 +163,13 @@ def evaluate(
     seed: int = 0,
     max_steps: int | None = None,
     progress: bool = True,
+    runner: Callable[..., list[EpisodeResult]] = run_episodes,
 ) -> dict:
-    """Run `episodes` closed-loop episodes and return the summary with everything that produced it."""
+    """Run `episodes` closed-loop episodes and return the summary with everything that produced it.
+    `runner` runs them (`run_episodes`, or `safediff.cluster.episode_runner` for chunks on Ray)."""
     config = method_config(config, method)
     limit = models.robot.episode_steps if max_steps is None else max_steps
-    results = run_episodes(models, scenario, config, episodes, seed=seed, max_steps=limit, progress=progress)
+    results = runner(models, scenario, config, episodes, seed=seed, max_steps=limit, progress=progress)
     return {
         "robot": models.robot.name,
         "scenario": scenario,

@@ -55,6 +55,7 @@ PAPER_ROBOTS = ("point_mass", "quadrotor2d")
 TRAJECTORY_LABELS = {"states": "w/ ID", "states-actions": "w/o ID"}
 SAFETY_METHODS = ("diffuser", "projection", "cbf", "feasible", "mppi", "oracle")  # every method, baselines first
 FIGURE_2_METHODS = ("diffuser", "projection")
+FIGURE_2_SCENARIOS = ("static", "dynamic")
 
 
 def wilson(successes: int, episodes: int, z: float = 1.96) -> tuple[float, float]:
@@ -121,8 +122,24 @@ class Cell:
         return f"{self.robot}-{self.scenario}-{self.method}-{self.trajectory}-{planner}-n{self.episodes}-{digest}"
 
 
+@dataclass(frozen=True)
+class Request:
+    """A cell a table or figure reads: what to evaluate, before models and settings are resolved."""
+
+    robot: str
+    scenario: str
+    method: str = "projection"
+    trajectory: str = "states"
+    episodes: int = 100
+    planner: tuple[tuple[str, float], ...] = ()  # planner settings that differ from the run's
+
+
 class Reproduction:
-    """Runs (or reads back) cells with models loaded once, all before the first cell runs."""
+    """Runs (or reads back) cells with models loaded once, all before the first cell runs.
+
+    Locally a cell runs when a table first asks for it. With `ray` (an address, or
+    `safediff.cluster.LOCAL`) `run_missing` first sends every missing cell out as a Ray task and
+    writes each one's file as it returns; the tables then read them back."""
 
     def __init__(
         self,
@@ -140,42 +157,62 @@ class Reproduction:
             progress,
         )
 
-    def cell(
-        self,
-        robot: str,
-        scenario: str,
-        method: str = "projection",
-        trajectory: str = "states",
-        episodes: int = 100,
-        **planner,
-    ) -> dict:
-        models = self.models[(robot, trajectory)]
-        if method not in NEEDS_DYNAMICS:  # the cell names the weights its method uses, and only those
+    def resolve(self, request: Request) -> tuple[Cell, Models]:
+        """The cell's full key and the models it runs with."""
+        models = self.models[(request.robot, request.trajectory)]
+        if request.method not in NEEDS_DYNAMICS:  # the cell names the weights its method uses, and only those
             models = replace(models, dynamics=None)
         weights = (
-            models.fingerprint_of("dynamics") if method in MPC_METHODS else models.fingerprint
+            models.fingerprint_of("dynamics") if request.method in MPC_METHODS else models.fingerprint
         )  # the MPC reads only the horizon of the others
-        settings = replace(self.planner, **planner, method=method)
+        settings = replace(self.planner, **dict(request.planner), method=request.method)
         cell = Cell(
-            robot,
-            scenario,
-            method,
-            trajectory,
+            request.robot,
+            request.scenario,
+            request.method,
+            request.trajectory,
             settings,
-            episodes,
+            request.episodes,
             self.max_steps or models.robot.episode_steps,
             weights,
         )
+        return cell, models
+
+    def cell(self, request: Request) -> dict:
+        """The cell's summary: read back from its file, else evaluated here and written."""
+        cell, models = self.resolve(request)
         path = self.runs / f"{cell.name}.json"
         saved = self._read(path, cell.key())
         if saved is not None:
             return saved
-        summary = evaluate(
-            models, scenario, method, settings, episodes, max_steps=self.max_steps, progress=self.progress
-        )
-        write_atomically(
-            path, lambda partial: partial.write_text(json.dumps({"key": cell.key(), **summary}, indent=2) + "\n")
-        )
+        return self._write(path, cell, _evaluate_cell(*self._job(cell, models), progress=self.progress))
+
+    def cells(self, requests: list[Request]) -> list[dict]:
+        return [self.cell(request) for request in requests]
+
+    def run_missing(self, requests: list[Request], ray: str) -> int:
+        """Every cell of `requests` not yet on disk, as Ray tasks on `ray`; returns how many ran."""
+        from safediff import cluster
+
+        missing: dict[str, tuple[Cell, Models]] = {}
+        for cell, models in map(self.resolve, requests):
+            path = self.runs / f"{cell.name}.json"
+            if path.name not in missing and self._read(path, cell.key()) is None:
+                missing[path.name] = (cell, models)
+        cells = list(missing.values())
+        jobs = [self._job(cell, models) for cell, models in cells]
+        for index, summary in cluster.run_tasks(_evaluate_cell, jobs, ray, "reproduce cells", self.progress):
+            cell = cells[index][0]
+            self._write(self.runs / f"{cell.name}.json", cell, summary)
+        return len(jobs)
+
+    def _job(self, cell: Cell, models: Models) -> tuple:
+        return models, cell.scenario, cell.method, cell.planner, cell.episodes, self.max_steps
+
+    @staticmethod
+    def _write(path: Path, cell: Cell, summary: dict) -> dict:
+        entry = {"key": cell.key(), **summary}
+        write_atomically(path, lambda partial: partial.write_text(json.dumps(entry, indent=2) + "\n"))
         return summary
 
     @staticmethod
@@ -194,6 +231,28 @@ class Reproduction:
         path.replace(aside)
         warnings.warn(f"cell file {path}: {problem}; moved to {aside}, running the cell again", stacklevel=3)
         return None
+
+
+def _evaluate_cell(
+    models: Models,
+    scenario: str,
+    method: str,
+    planner: PlannerConfig,
+    episodes: int,
+    max_steps: int | None,
+    progress: bool = False,
+) -> dict:
+    """One cell, run here or as a Ray task: the same call either way."""
+    return evaluate(models, scenario, method, planner, episodes, max_steps=max_steps, progress=progress)
+
+
+def table_iii_requests(config: ReproduceConfig) -> list[Request]:
+    return [
+        Request(robot, scenario, trajectory=kind, episodes=config.episodes)
+        for robot in config.robots
+        for kind in config.trajectories
+        for scenario in ("empty", "dynamic")
+    ]
 
 
 def table_iii(reproduction: Reproduction, config: ReproduceConfig) -> str:
@@ -215,18 +274,25 @@ def table_iii(reproduction: Reproduction, config: ReproduceConfig) -> str:
         "timeouts |",
         "|" + " --- |" * (8 + 2 * with_paper),
     ]
-    for robot in config.robots:
-        for kind in config.trajectories:
-            for scenario in ("empty", "dynamic"):
-                result = reproduction.cell(robot, scenario, trajectory=kind, episodes=config.episodes)
-                reference = PAPER_TABLE_III.get((robot, kind), {}).get(scenario)
-                success, steps = (f" {reference[0]:.2f} |", f" {reference[1]:.1f} |") if reference else (" - |", " - |")
-                rows.append(
-                    f"| {robot} | {TRAJECTORY_LABELS[kind]} | {scenario} | {success_with_interval(result)} "
-                    f"|{success if with_paper else ''} {result['mean_timesteps']:.1f} |{steps if with_paper else ''} "
-                    f"{result['collisions']} | {result['out_of_bounds']} | {result['timeouts']} |"
-                )
+    requests = table_iii_requests(config)
+    for request, result in zip(requests, reproduction.cells(requests)):
+        reference = PAPER_TABLE_III.get((request.robot, request.trajectory), {}).get(request.scenario)
+        success, steps = (f" {reference[0]:.2f} |", f" {reference[1]:.1f} |") if reference else (" - |", " - |")
+        rows.append(
+            f"| {request.robot} | {TRAJECTORY_LABELS[request.trajectory]} | {request.scenario} | "
+            f"{success_with_interval(result)} |{success if with_paper else ''} {result['mean_timesteps']:.1f} |"
+            f"{steps if with_paper else ''} {result['collisions']} | {result['out_of_bounds']} | {result['timeouts']} |"
+        )
     return "\n".join(rows) + "\n"
+
+
+def safety_requests(config: ReproduceConfig) -> list[Request]:
+    return [
+        Request(robot, scenario, method=method, episodes=config.episodes)
+        for robot in config.robots
+        for scenario in ("static", "dynamic")
+        for method in config.safety_methods
+    ]
 
 
 def safety_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
@@ -246,41 +312,45 @@ def safety_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
         "clearance m | tracking mm | fallback steps | latency ms |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for robot in config.robots:
-        for scenario in ("static", "dynamic"):
-            for method in config.safety_methods:
-                r = reproduction.cell(robot, scenario, method=method, episodes=config.episodes)
-                # A cell evaluated before a metric existed lacks it: shown as "-", never invented.
-                clearance = "-" if r.get("min_clearance_substeps") is None else f"{r['min_clearance_substeps']:.3f}"
-                tracking = "-" if "tracking_error_m" not in r else f"{r['tracking_error_m']['median'] * 1e3:.1f}"
-                rows.append(
-                    f"| {robot} | {scenario} | {method} | {success_with_interval(r)} | {r['collisions']} | "
-                    f"{r['out_of_bounds']} | {r['timeouts']} | {r['mean_timesteps']:.1f} "
-                    f"| {clearance} | {tracking} | {r.get('fallback_steps', '-')} | {r['latency_ms']['median']:.0f} |"
-                )
+    requests = safety_requests(config)
+    for request, r in zip(requests, reproduction.cells(requests)):
+        # A cell evaluated before a metric existed lacks it: shown as "-", never invented.
+        clearance = "-" if r.get("min_clearance_substeps") is None else f"{r['min_clearance_substeps']:.3f}"
+        tracking = "-" if "tracking_error_m" not in r else f"{r['tracking_error_m']['median'] * 1e3:.1f}"
+        rows.append(
+            f"| {request.robot} | {request.scenario} | {request.method} | {success_with_interval(r)} | "
+            f"{r['collisions']} | {r['out_of_bounds']} | {r['timeouts']} | {r['mean_timesteps']:.1f} "
+            f"| {clearance} | {tracking} | {r.get('fallback_steps', '-')} | {r['latency_ms']['median']:.0f} |"
+        )
     return "\n".join(rows) + "\n"
+
+
+def sweep_robots(config: ReproduceConfig) -> tuple[str, ...]:
+    return config.robots if config.sweep_robots is None else config.sweep_robots
+
+
+def figure_1_requests(config: ReproduceConfig, robot: str) -> list[Request]:
+    """The s x B grid of one robot, batch-major (a row per batch size)."""
+    return [
+        Request(robot, "empty", episodes=config.sweep_episodes, planner=(("scale", s), ("batch", b)))
+        for b in config.batches
+        for s in config.scales
+    ]
 
 
 def figure_1(reproduction: Reproduction, config: ReproduceConfig, path: Path) -> Path:
     """Heat maps of success and mean timesteps over s x B, one row per robot."""
     pyplot = figures.pyplot()
-    robots = config.robots if config.sweep_robots is None else config.sweep_robots
+    robots = sweep_robots(config)
     figure, axes = pyplot.subplots(len(robots), 2, figsize=(10, 4 * len(robots)), squeeze=False)
     for row, robot in zip(axes, robots):
-        grid = np.array(
-            [
-                [
-                    reproduction.cell(robot, "empty", episodes=config.sweep_episodes, scale=s, batch=b)
-                    for s in config.scales
-                ]
-                for b in config.batches
-            ]
-        )
+        cells = reproduction.cells(figure_1_requests(config, robot))
+        shape = (len(config.batches), len(config.scales))
         for axis, metric, colours, fmt in (
             (row[0], "success_rate", "viridis", "{:.2f}"),
             (row[1], "mean_timesteps", "viridis_r", "{:.0f}"),
         ):
-            values = np.vectorize(lambda r: r[metric])(grid)
+            values = np.array([cell[metric] for cell in cells]).reshape(shape)
             image = axis.imshow(values, cmap=colours, origin="lower", aspect="auto")
             for (i, j), value in np.ndenumerate(values):
                 axis.text(
@@ -308,17 +378,22 @@ def figure_1(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
     return figures.save(figure, path)
 
 
+def figure_2_requests(config: ReproduceConfig, robot: str) -> list[Request]:
+    return [
+        Request(robot, scenario, method=method, episodes=config.episodes)
+        for method in FIGURE_2_METHODS
+        for scenario in FIGURE_2_SCENARIOS
+    ]
+
+
 def figure_2(reproduction: Reproduction, config: ReproduceConfig, path: Path) -> Path:
     """Bars of collisions and success, Diffuser vs projection, static and dynamic."""
     pyplot = figures.pyplot()
-    scenarios = ("static", "dynamic")
+    scenarios = FIGURE_2_SCENARIOS
     figure, axes = pyplot.subplots(len(config.robots), 2, figsize=(10, 3.5 * len(config.robots)), squeeze=False)
     for row, robot in zip(axes, config.robots):
-        results = {
-            (m, s): reproduction.cell(robot, s, method=m, episodes=config.episodes)
-            for m in FIGURE_2_METHODS
-            for s in scenarios
-        }
+        requests = figure_2_requests(config, robot)
+        results = {(r.method, r.scenario): cell for r, cell in zip(requests, reproduction.cells(requests))}
         for axis, metric, label in (
             (row[0], "collisions", f"collisions in {config.episodes} episodes"),
             (row[1], "success_rate", "success rate"),
@@ -355,14 +430,20 @@ def reproduce(
     planner: PlannerConfig = PlannerConfig(),
     progress: bool = True,
     overwrite: bool = False,
+    ray: str | None = None,
 ) -> list[Path]:
     """Table III, then Fig. 2, the safety table, then Fig. 1 (the longest); returns the files written.
 
     Everything is checked before the first cell runs: the robots, every model, the planner
     settings and the output folder. A table and figures already in `out` from other settings
-    (`reproduce.json` says which) are replaced only with `overwrite`."""
-    sweep_robots = config.robots if config.sweep_robots is None else config.sweep_robots
-    for robot in {*config.robots, *sweep_robots}:
+    (`reproduce.json` says which) are replaced only with `overwrite`. With `ray` (a cluster's
+    address, or `safediff.cluster.LOCAL`) every missing cell first runs as a Ray task."""
+    if ray is not None:
+        from safediff import cluster
+
+        cluster.require_ray()
+    robots_of_sweep = sweep_robots(config)
+    for robot in {*config.robots, *robots_of_sweep}:
         envs.robot_spec(robot)  # a clear error for an unknown robot, before any work
     unknown_kinds = set(config.trajectories) - set(TRAJECTORY_LABELS)
     if unknown_kinds or not config.trajectories:
@@ -376,7 +457,7 @@ def reproduce(
     needed = sorted(
         {(robot, kind) for robot in config.robots for kind in config.trajectories}
         | {(robot, "states") for robot in config.robots}
-        | {(robot, "states") for robot in sweep_robots}
+        | {(robot, "states") for robot in robots_of_sweep}
     )
     dynamics = bool(set(config.safety_methods) & set(NEEDS_DYNAMICS))
     models = {
@@ -412,9 +493,21 @@ def reproduce(
     out.mkdir(parents=True, exist_ok=True)
     record.write_text(json.dumps(manifest, indent=2) + "\n")
     reproduction = Reproduction(out, planner, models, config.max_steps, progress)
+    if ray is not None:
+        reproduction.run_missing(requests(config), ray)
     table.write_text(table_iii(reproduction, config))
     written = [table, figure_2(reproduction, config, figure2)]
     if config.safety_methods:
         safety.write_text(safety_table(reproduction, config))
         written.append(safety)
-    return [*written, figure_1(reproduction, config, figure1)] if sweep_robots else written
+    return [*written, figure_1(reproduction, config, figure1)] if robots_of_sweep else written
+
+
+def requests(config: ReproduceConfig) -> list[Request]:
+    """Every cell of the tables and figures, in the order a local run meets them."""
+    return [
+        *table_iii_requests(config),
+        *(request for robot in config.robots for request in figure_2_requests(config, robot)),
+        *safety_requests(config),
+        *(request for robot in sweep_robots(config) for request in figure_1_requests(config, robot)),
+    ]

@@ -22,7 +22,7 @@ from safediff.config import preset
 from safediff.data import Dataset, collect
 from safediff.checkpoint import Models
 from safediff.planning import PlannerConfig
-from safediff.reproduce import Reproduction
+from safediff.reproduce import Reproduction, Request
 from safediff.train import train
 from helpers import SHIPPED_ROBOTS
 
@@ -314,26 +314,28 @@ def test_gymnasium_refuses_to_step_before_reset():
 
 def test_cells_of_other_settings_are_kept_beside_each_other(smoke_models, tmp_path):
     models = {("point_mass", "states"): smoke_models["states"]}
-    first = Reproduction(tmp_path, CONFIG, models, max_steps=6, progress=False).cell("point_mass", "empty", episodes=1)
+    first = Reproduction(tmp_path, CONFIG, models, max_steps=6, progress=False).cell(
+        Request("point_mass", "empty", episodes=1)
+    )
     files = sorted((tmp_path / "runs").glob("*.json"))
     other = Reproduction(tmp_path, replace(CONFIG, warm_start=1), models, max_steps=6, progress=False).cell(
-        "point_mass", "empty", episodes=1
+        Request("point_mass", "empty", episodes=1)
     )
     assert len(sorted((tmp_path / "runs").glob("*.json"))) == 2
     assert json.loads(files[0].read_text())["settings"]["warm_start"] == 2 and other["settings"]["warm_start"] == 1
     assert Reproduction(tmp_path, CONFIG, models, max_steps=6, progress=False).cell(
-        "point_mass", "empty", episodes=1
+        Request("point_mass", "empty", episodes=1)
     ) == {"key": json.loads(files[0].read_text())["key"], **first}
 
 
 def test_a_damaged_cell_file_is_named_moved_aside_and_run_again(smoke_models, tmp_path):
     models = {("point_mass", "states"): smoke_models["states"]}
     reproduction = Reproduction(tmp_path, CONFIG, models, max_steps=6, progress=False)
-    reproduction.cell("point_mass", "empty", episodes=1)
+    reproduction.cell(Request("point_mass", "empty", episodes=1))
     (cell,) = (tmp_path / "runs").glob("*.json")
     cell.write_text('{"key": {"robot": "point')
     with pytest.warns(UserWarning, match=f"cell file {cell}: it cannot be read.*moved to {cell}.damaged"):
-        again = reproduction.cell("point_mass", "empty", episodes=1)
+        again = reproduction.cell(Request("point_mass", "empty", episodes=1))
     assert again["episodes"] == 1 and json.loads(cell.read_text())["key"]["episodes"] == 1
     assert cell.with_name(cell.name + ".damaged").read_text() == '{"key": {"robot": "point'
 
