@@ -11,7 +11,7 @@ import envs
 from envs.policies import POLICIES, make_policy
 from envs.render import RenderingUnavailable
 from envs.video import record_episode, write_video
-from safediff import paths
+from safediff import minari_data, paths
 from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
 from safediff.planning.config import METHODS, NEEDS_DYNAMICS
 
@@ -55,18 +55,46 @@ def _collect(args: argparse.Namespace) -> int:
     _at_least(args.trajectories, 1, "--trajectories")
     config = chosen.data if args.trajectories is None else replace(chosen.data, trajectories=args.trajectories)
     robot = envs.robot_spec(args.robot)
-    out = paths.check_output_file(
-        args.out or paths.default_data(robot.name, chosen.name), "dataset", args.overwrite, (".npz",)
-    )
+    if args.format == "minari":
+        minari_data.require_minari()
+        if args.out:
+            raise ValueError("--out names an .npz file; a Minari dataset is named with --id")
+    else:
+        out = paths.check_output_file(
+            args.out or paths.default_data(robot.name, chosen.name), "dataset", args.overwrite, (".npz",)
+        )
     dataset = collect(robot, config, chosen.horizon(robot), seed=args.seed)
-    dataset.save(out)
     held_out = int(dataset.test.sum())
-    print(f"wrote {out}: {dataset.trajectories} trajectories ({held_out} held out), {len(dataset.states)} transitions")
+    if args.format == "minari":
+        where = f"Minari dataset {minari_data.export(dataset, args.id, args.overwrite)}"
+    else:
+        where = dataset.save(out)
+    print(
+        f"wrote {where}: {dataset.trajectories} trajectories ({held_out} held out), {len(dataset.states)} transitions"
+    )
     return 0
 
 
-def _train(args: argparse.Namespace) -> int:
+def _export_minari(args: argparse.Namespace) -> int:
     from safediff.data import Dataset
+
+    minari_data.require_minari()
+    dataset = Dataset.load(args.dataset)
+    dataset_id = minari_data.export(dataset, args.id, args.overwrite)
+    print(f"wrote Minari dataset {dataset_id} ({dataset.trajectories} episodes) from {args.dataset}")
+    return 0
+
+
+def _load_dataset(data: str):
+    """An .npz file, or else the id of a Minari dataset."""
+    from safediff.data import Dataset
+
+    if data.endswith(".npz") or Path(data).exists():
+        return Dataset.load(data)
+    return minari_data.load(data)
+
+
+def _train(args: argparse.Namespace) -> int:
     from safediff.train import train
 
     chosen = preset(args.preset)
@@ -80,7 +108,7 @@ def _train(args: argparse.Namespace) -> int:
     robot = envs.robot_spec(args.robot)
     out = args.out or paths.default_training_folder(robot.name, chosen.name)
     paths.refuse_shipped(out)
-    dataset = Dataset.load(args.data or paths.default_data(robot.name, chosen.name))
+    dataset = _load_dataset(args.data or str(paths.default_data(robot.name, chosen.name)))
     trajectory = ("states-actions" if args.actions else "states") if args.model == "diffusion" else None
     checkpoint = train(
         args.model, robot, chosen, dataset, out, trajectory=trajectory, resume=args.resume, overwrite=args.overwrite
@@ -238,6 +266,10 @@ ROBOT_HELP = (
     f"'{envs.registry.ENTRY_POINT_GROUP}' entry point, "
     "or module:ATTRIBUTE naming a RobotSpec in an importable module (the working directory is searched)"
 )
+MINARI_ID_HELP = (
+    "the Minari dataset's id (default: safediff/<robot>/random-v0); it is written where Minari keeps datasets "
+    "($MINARI_DATASETS_PATH, else ~/.minari/datasets)"
+)
 CHECKPOINT_ROOT_HELP = (
     f"folder with one checkpoint folder per robot (default: ${paths.CHECKPOINTS_VARIABLE}, else the shipped models)"
 )
@@ -294,8 +326,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     collect.add_argument("--seed", type=int, default=0)
     collect.add_argument("--out", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
+    collect.add_argument(
+        "--format",
+        choices=("npz", "minari"),
+        default="npz",
+        help=f"npz: our file (default); minari: a Minari dataset (needs {minari_data.INSTALL})",
+    )
+    collect.add_argument("--id", help=MINARI_ID_HELP)
     _add_overwrite(collect)
     collect.set_defaults(run=_collect)
+
+    export = commands.add_parser("export-minari", help="write an .npz dataset as a Minari dataset")
+    export.add_argument("dataset", type=Path, help="an .npz file from `safediff collect`")
+    export.add_argument("--id", help=MINARI_ID_HELP)
+    _add_overwrite(export)
+    export.set_defaults(run=_export_minari)
 
     train = commands.add_parser("train", help="train a diffusion, value, inverse-dynamics or forward dynamics model")
     train.add_argument("model", choices=MODEL_KINDS)
@@ -306,7 +351,9 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"diffusion over states and actions ({TRAJECTORY_KINDS[1]}, the paper's w/o ID)",
     )
     train.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
-    train.add_argument("--data", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
+    train.add_argument(
+        "--data", help="an .npz dataset file, or a Minari dataset's id (default: data/<robot>-<preset>.npz)"
+    )
     train.add_argument(
         "--out",
         type=Path,

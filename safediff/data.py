@@ -151,20 +151,38 @@ def _literal(text: str) -> dict:
     return value
 
 
-def collect(robot: RobotSpec, config: DataConfig, horizon: int, seed: int = 0, progress: bool = True) -> Dataset:
-    """Simulate `config.trajectories` kept trajectories of uniformly random actions."""
-    if config.trajectories < 2:
-        raise ValueError(f"need at least 2 trajectories (one to hold out), got {config.trajectories}")
+def _simulation(robot: RobotSpec) -> tuple:
+    """The robot's model without obstacles, its state map, control substeps, a full physics state
+    (mjSTATE_FULLPHYSICS) to start from, and where qpos and qvel lie in it."""
     model = build_model(robot, ObstaclePool(0, 0))
-    state_map = StateMap(robot, model)
-    substeps = round(robot.control_timestep / model.opt.timestep)
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     template = mujoco.MjData(model)
     mujoco.mj_forward(model, template)
     physics_state = np.empty(mujoco.mj_stateSize(model, full))
     mujoco.mj_getState(model, template, physics_state, full)
     qpos_at, qvel_at = slice(1, 1 + model.nq), slice(1 + model.nq, 1 + model.nq + model.nv)
+    substeps = round(robot.control_timestep / model.opt.timestep)
+    return model, StateMap(robot, model), substeps, physics_state, qpos_at, qvel_at
 
+
+def next_states(robot: RobotSpec, states: np.ndarray, actions: np.ndarray, threads: int = 2) -> np.ndarray:
+    """The state one control step after each (state, action) row, simulated on the benchmark's model
+    (as the collector does), all rows at once."""
+    model, state_map, substeps, physics_state, qpos_at, qvel_at = _simulation(robot)
+    physics = np.tile(physics_state, (len(states), 1))
+    qpos, qvel = physics[:, qpos_at], physics[:, qvel_at]
+    state_map.write(np.asarray(states, dtype=np.float64), qpos, qvel)
+    physics[:, qpos_at], physics[:, qvel_at] = qpos, qvel
+    controls = np.repeat(np.asarray(actions, dtype=np.float64)[:, None], substeps, axis=1)
+    trajectory, _ = rollout.rollout(model, [mujoco.MjData(model) for _ in range(threads)], physics, controls)
+    return state_map.state(trajectory[:, -1, qpos_at], trajectory[:, -1, qvel_at])
+
+
+def collect(robot: RobotSpec, config: DataConfig, horizon: int, seed: int = 0, progress: bool = True) -> Dataset:
+    """Simulate `config.trajectories` kept trajectories of uniformly random actions."""
+    if config.trajectories < 2:
+        raise ValueError(f"need at least 2 trajectories (one to hold out), got {config.trajectories}")
+    model, state_map, substeps, physics_state, qpos_at, qvel_at = _simulation(robot)
     random = np.random.RandomState(seed)
     n = config.parallel
     low, high = robot.state_bounds
