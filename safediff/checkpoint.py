@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -76,6 +76,9 @@ class Checkpoint:
     dataset: str  # fingerprint of the training data
     weights: dict  # EMA state dict
     extra: dict  # kind-specific numbers, e.g. the value model's target scale
+    # How it was trained: world_size (processes, torchrun), batch_per_process, and `processes`,
+    # the world size from each step on; empty in checkpoints older than the record (one process).
+    training: dict = field(default_factory=dict)
 
     def network(self) -> nn.Module:
         net = build_network(self.kind, envs.robot_spec(self.robot), self.horizon, self.trajectory, self.config)

@@ -95,15 +95,18 @@ def _load_dataset(data: str):
 
 
 def _train(args: argparse.Namespace) -> int:
+    from safediff.distributed import Processes
     from safediff.train import train
 
     chosen = preset(args.preset)
     if args.prediction:
         chosen = replace(chosen, diffusion=replace(chosen.diffusion, prediction=args.prediction))
     _at_least(args.steps, 1, "--steps")
-    if args.steps is not None:
+    _at_least(args.batch, 1, "--batch")
+    changes = {name: value for name, value in (("steps", args.steps), ("batch", args.batch)) if value is not None}
+    if changes:
         chosen = replace(
-            chosen, training={**chosen.training, args.model: replace(chosen.training[args.model], steps=args.steps)}
+            chosen, training={**chosen.training, args.model: replace(chosen.training[args.model], **changes)}
         )
     robot = envs.robot_spec(args.robot)
     out = args.out or paths.default_training_folder(robot.name, chosen.name)
@@ -113,7 +116,8 @@ def _train(args: argparse.Namespace) -> int:
     checkpoint = train(
         args.model, robot, chosen, dataset, out, trajectory=trajectory, resume=args.resume, overwrite=args.overwrite
     )
-    print(f"best held-out loss {checkpoint.held_out_loss:.5f} at step {checkpoint.step}; checkpoint in {out}")
+    if Processes.from_environment().main:  # under torchrun, one report
+        print(f"best held-out loss {checkpoint.held_out_loss:.5f} at step {checkpoint.step}; checkpoint in {out}")
     return 0
 
 
@@ -370,6 +374,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--steps",
         type=int,
         help="training steps (default: the preset's); with --resume, more steps extend a finished run",
+    )
+    train.add_argument(
+        "--batch", type=int, help="batch per process (default: the preset's); N torchrun processes train on N x this"
     )
     train.add_argument("--resume", action="store_true", help="continue from <out>/<model>.resume.pt")
     train.add_argument(

@@ -22,6 +22,13 @@
 Every `eval_every` steps the EMA weights are scored on fixed held-out windows; the best are
 kept in `<name>.pt`, and `<name>.resume.pt` holds what `--resume` needs. Both are written
 atomically, with a CSV log of the losses and, at the end, a PNG of the curves.
+
+Under `torchrun` every process trains on its shard of the windows with its own random stream
+(rank 0's is a single process's), DistributedDataParallel averages the gradients, and rank 0
+alone scores, writes and reports (`safediff.distributed`). The checkpoint's `training` record
+says how many processes trained it from which step; a run resumes with any number of them
+(with the same number each process continues its own stream, with another each starts a
+stream of its own from the seed, its rank and the step).
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ from safediff.checkpoint import Checkpoint, atomic_save, build_network, checkpoi
 from safediff.config import MODEL_KINDS, TRAJECTORY_KINDS, Preset
 from safediff.data import Dataset
 from safediff.diffusion import NoiseSchedule
+from safediff.distributed import Processes
 from safediff.normaliser import Normaliser
 from safediff.paths import check_output_folder, check_replaceable
 
@@ -64,6 +72,7 @@ class Batches:
         trajectory: str | None,
         schedule: NoiseSchedule,
         device: torch.device,
+        processes: Processes = Processes(),
     ):
         self.kind, self.robot, self.horizon, self.trajectory, self.schedule, self.device = (
             kind,
@@ -84,7 +93,8 @@ class Batches:
             dataset.states[:, list(robot.position_indices)], dtype=torch.float32, device=device
         )
         length = 2 if kind in TRANSITION_KINDS else horizon
-        self.train_windows = dataset.windows(length, test=False)
+        # Each process trains on its own shard of the windows; all score the same held-out ones.
+        self.train_windows = dataset.windows(length, test=False)[processes.rank :: processes.world_size]
         self.test_windows = dataset.windows(length, test=True)
         if len(self.train_windows) == 0 or len(self.test_windows) == 0:
             raise ValueError(
@@ -147,10 +157,6 @@ class Batches:
         return error[~given].mean()
 
 
-def _device() -> torch.device:
-    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-
-
 def _update_ema(ema: nn.Module, network: nn.Module, decay: float) -> None:
     with torch.no_grad():
         for average, current in zip(ema.parameters(), network.parameters()):
@@ -204,7 +210,8 @@ def train(
         check_replaceable([best_path, resume_path, log_path, plot_path], f"training {name} into {out}", overwrite)
     settings = preset.training[kind]
     horizon = preset.horizon(robot)
-    device = _device()
+    processes = Processes.from_environment()
+    device = processes.start()
     config = {
         "preset": preset.name,
         "unet": asdict(preset.unet),
@@ -216,14 +223,14 @@ def train(
     if kind == "dynamics":  # only here, so that runs of the other kinds resume as before
         config["dynamics"] = asdict(preset.dynamics)
     schedule = NoiseSchedule(preset.diffusion)
-    batches = Batches(kind, robot, dataset, horizon, trajectory, schedule, device)
+    batches = Batches(kind, robot, dataset, horizon, trajectory, schedule, device, processes)
     torch.manual_seed(settings.seed)
     network = build_network(kind, robot, horizon, trajectory, config).to(device)
     ema = copy.deepcopy(network).requires_grad_(False)
     optimiser = torch.optim.Adam(network.parameters(), lr=settings.learning_rate)
-    random = np.random.default_rng(settings.seed)
+    random = _random_stream(settings.seed, processes)
     held_out = batches.draw(np.random.default_rng(settings.seed + 1), settings.eval_windows, test=True)
-    step, best, log, seconds = 0, float("inf"), [], 0.0
+    step, best, log, seconds, spans = 0, float("inf"), [], 0.0, []
     if resume and resume_path.is_file():
         state = read(resume_path)
         if (
@@ -240,20 +247,36 @@ def train(
         network.load_state_dict(state["network"])
         ema.load_state_dict(state["ema"])
         optimiser.load_state_dict(state["optimiser"])
-        random.bit_generator.state = state["random"]
         step, best, log, seconds = state["step"], state["best"], state["log"], state["seconds"]
-    elif resume:
+        spans = state.get("processes", [{"from_step": 0, "world_size": 1}])
+        streams = state.get("random_of_ranks", [state["random"]])
+        if len(streams) == processes.world_size:
+            random.bit_generator.state = streams[processes.rank]
+        else:
+            random = _random_stream(settings.seed, processes, step)
+    elif resume and processes.main:
         print(f"no {resume_path} to resume from; starting afresh")
-    out.mkdir(parents=True, exist_ok=True)
+    if not spans or spans[-1]["world_size"] != processes.world_size:
+        spans = [*spans, {"from_step": step, "world_size": processes.world_size}]
+    record = {"world_size": processes.world_size, "batch_per_process": settings.batch, "processes": spans}
+    if processes.main:
+        out.mkdir(parents=True, exist_ok=True)
     extra = {"target": VALUE_TARGET, "goal_scale": 1.0 / robot.arena} if kind == "value" else {}
     running, count = 0.0, 0
     started = time.perf_counter() - seconds
-    bar = tqdm(total=settings.steps, initial=step, desc=f"train {robot.name} {name}", unit="step", disable=not progress)
+    bar = tqdm(
+        total=settings.steps,
+        initial=step,
+        desc=f"train {robot.name} {name}" + (f" ({processes.world_size} processes)" if processes.several else ""),
+        unit="step",
+        disable=not (progress and processes.main),
+    )
+    trained = processes.wrap(network, device)
     network.train()
     while step < settings.steps:
         optimiser.zero_grad(set_to_none=True)
         for _ in range(settings.grad_accumulation):
-            loss = batches.loss(network, batches.draw(random, settings.batch)) / settings.grad_accumulation
+            loss = batches.loss(trained, batches.draw(random, settings.batch)) / settings.grad_accumulation
             loss.backward()
             running += loss.item()
         optimiser.step()
@@ -262,11 +285,15 @@ def train(
             _update_ema(ema, network, min(settings.ema_decay, (1 + step) / (10 + step)))
         bar.update()
         if step % settings.eval_every == 0 or step == settings.steps:
+            train_loss = processes.mean(running / count)
+            streams = processes.gather(random.bit_generator.state)
+            running, count = 0.0, 0
+            if not processes.main:
+                continue
             with torch.no_grad():
                 held_out_loss = batches.loss(ema, held_out).item()
-            log.append({"step": step, "train_loss": running / count, "held_out_loss": held_out_loss})
-            running, count = 0.0, 0
-            bar.set_postfix(train=f"{log[-1]['train_loss']:.4f}", held_out=f"{held_out_loss:.4f}")
+            log.append({"step": step, "train_loss": train_loss, "held_out_loss": held_out_loss})
+            bar.set_postfix(train=f"{train_loss:.4f}", held_out=f"{held_out_loss:.4f}")
             if held_out_loss < best:
                 best = held_out_loss
                 Checkpoint(
@@ -281,6 +308,7 @@ def train(
                     dataset.fingerprint,
                     copy.deepcopy(ema).cpu().state_dict(),
                     extra,
+                    record,
                 ).save(best_path)
             atomic_save(
                 {
@@ -290,7 +318,9 @@ def train(
                     "network": network.state_dict(),
                     "ema": ema.state_dict(),
                     "optimiser": optimiser.state_dict(),
-                    "random": random.bit_generator.state,
+                    "random": streams[0],
+                    "random_of_ranks": streams,
+                    "processes": spans,
                     "step": step,
                     "best": best,
                     "log": log,
@@ -303,5 +333,14 @@ def train(
                 writer.writeheader()
                 writer.writerows(log)
     bar.close()
-    _plot(log, plot_path, f"{robot.name} {name}")
+    if processes.main:
+        _plot(log, plot_path, f"{robot.name} {name}")
+    processes.stop()  # after rank 0 has written everything
     return Checkpoint.load(best_path)
+
+
+def _random_stream(seed: int, processes: Processes, step: int = 0) -> np.random.Generator:
+    """Rank 0 of a fresh run draws what a single process draws; every other stream is its own."""
+    if processes.rank == 0 and step == 0:
+        return np.random.default_rng(seed)
+    return np.random.default_rng((seed, processes.rank, step))
