@@ -202,6 +202,8 @@ def _reproduce(args: argparse.Namespace) -> int:
         config = replace(config, sweep_robots=_robot_names(args.sweep_robots))
     if args.safety_methods is not None:
         config = replace(config, safety_methods=tuple(args.safety_methods))
+    if args.no_videos:
+        config = replace(config, videos=False)
     _at_least(args.sweep_episodes, 1, "--sweep-episodes")
     if args.sweep_episodes is not None:
         config = replace(config, sweep_episodes=args.sweep_episodes)
@@ -449,6 +451,11 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="*",
         choices=METHODS,
         help="methods of the safety table (default: all; none: no safety table)",
+    )
+    reproduce.add_argument(
+        "--no-videos",
+        action="store_true",
+        help="no rollout videos in index.html (default: one per robot and method, the first dynamic episode)",
     )
     reproduce.add_argument("--checkpoints", type=Path, help=CHECKPOINT_ROOT_HELP)
     reproduce.add_argument(

@@ -16,6 +16,8 @@ table and figures came from other settings is not written into without `overwrit
   and dynamic, with projection, next to the paper's numbers.
 - Fig. 1: success and mean timesteps over guidance scale s x batch size B, empty, w/ ID.
 - Fig. 2: collisions and success, Diffuser vs projection, static and dynamic, w/ ID.
+- Rollouts: one video per robot and method (the first episode of its dynamic cell), and
+  `index.html`, the page that shows everything (`safediff.report`).
 - Safety: every method (the Diffuser baseline, the paper's projection, SafeDiffuser's barrier,
   the feasible projection, MPPI on the learned forward model, and the oracle MPC on the true
   dynamics) on both robots, static and dynamic, w/ ID: success, collisions, timesteps,
@@ -34,14 +36,17 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 import envs
 from envs.files import write_atomically
-from safediff import figures
+from envs.video import write_video
+from safediff import figures, report
 from safediff.evaluate import evaluate
 from safediff.paths import check_output_folder
 from safediff.checkpoint import Models
 from safediff.planning import METHODS, MPC_METHODS, NEEDS_DYNAMICS, PlannerConfig
+from safediff.videos import record
 
 # Paper Table III (obstacle-free / dynamic): success rate and mean timesteps, projection, B 16,
 # s 100 (docs/protocol.md).
@@ -85,6 +90,7 @@ class ReproduceConfig:
     batches: tuple[int, ...] = (1, 2, 4, 8, 16)
     max_steps: int | None = None  # shorter episodes than the protocol's (tests); None: the robot's limit
     safety_methods: tuple[str, ...] = SAFETY_METHODS  # columns of the safety table
+    videos: bool = True  # one rollout video per robot and method in the report (index.html)
 
     def label(self, episodes: int) -> str:
         """Said on the table and every figure, so a shorter run is never mistaken for the protocol."""
@@ -416,7 +422,7 @@ def figure_2(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
 
 def _manifest(config: ReproduceConfig, planner: PlannerConfig, models: dict[tuple[str, str], Models]) -> dict:
     manifest = {
-        "reproduce": asdict(config),
+        "reproduce": {k: v for k, v in asdict(config).items() if k != "videos"},  # what changes the numbers
         "planner": asdict(planner),
         "models": {f"{robot} {kind}": m.fingerprint for (robot, kind), m in sorted(models.items())},
     }
@@ -477,7 +483,7 @@ def reproduce(
         )
     )
     manifest = _manifest(config, planner, models)
-    existing = [str(p) for p in (table, safety, figure2, figure1) if p.exists()]
+    existing = [str(p) for p in (table, safety, figure2, figure1, out / "index.html") if p.exists()]
     if existing and not overwrite:
         recorded = json.loads(record.read_text()) if record.is_file() else None
         if recorded != manifest:
@@ -500,7 +506,43 @@ def reproduce(
     if config.safety_methods:
         safety.write_text(safety_table(reproduction, config))
         written.append(safety)
-    return [*written, figure_1(reproduction, config, figure1)] if robots_of_sweep else written
+    if robots_of_sweep:
+        written.append(figure_1(reproduction, config, figure1))
+    videos = rollout_videos(reproduction, config, out / "videos") if config.videos else []
+    tables = {"Table III": table, "Safety: every method": safety}
+    pictures = {"Fig. 2: Diffuser vs projection": figure2, "Fig. 1: guidance scale and batch size": figure1}
+    settings = (
+        f"{config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}. Planner: "
+        + ", ".join(f"{k} {v}" for k, v in asdict(planner).items())
+        + f". Models: {', '.join(f'{robot} {kind} {m.fingerprint}' for (robot, kind), m in sorted(models.items()))}."
+    )
+    page = report.write(
+        out,
+        settings,
+        {title: path for title, path in tables.items() if path in written},
+        {title: path for title, path in pictures.items() if path in written},
+        videos,
+        sorted(reproduction.runs.glob("*.json")),
+    )
+    return [*written, *(video.path for video in videos), page]
+
+
+def rollout_videos(reproduction: Reproduction, config: ReproduceConfig, folder: Path) -> list[report.Video]:
+    """One video per robot and method: the first episode (seed 0) of its cell in the dynamic
+    scenario, named after the cell, so a video already there is the same and is kept."""
+    methods = config.safety_methods or FIGURE_2_METHODS
+    wanted = [Request(robot, "dynamic", method=m, episodes=config.episodes) for robot in config.robots for m in methods]
+    videos = []
+    for request in tqdm(wanted, desc="rollout videos", unit="video", disable=not reproduction.progress):
+        cell, models = reproduction.resolve(request)
+        path = folder / f"{cell.name}-seed0.mp4"
+        if not path.exists():
+            frames, _ = record(models, cell.planner, "dynamic", seed=0, max_steps=config.max_steps)
+            write_video(path, frames, 1 / models.robot.control_timestep)
+        episode = reproduction.cell(request)["per_episode"][0]
+        ending = f"{episode['outcome']} after {episode['steps']} steps"
+        videos.append(report.Video(path, f"{request.robot}, dynamic, {request.method}: seed 0, {ending}"))
+    return videos
 
 
 def requests(config: ReproduceConfig) -> list[Request]:
