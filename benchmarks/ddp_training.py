@@ -55,7 +55,9 @@ def main() -> None:
         )
         print(f"{args.preset} preset, {args.robot} diffusion, batch {batch} per process, {args.steps} steps")
         for processes, threads in ((1, 2), (1, 1), (2, 1)):
-            seconds = run(data, Path(folder) / f"{processes}x{threads}", args.preset, args.robot, args.steps, processes, threads)
+            seconds = run(
+                data, Path(folder) / f"{processes}x{threads}", args.preset, args.robot, args.steps, processes, threads
+            )
             samples = args.steps * batch * processes / seconds
             print(
                 f"{processes} process(es) x {threads} thread(s): {samples:8.0f} samples/s, "

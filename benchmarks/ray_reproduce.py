@@ -55,7 +55,9 @@ def main() -> None:
             == {k: v for k, v in json.loads((remote / "runs" / p.name).read_text()).items() if k != "latency_ms"}
             for p in (local / "runs").glob("*.json")
         )
-    print(f"reproduce --quick, robots {' '.join(args.robots)}, Table III and Fig. 2: {cells} cells, 1 torch thread each")
+    print(
+        f"reproduce --quick, robots {' '.join(args.robots)}, Table III and Fig. 2: {cells} cells, 1 torch thread each"
+    )
     print(f"local, one process:          {local_seconds:7.1f} s")
     print(f"Ray, {args.workers} workers:               {ray_seconds:7.1f} s  (Ray's start: {start_seconds:.1f} s more)")
     print(f"speed-up local / Ray:        {local_seconds / ray_seconds:7.2f}x  (perfect: {args.workers}x)")

@@ -45,7 +45,7 @@ def require_minari() -> ModuleType:
 
 
 def default_id(robot: str) -> str:
-    return f"safediff/{robot.replace('_', '-')}/random-v0"
+    return f"safediff/{robot}/random-v0"
 
 
 def export(dataset: Dataset, dataset_id: str | None = None, overwrite: bool = False) -> str:
