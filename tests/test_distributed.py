@@ -46,6 +46,7 @@ def _held_out(path: Path) -> np.ndarray:
         return np.array([float(row["held_out_loss"]) for row in csv.DictReader(file)])
 
 
+@pytest.mark.slow
 def test_two_gloo_processes_write_one_checkpoint_and_resume_with_another_count(smoke_data, tmp_path):
     out = tmp_path / "run"
     _train(smoke_data, out, 2, "inverse-dynamics", "--steps", "40")
