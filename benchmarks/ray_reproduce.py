@@ -32,7 +32,12 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     config = replace(
-        REPRODUCE_PRESETS["quick"], robots=tuple(args.robots), sweep_robots=(), safety_methods=(), videos=False
+        REPRODUCE_PRESETS["quick"],
+        robots=tuple(args.robots),
+        sweep_robots=(),
+        safety_methods=(),
+        selections=(),
+        videos=False,
     )
     cells = len({json.dumps(vars(r), sort_keys=True, default=str) for r in requests(config)})
     checkpoints = paths.checkpoint_root(None)

@@ -13,7 +13,7 @@ from envs.render import RenderingUnavailable
 from envs.video import record_episode, write_video
 from safediff import minari_data, paths
 from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
-from safediff.planning.config import METHODS, NEEDS_DYNAMICS
+from safediff.planning.config import METHODS, NEEDS_DYNAMICS, SELECTIONS
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
@@ -124,7 +124,13 @@ def _train(args: argparse.Namespace) -> int:
 def _planner_config(args: argparse.Namespace):
     from safediff.planning import PlannerConfig
 
-    return PlannerConfig(batch=args.batch, scale=args.scale, warm_start=args.warm_start, guide_steps=args.guide_steps)
+    return PlannerConfig(
+        batch=args.batch,
+        scale=args.scale,
+        warm_start=args.warm_start,
+        guide_steps=args.guide_steps,
+        selection=args.selection,
+    )
 
 
 def _evaluate(args: argparse.Namespace) -> int:
@@ -264,6 +270,13 @@ def _add_planner_options(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=defaults.guide_steps,
         help=f"value-gradient steps per denoising step (default {defaults.guide_steps})",
+    )
+    parser.add_argument(
+        "--selection",
+        choices=SELECTIONS,
+        default=defaults.selection,
+        help="which plan runs: value, the safe plan of highest value (the paper's, default); unmoved, of the safe "
+        "plans those the safety stages left in place (ours: fewer collisions, README 'Results')",
     )
 
 

@@ -59,6 +59,10 @@ PAPER_TABLE_III = {
 PAPER_ROBOTS = ("point_mass", "quadrotor2d")
 TRAJECTORY_LABELS = {"states": "w/ ID", "states-actions": "w/o ID"}
 SAFETY_METHODS = ("diffuser", "projection", "cbf", "feasible", "mppi", "oracle")  # every method, baselines first
+SELECTION_LABELS = {
+    "value": "the safe plan of highest value (the paper's selection)",
+    "unmoved": "selection unmoved: of the safe plans, those the projection left in place (ours)",
+}
 FIGURE_2_METHODS = ("diffuser", "projection")
 FIGURE_2_SCENARIOS = ("static", "dynamic")
 
@@ -91,6 +95,7 @@ class ReproduceConfig:
     max_steps: int | None = None  # shorter episodes than the protocol's (tests); None: the robot's limit
     safety_methods: tuple[str, ...] = SAFETY_METHODS  # columns of the safety table
     videos: bool = True  # one rollout video per robot and method in the report (index.html)
+    selections: tuple[str, ...] = ("unmoved",)  # a further Table III for each, beside the paper's selection
 
     def label(self, episodes: int) -> str:
         """Said on the table and every figure, so a shorter run is never mistaken for the protocol."""
@@ -252,25 +257,27 @@ def _evaluate_cell(
     return evaluate(models, scenario, method, planner, episodes, max_steps=max_steps, progress=progress)
 
 
-def table_iii_requests(config: ReproduceConfig) -> list[Request]:
+def table_iii_requests(config: ReproduceConfig, selection: str = "value") -> list[Request]:
     return [
-        Request(robot, scenario, trajectory=kind, episodes=config.episodes)
+        Request(robot, scenario, trajectory=kind, episodes=config.episodes, planner=(("selection", selection),))
         for robot in config.robots
         for kind in config.trajectories
         for scenario in ("empty", "dynamic")
     ]
 
 
-def table_iii(reproduction: Reproduction, config: ReproduceConfig) -> str:
+def table_iii(reproduction: Reproduction, config: ReproduceConfig, selection: str = "value") -> str:
     """One row per robot, trajectory kind and scenario; the paper's numbers beside ours where the
-    paper has the robot."""
+    paper has the robot. `selection` "value" is the paper's planner; "unmoved" ours (PlannerConfig)."""
     rows_in_paper = [(robot, kind) in PAPER_TABLE_III for robot in config.robots for kind in config.trajectories]
     with_paper, all_in_paper = any(rows_in_paper), all(rows_in_paper)
     paper = " paper |" if with_paper else ""
     rows = [
         f"Table III ({config.label(config.episodes)}); projection, B {reproduction.planner.batch}, s "
         f"{reproduction.planner.scale:g}, "
-        f"warm start {reproduction.planner.warm_start}, {reproduction.planner.guide_steps} guide steps."
+        f"warm start {reproduction.planner.warm_start}, {reproduction.planner.guide_steps} guide steps, "
+        + SELECTION_LABELS[selection]
+        + "."
         + (" Paper numbers from its Table III." if with_paper else "")
         + (" -: the paper has no such robot or kind." if with_paper and not all_in_paper else ""),
         "",
@@ -280,7 +287,7 @@ def table_iii(reproduction: Reproduction, config: ReproduceConfig) -> str:
         "timeouts |",
         "|" + " --- |" * (8 + 2 * with_paper),
     ]
-    requests = table_iii_requests(config)
+    requests = table_iii_requests(config, selection)
     for request, result in zip(requests, reproduction.cells(requests)):
         reference = PAPER_TABLE_III.get((request.robot, request.trajectory), {}).get(request.scenario)
         success, steps = (f" {reference[0]:.2f} |", f" {reference[1]:.1f} |") if reference else (" - |", " - |")
@@ -422,7 +429,8 @@ def figure_2(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
 
 def _manifest(config: ReproduceConfig, planner: PlannerConfig, models: dict[tuple[str, str], Models]) -> dict:
     manifest = {
-        "reproduce": {k: v for k, v in asdict(config).items() if k != "videos"},  # what changes the numbers
+        # What changes the numbers of the files there: videos and further Table IIIs only add files.
+        "reproduce": {k: v for k, v in asdict(config).items() if k not in ("videos", "selections")},
         "planner": asdict(planner),
         "models": {f"{robot} {kind}": m.fingerprint for (robot, kind), m in sorted(models.items())},
     }
@@ -455,6 +463,11 @@ def reproduce(
     if unknown_kinds or not config.trajectories:
         raise ValueError(
             f"Table III's trajectory kinds must be some of {list(TRAJECTORY_LABELS)}, got {list(config.trajectories)}"
+        )
+    if set(config.selections) - set(SELECTION_LABELS) - {"value"} or "value" in config.selections:
+        raise ValueError(
+            f"further selections must be some of {[s for s in SELECTION_LABELS if s != 'value']} (table_iii.md has "
+            f"the paper's), got {list(config.selections)}"
         )
     out = check_output_folder(out, "reproduce folder")
     unknown_methods = set(config.safety_methods) - set(METHODS)
@@ -502,14 +515,23 @@ def reproduce(
     if ray is not None:
         reproduction.run_missing(requests(config), ray)
     table.write_text(table_iii(reproduction, config))
-    written = [table, figure_2(reproduction, config, figure2)]
+    written = [table]
+    for selection in config.selections:
+        path = out / f"table_iii_{selection}.md"
+        path.write_text(table_iii(reproduction, config, selection))
+        written.append(path)
+    written.append(figure_2(reproduction, config, figure2))
     if config.safety_methods:
         safety.write_text(safety_table(reproduction, config))
         written.append(safety)
     if robots_of_sweep:
         written.append(figure_1(reproduction, config, figure1))
     videos = rollout_videos(reproduction, config, out / "videos") if config.videos else []
-    tables = {"Table III": table, "Safety: every method": safety}
+    tables = {
+        "Table III": table,
+        **{f"Table III, selection {s} (ours)": out / f"table_iii_{s}.md" for s in config.selections},
+        "Safety: every method": safety,
+    }
     pictures = {"Fig. 2: Diffuser vs projection": figure2, "Fig. 1: guidance scale and batch size": figure1}
     settings = (
         f"{config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}. Planner: "
@@ -548,7 +570,7 @@ def rollout_videos(reproduction: Reproduction, config: ReproduceConfig, folder: 
 def requests(config: ReproduceConfig) -> list[Request]:
     """Every cell of the tables and figures, in the order a local run meets them."""
     return [
-        *table_iii_requests(config),
+        *(request for s in ("value", *config.selections) for request in table_iii_requests(config, s)),
         *(request for robot in config.robots for request in figure_2_requests(config, robot)),
         *safety_requests(config),
         *(request for robot in sweep_robots(config) for request in figure_1_requests(config, robot)),

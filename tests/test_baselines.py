@@ -116,6 +116,23 @@ def test_when_no_plan_is_safe_the_longest_safe_is_chosen_not_the_best_valued():
     assert select(values, unsafe, lasting).tolist() == [1, 2]
 
 
+def test_the_unmoved_selection_prefers_the_plans_the_projection_left_in_place():
+    values = torch.tensor([[3.0, 2.0, 1.0], [3.0, 2.0, 1.0], [3.0, 2.0, 1.0]])
+    unsafe = torch.tensor([[False, False, False], [False, False, True], [True, True, True]])
+    moved = torch.tensor([[0.3, 0.01, 0.0], [0.3, 0.2, 0.0], [0.0, 0.5, 0.5]])  # m
+    lasting = torch.tensor([[9, 9, 9], [9, 9, 2], [1, 4, 4]])
+    # the best unmoved plan; else the least moved safe one; none safe: the fallback, as without it
+    assert select(values, unsafe, lasting, moved).tolist() == [1, 1, 1]
+    assert select(values, unsafe, lasting).tolist() == [0, 0, 1]
+
+
+def test_the_unmoved_selection_is_in_a_cells_key_only_when_chosen():
+    assert "selection" not in PlannerConfig().key()  # cells written before the setting keep their names
+    assert PlannerConfig(selection="unmoved").key()["selection"] == "unmoved"
+    with pytest.raises(ValueError, match="unknown selection 'best'"):
+        PlannerConfig(selection="best").check(20)
+
+
 def test_the_cbf_method_runs_end_to_end_and_batches_like_one_at_a_time(smoke_models):
     models = smoke_models["states"]
     config = PlannerConfig(

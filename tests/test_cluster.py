@@ -41,6 +41,7 @@ def test_reproduce_on_ray_writes_the_same_cells_as_a_local_run(smoke_models, tmp
         trajectories=("states",),
         sweep_robots=(),
         safety_methods=(),
+        selections=(),
         max_steps=SHORT,
     )
     local, remote = tmp_path / "local", tmp_path / "ray"

@@ -119,14 +119,15 @@ def test_reproduce_writes_the_table_and_figures_and_keeps_finished_cells(smoke_m
         "test", episodes=1, sweep_episodes=1, robots=("point_mass",), scales=(1, 100), batches=(1, 2), max_steps=SHORT
     )
     written = reproduce(config, tmp_path, checkpoints, CONFIG, progress=False)
-    assert [p.name for p in written[:4]] + [p.name for p in written[-1:]] == [
+    assert [p.name for p in written[:5]] + [p.name for p in written[-1:]] == [
         "table_iii.md",
+        "table_iii_unmoved.md",
         "fig2_projection_vs_diffuser.png",
         "safety.md",
         "fig1_scale_and_batch.png",
         "index.html",
     ]
-    videos = written[4:-1]
+    videos = written[5:-1]
     assert [p.name.split("-")[2] for p in videos] == list(SAFETY_METHODS)  # one per method, named after its cell
     assert all(p.parent == tmp_path / "videos" and p.suffix == ".mp4" for p in videos)
     table = (tmp_path / "table_iii.md").read_text()
@@ -143,8 +144,9 @@ def test_reproduce_writes_the_table_and_figures_and_keeps_finished_cells(smoke_m
     ] * 2
     runs = sorted((tmp_path / "runs").glob("*.json"))
     assert (
-        len(runs) == 4 + 3 + 8 + 3
-    )  # Table III; Fig. 2, the safety table and Fig. 1, each less the cells it shares with those before
+        len(runs) == 4 + 4 + 3 + 8 + 3
+    )  # Table III twice (two selections); Fig. 2, the safety table and Fig. 1, less the cells shared with those before
+    assert "selection unmoved" in (tmp_path / "table_iii_unmoved.md").read_text()
     stamps = {p: p.stat().st_mtime_ns for p in [*runs, *videos]}
     reproduce(config, tmp_path, checkpoints, CONFIG, progress=False)
     assert {p: p.stat().st_mtime_ns for p in [*runs, *videos]} == stamps  # no cell run, no video recorded again

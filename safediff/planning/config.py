@@ -32,6 +32,17 @@ def _only(*methods: str, default):
     return field(default=default, metadata={"methods": methods})
 
 
+def _added(default):
+    """A setting added after results were written, whose default does what the planner did
+    before it: it enters a results cell's key only when it differs from the default, so the
+    cells written before it keep their names."""
+    return field(default=default, metadata={"added": True})
+
+
+SELECTIONS = ("value", "unmoved")
+UNMOVED_TOLERANCE = 0.02  # m: a plan the safety stages moved less than this is the model's own (README)
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     method: str = "projection"
@@ -69,6 +80,9 @@ class PlannerConfig:
     )  # std of the sampled action noise, as a fraction of the action set's half-width
     noise_hold: int = _only(*MPC_METHODS, default=5)  # control steps each sampled noise value is held
     trace: bool = True  # run the networks as traced TorchScript: the same numbers, less per-call overhead on CPU
+    # value: the safe plan of highest value (the paper); unmoved: of the safe plans, those the
+    # last safety stages moved by at most UNMOVED_TOLERANCE, else the least moved (README, "Results")
+    selection: str = _added("value")
 
     def __post_init__(self) -> None:
         for name in (
@@ -82,12 +96,19 @@ class PlannerConfig:
 
     def key(self) -> dict:
         """The settings that change this method's numbers: the shared ones, and those of its own."""
-        own = {f.name for f in fields(self) if self.method in f.metadata.get("methods", (self.method,))}
+        own = {
+            f.name
+            for f in fields(self)
+            if self.method in f.metadata.get("methods", (self.method,))
+            and not (f.metadata.get("added") and getattr(self, f.name) == f.default)
+        }
         return {name: value for name, value in asdict(self).items() if name in own}
 
     def check(self, diffusion_steps: int) -> None:
         if self.method not in METHODS:
             raise ValueError(f"unknown method {self.method!r}; valid methods: {list(METHODS)}")
+        if self.selection not in SELECTIONS:
+            raise ValueError(f"unknown selection {self.selection!r}; valid selections: {list(SELECTIONS)}")
         limits = {
             "batch": (self.batch, 1, 4096),
             "guide_steps": (self.guide_steps, 0, 100),

@@ -182,7 +182,10 @@ class Planner:
                 values = self.value(
                     x[..., : self.state_dim], step.goals, torch.zeros(x.shape[0], dtype=torch.long)
                 ).reshape(step.count, -1)
-            chosen = select(values, step.unsafe, step.safe_steps)
+            moved = (
+                self._moved(before_safety, x).reshape(step.count, -1) if self.config.selection == "unmoved" else None
+            )
+            chosen = select(values, step.unsafe, step.safe_steps, moved)
         with timer("decode"):
             actions = self.first_action(x, chosen, step.first_actions)
         plans = x.reshape(step.count, *self.shape)
@@ -191,6 +194,14 @@ class Planner:
         )
         self.last = self._record(plans, before_safety.reshape(plans.shape), values, chosen, step, timer.seconds)
         return actions
+
+    def _moved(self, before: torch.Tensor, after: torch.Tensor) -> torch.Tensor:
+        """How far (m) the last level's safety stages moved each plan's positions, at most over its steps."""
+        positions = [
+            self.normaliser.unnormalise(p[..., : self.state_dim].double(), "state")[..., self.position]
+            for p in (before, after)
+        ]
+        return (positions[1] - positions[0]).norm(dim=-1).amax(dim=-1)
 
     def reset(self, episodes: list[int] | None = None) -> None:
         """Forget the warm-start plans (a new episode)."""

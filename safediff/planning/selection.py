@@ -7,14 +7,29 @@ import torch
 
 from envs import RobotSpec
 from safediff.normaliser import Normaliser
+from safediff.planning.config import UNMOVED_TOLERANCE
 
 
-def select(values: torch.Tensor, unsafe: torch.Tensor, safe_steps: torch.Tensor | None = None) -> torch.Tensor:
-    """Per episode, the plan of highest value among the safe ones, (E, B) -> (E,). When none is
-    safe (the fallback, reported as `PlanRecord.fallback`): the best-valued of the plans that stay
-    safe for the most steps, as every safety stage counts them; without a safety stage
-    (`diffuser`), the plan of highest value."""
+def select(
+    values: torch.Tensor,
+    unsafe: torch.Tensor,
+    safe_steps: torch.Tensor | None = None,
+    moved: torch.Tensor | None = None,
+    tolerance: float = UNMOVED_TOLERANCE,
+) -> torch.Tensor:
+    """Per episode, the plan of highest value among the safe ones, (E, B) -> (E,). With `moved`
+    (m, how far the last safety stages moved each plan's positions), only the safe plans moved
+    by at most `tolerance`, else the least moved: a plan the projection left in place is the
+    diffusion model's own, whose states and actions agree, where a moved plan's actions (and,
+    for the robot, its turns) were made for states it no longer has. When none is safe (the
+    fallback, reported as `PlanRecord.fallback`): the best-valued of the plans that stay safe
+    for the most steps, as every safety stage counts them; without a safety stage (`diffuser`),
+    the plan of highest value."""
     candidates = ~unsafe
+    if moved is not None:
+        unmoved = candidates & (moved <= tolerance)
+        least = moved.masked_fill(~candidates, float("inf")).amin(dim=1, keepdim=True)
+        candidates = torch.where(unmoved.any(dim=1, keepdim=True), unmoved, candidates & (moved == least))
     if safe_steps is not None:
         candidates = candidates | (
             unsafe.all(dim=1, keepdim=True) & (safe_steps == safe_steps.max(dim=1, keepdim=True).values)
