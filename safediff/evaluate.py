@@ -7,7 +7,7 @@ result does not depend on which others run beside it.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from tqdm import tqdm
@@ -178,7 +178,7 @@ def evaluate(
         "seed": seed,
         "episode_limit": limit,
         **summarise(results, limit),
-        "settings": asdict(config),
+        "settings": config.recorded(),
         "checkpoint": str(models.diffusion_path),
         "models": models.fingerprint,
     }

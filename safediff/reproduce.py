@@ -431,7 +431,7 @@ def _manifest(config: ReproduceConfig, planner: PlannerConfig, models: dict[tupl
     manifest = {
         # What changes the numbers of the files there: videos and further Table IIIs only add files.
         "reproduce": {k: v for k, v in asdict(config).items() if k not in ("videos", "selections")},
-        "planner": asdict(planner),
+        "planner": planner.recorded(),
         "models": {f"{robot} {kind}": m.fingerprint for (robot, kind), m in sorted(models.items())},
     }
     return json.loads(json.dumps(manifest))  # as it reads back from its file

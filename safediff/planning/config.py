@@ -18,7 +18,7 @@ or a planner of its own that needs no diffusion model (`safediff.planning.mppi`)
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -94,15 +94,18 @@ class PlannerConfig:
         ):  # s = 100 and s = 100.0 are one setting, in results files too
             object.__setattr__(self, name, float(getattr(self, name)))
 
+    def recorded(self) -> dict:
+        """Every setting, less those added later at their defaults: what a record of a run holds."""
+        return {
+            f.name: getattr(self, f.name)
+            for f in fields(self)
+            if not (f.metadata.get("added") and getattr(self, f.name) == f.default)
+        }
+
     def key(self) -> dict:
         """The settings that change this method's numbers: the shared ones, and those of its own."""
-        own = {
-            f.name
-            for f in fields(self)
-            if self.method in f.metadata.get("methods", (self.method,))
-            and not (f.metadata.get("added") and getattr(self, f.name) == f.default)
-        }
-        return {name: value for name, value in asdict(self).items() if name in own}
+        own = {f.name for f in fields(self) if self.method in f.metadata.get("methods", (self.method,))}
+        return {name: value for name, value in self.recorded().items() if name in own}
 
     def check(self, diffusion_steps: int) -> None:
         if self.method not in METHODS:
