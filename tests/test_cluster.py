@@ -91,3 +91,13 @@ def test_ray_missing_says_how_to_install_it(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "ray", None)  # as if it were not installed
     assert cli.main(["reproduce", "--ray", "--out", "unused"]) == 2
     assert f"install it with {cluster.INSTALL}" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_evaluate_command_with_ray_writes_the_summary_of_one_process(smoke_models, tmp_path):
+    checkpoints = str(smoke_models["states"].diffusion_path.parent)
+    command = ["evaluate", "--robot", "point_mass", "--checkpoints", checkpoints, "--episodes", "3", "--max-steps"]
+    assert cli.main([*command, str(SHORT), "--json", str(tmp_path / "alone.json")]) == 0
+    assert cli.main([*command, str(SHORT), "--json", str(tmp_path / "ray.json"), "--ray"]) == 0
+    alone, chunked = (json.loads((tmp_path / name).read_text()) for name in ("alone.json", "ray.json"))
+    assert _without_timings(alone) == _without_timings(chunked)
