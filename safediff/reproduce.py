@@ -300,12 +300,25 @@ def table_iii(reproduction: Reproduction, config: ReproduceConfig, selection: st
 
 
 def safety_requests(config: ReproduceConfig) -> list[Request]:
+    """Every method, then the projection with each further selection (when the table has it)."""
+    selections = config.selections if "projection" in config.safety_methods else ()
     return [
-        Request(robot, scenario, method=method, episodes=config.episodes)
+        request
         for robot in config.robots
         for scenario in ("static", "dynamic")
-        for method in config.safety_methods
+        for request in (
+            *(Request(robot, scenario, method=method, episodes=config.episodes) for method in config.safety_methods),
+            *(
+                Request(robot, scenario, episodes=config.episodes, planner=(("selection", selection),))
+                for selection in selections
+            ),
+        )
     ]
+
+
+def _method_label(request: Request) -> str:
+    selection = dict(request.planner).get("selection", "value")
+    return request.method if selection == "value" else f"{request.method}, {selection}"
 
 
 def safety_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
@@ -331,7 +344,7 @@ def safety_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
         clearance = "-" if r.get("min_clearance_substeps") is None else f"{r['min_clearance_substeps']:.3f}"
         tracking = "-" if "tracking_error_m" not in r else f"{r['tracking_error_m']['median'] * 1e3:.1f}"
         rows.append(
-            f"| {request.robot} | {request.scenario} | {request.method} | {success_with_interval(r)} | "
+            f"| {request.robot} | {request.scenario} | {_method_label(request)} | {success_with_interval(r)} | "
             f"{r['collisions']} | {r['out_of_bounds']} | {r['timeouts']} | {r['mean_timesteps']:.1f} "
             f"| {clearance} | {tracking} | {r.get('fallback_steps', '-')} | {r['latency_ms']['median']:.0f} |"
         )

@@ -141,10 +141,11 @@ def test_reproduce_writes_the_table_and_figures_and_keeps_finished_cells(smoke_m
         "feasible",
         "mppi",
         "oracle",
+        "projection, unmoved",
     ] * 2
     runs = sorted((tmp_path / "runs").glob("*.json"))
     assert (
-        len(runs) == 4 + 4 + 3 + 8 + 3
+        len(runs) == 4 + 4 + 3 + 8 + 1 + 3
     )  # Table III twice (two selections); Fig. 2, the safety table and Fig. 1, less the cells shared with those before
     assert "selection unmoved" in (tmp_path / "table_iii_unmoved.md").read_text()
     stamps = {p: p.stat().st_mtime_ns for p in [*runs, *videos]}
