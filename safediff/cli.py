@@ -435,7 +435,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--video", type=Path, help="folder for rollout videos (Fig. 3 style) of the first --video-episodes episodes"
     )
     evaluate.add_argument("--video-episodes", type=int, default=1, help="how many episodes --video records (default 1)")
-    _add_ray(evaluate, "chunks of the episodes (one per CPU of the cluster)")
+    _add_ray(evaluate, "chunks of the episodes (as many as the cluster runs at once)")
     _add_overwrite(evaluate)
     evaluate.set_defaults(run=_evaluate)
 

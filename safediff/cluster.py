@@ -134,7 +134,10 @@ def episode_runner(address: str = LOCAL, chunks: int | None = None) -> Callable:
             parts = [part for part in np.array_split(np.arange(episodes), min(count, episodes)) if len(part)]
             jobs = [(models, scenario, config, len(part), seed + int(part[0])) for part in parts]
             results: list = [None] * len(jobs)
-            chunk = _chunk_function(run_episodes, options)
+
+            def chunk(models, scenario, config, episodes, seed):
+                return run_episodes(models, scenario, config, episodes, seed=seed, progress=False, **options)
+
             for index, episodes_of_chunk in run_tasks(
                 chunk, jobs, address, f"{models.robot.name} {scenario} {config.method}", progress
             ):
@@ -142,10 +145,3 @@ def episode_runner(address: str = LOCAL, chunks: int | None = None) -> Callable:
         return [episode for part in results for episode in part]
 
     return run
-
-
-def _chunk_function(run_episodes: Callable, options: dict) -> Callable:
-    def chunk(models, scenario, config, episodes, seed):
-        return run_episodes(models, scenario, config, episodes, seed=seed, progress=False, **options)
-
-    return chunk

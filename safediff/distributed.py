@@ -83,10 +83,5 @@ class Processes:
         dist.all_gather_object(values, value)
         return values
 
-    def wait(self) -> None:
-        """Until every process is here (a file rank 0 writes is then complete)."""
-        if self.several:
-            dist.barrier()
-
 
 _VARIABLES = (("RANK", "0"), ("WORLD_SIZE", "1"), ("LOCAL_RANK", "0"))

@@ -142,7 +142,7 @@ class Request:
     method: str = "projection"
     trajectory: str = "states"
     episodes: int = 100
-    planner: tuple[tuple[str, float], ...] = ()  # planner settings that differ from the run's
+    planner: tuple[tuple[str, float | str], ...] = ()  # planner settings that differ from the run's
 
 
 class Reproduction:
@@ -201,8 +201,8 @@ class Reproduction:
     def cells(self, requests: list[Request]) -> list[dict]:
         return [self.cell(request) for request in requests]
 
-    def run_missing(self, requests: list[Request], ray: str) -> int:
-        """Every cell of `requests` not yet on disk, as Ray tasks on `ray`; returns how many ran."""
+    def run_missing(self, requests: list[Request], ray: str) -> None:
+        """Every cell of `requests` not yet on disk, as Ray tasks on `ray`."""
         from safediff import cluster
 
         missing: dict[str, tuple[Cell, Models]] = {}
@@ -215,7 +215,6 @@ class Reproduction:
         for index, summary in cluster.run_tasks(_evaluate_cell, jobs, ray, "reproduce cells", self.progress):
             cell = cells[index][0]
             self._write(self.runs / f"{cell.name}.json", cell, summary)
-        return len(jobs)
 
     def _job(self, cell: Cell, models: Models) -> tuple:
         return models, cell.scenario, cell.method, cell.planner, cell.episodes, self.max_steps
@@ -477,7 +476,7 @@ def reproduce(
         raise ValueError(
             f"Table III's trajectory kinds must be some of {list(TRAJECTORY_LABELS)}, got {list(config.trajectories)}"
         )
-    if set(config.selections) - set(SELECTION_LABELS) - {"value"} or "value" in config.selections:
+    if any(s not in SELECTION_LABELS or s == "value" for s in config.selections):
         raise ValueError(
             f"further selections must be some of {[s for s in SELECTION_LABELS if s != 'value']} (table_iii.md has "
             f"the paper's), got {list(config.selections)}"
@@ -528,9 +527,9 @@ def reproduce(
     if ray is not None:
         reproduction.run_missing(requests(config), ray)
     table.write_text(table_iii(reproduction, config))
+    further = {selection: out / f"table_iii_{selection}.md" for selection in config.selections}
     written = [table]
-    for selection in config.selections:
-        path = out / f"table_iii_{selection}.md"
+    for selection, path in further.items():
         path.write_text(table_iii(reproduction, config, selection))
         written.append(path)
     written.append(figure_2(reproduction, config, figure2))
@@ -542,13 +541,13 @@ def reproduce(
     videos = rollout_videos(reproduction, config, out / "videos") if config.videos else []
     tables = {
         "Table III": table,
-        **{f"Table III, selection {s} (ours)": out / f"table_iii_{s}.md" for s in config.selections},
+        **{f"Table III, selection {s} (ours)": path for s, path in further.items()},
         "Safety: every method": safety,
     }
     pictures = {"Fig. 2: Diffuser vs projection": figure2, "Fig. 1: guidance scale and batch size": figure1}
     settings = (
         f"{config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}. Planner: "
-        + ", ".join(f"{k} {v}" for k, v in asdict(planner).items())
+        + ", ".join(f"{k} {v}" for k, v in planner.recorded().items())
         + f". Models: {', '.join(f'{robot} {kind} {m.fingerprint}' for (robot, kind), m in sorted(models.items()))}."
     )
     page = report.write(

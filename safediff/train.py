@@ -249,7 +249,7 @@ def train(
         optimiser.load_state_dict(state["optimiser"])
         step, best, log, seconds = state["step"], state["best"], state["log"], state["seconds"]
         spans = state.get("processes", [{"from_step": 0, "world_size": 1}])
-        streams = state.get("random_of_ranks", [state["random"]])
+        streams = state["random_of_ranks"] if "random_of_ranks" in state else [state["random"]]
         if len(streams) == processes.world_size:
             random.bit_generator.state = streams[processes.rank]
         else:
@@ -318,8 +318,7 @@ def train(
                     "network": network.state_dict(),
                     "ema": ema.state_dict(),
                     "optimiser": optimiser.state_dict(),
-                    "random": streams[0],
-                    "random_of_ranks": streams,
+                    "random_of_ranks": streams,  # resume files before torchrun hold one stream, "random"
                     "processes": spans,
                     "step": step,
                     "best": best,
