@@ -203,6 +203,9 @@ class NavigationTask(base.Task):
     `initial_state="rest"` is the test-time start (at rest, upright, clear of obstacles);
     `"random"` draws the whole state uniformly from the state set (data collection, empty
     scenario only).
+
+    A `layout` decides the obstacles instead of the scenario, which then only draws a missing
+    start or goal; its obstacles must be of kinds the scenario has (`Layout.check_scenario`).
     """
 
     def __init__(
@@ -217,6 +220,8 @@ class NavigationTask(base.Task):
     ):
         if initial_state not in ("rest", "random"):
             raise ValueError(f"initial_state must be 'rest' or 'random', got {initial_state!r}")
+        if layout is not None:
+            layout.check_scenario(scenario)
         obstacle_count = len(layout.obstacles) if layout is not None else sum(scenario.counts.values())
         if initial_state == "random" and obstacle_count:
             raise ValueError("initial_state='random' is the data-collection start and needs a layout without obstacles")
@@ -332,7 +337,8 @@ def make_environment(
     **task_kwargs,
 ) -> control.Environment:
     """One environment: `layout` (a `Layout` or a JSON file) fixes the obstacles, and the start
-    and goal where it gives them, instead of drawing them from the scenario."""
+    and goal where it gives them, instead of drawing them from the scenario; the scenario must
+    have every kind of obstacle the layout holds (moving ones: "dynamic")."""
     if isinstance(layout, (str, Path)):
         layout = Layout.load(layout, robot.arena)
     if layout is not None:

@@ -163,7 +163,11 @@ class ObstacleSchedule:
 class Layout:
     """One episode's world: the obstacles, and optionally a fixed start and goal position.
 
-    A missing start or goal is drawn at every episode by the scenario's rules.
+    A layout decides the obstacles: the scenario it is used with draws none. The scenario still
+    draws a missing start or goal at every episode, by its rules, and names the episodes in
+    results, so a layout may hold only the kinds of obstacle its scenario has
+    (`check_scenario`): no moving obstacle where the scenario has none moving ("static"), no
+    obstacle at all where it has none ("empty").
     """
 
     obstacles: ObstacleSchedule
@@ -215,6 +219,27 @@ class Layout:
                     f"layout goal {list(self.goal)} lies inside static obstacle {i} "
                     f"({schedule.obstacles[i].to_dict()}), where it can never be reached"
                 )
+
+    def check_scenario(self, scenario: Scenario) -> None:
+        """Refuse obstacles of a kind the scenario's own rules never draw (its obstacle counts), so
+        that results named after a scenario hold only the obstacles it stands for."""
+        schedule = self.obstacles
+        moving = np.flatnonzero(schedule.moving)
+        if len(moving) and not scenario.moving_count:
+            i = int(moving[0])
+            others = [name for name, rules in SCENARIOS.items() if rules.moving_count]
+            raise ValueError(
+                f"layout obstacle {i} ({schedule.obstacles[i].to_dict()}) moves, but scenario {scenario.name!r} "
+                f"has no moving obstacles; use the layout with a scenario that has them ({_choices(others)}), "
+                "or drop the obstacle's 'velocity'"
+            )
+        if len(schedule) and not sum(scenario.counts.values()):
+            others = [name for name, rules in SCENARIOS.items() if sum(rules.counts.values())]
+            raise ValueError(
+                f"layout obstacle 0 ({schedule.obstacles[0].to_dict()}) is in a layout for scenario "
+                f"{scenario.name!r}, which has no obstacles; use the layout with a scenario that has them "
+                f"({_choices(others)}), or leave the layout's 'obstacles' empty"
+            )
 
     @classmethod
     def from_dict(cls, entry: dict, arena: float = 5.0) -> Layout:
@@ -344,6 +369,10 @@ class Scenario:
             if accept(candidate):
                 return candidate
         raise RuntimeError(f"scenario {self.name!r}: no valid {what} after {self.max_tries} tries; relax its rules")
+
+
+def _choices(names: Sequence[str]) -> str:
+    return " or ".join(f"--scenario {name}" for name in names) or "add one to envs.obstacles.SCENARIOS"
 
 
 SCENARIOS: dict[str, Scenario] = {

@@ -188,7 +188,7 @@ def test_an_obstacle_too_fast_to_escape_ends_in_a_clear_outcome_for_every_method
     wall = Obstacle.box((3.0, 0.0), (0.5, 4.9), velocity=(-2.5, 0.0))
     env = envs.load(
         "point_mass",
-        "static",
+        "dynamic",
         task_kwargs={
             "layout": envs.Layout(ObstacleSchedule([wall]), start=(0.0, 0.0), goal=(4.5, 4.5)),
             "max_steps": 40,

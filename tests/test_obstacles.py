@@ -136,7 +136,7 @@ def test_layout_json_round_trip_and_use(tmp_path):
     layout.save(path)
     loaded = Layout.load(path)
     assert loaded.to_dict() == layout.to_dict()
-    env = envs.load("point_mass", "empty", task_kwargs={"layout": str(path), "random": 0})
+    env = envs.load("point_mass", "dynamic", task_kwargs={"layout": str(path), "random": 0})
     observation = env.reset().observation
     np.testing.assert_allclose(observation["goal"], [3.0, 3.0])
     np.testing.assert_allclose(observation["state"][[0, 2]], [0.0, -3.0])
@@ -154,7 +154,7 @@ def test_layout_without_start_and_goal_draws_them_by_the_scenario_rules():
 
 def test_larger_layouts_get_a_larger_pool():
     layout = Layout(ObstacleSchedule([Obstacle.circle((-4.5 + i, 4.0), 0.2) for i in range(10)]), goal=(0.0, -4.0))
-    env = envs.load("point_mass", "empty", task_kwargs={"layout": layout, "random": 0})
+    env = envs.load("point_mass", "static", task_kwargs={"layout": layout, "random": 0})
     assert env.reset().observation["obstacle_mask"].sum() == 10
 
 

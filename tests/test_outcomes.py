@@ -12,7 +12,7 @@ from helpers import push, run_until_done
 
 def _env(robot: str, obstacles=(), start=(0.0, 0.0), goal=(4.0, 4.0), **task_kwargs):
     layout = Layout(ObstacleSchedule(obstacles), start=start, goal=goal)
-    return envs.load(robot, "empty", task_kwargs={"layout": layout, "random": 0, **task_kwargs})
+    return envs.load(robot, "dynamic", task_kwargs={"layout": layout, "random": 0, **task_kwargs})
 
 
 def test_driving_into_a_static_obstacle_is_a_collision(robot_name):
