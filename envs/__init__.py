@@ -5,6 +5,10 @@ headless rendering and videos. It knows nothing about planners and does not impo
     env = envs.load("point_mass", "dynamic", task_kwargs={"random": 0})
 
 A robot of your own: `envs.register(envs.RobotSpec(...))` (see `envs.robot` and the README).
+Importing `envs` registers the robots of installed `safediff.robots` plugins too, so every robot's
+Gymnasium id works in a fresh interpreter: `gymnasium.make("envs:safediff/PointMass-Dynamic-v0")`.
+`envs.unflatten_observation(robot, flat)` turns a flat Gymnasium observation back into the task's
+observation dictionary.
 """
 
 from envs import _gl  # noqa: F401  (must run before anything imports mujoco)
@@ -12,8 +16,22 @@ from envs.navigation import DEFAULT_GOAL_RADIUS, NavigationPhysics, NavigationTa
 from envs.obstacles import SCENARIOS, Layout, Obstacle, ObstacleSchedule, Scenario
 from envs.robot import ActionSet, RobotSpec, StateComponent, StateMap
 from envs.scene import ObstaclePool
-from envs.registry import ROBOTS, SpecError, all_tasks, gym_id, gym_ids, load, register, robot_spec
+from envs.registry import (
+    ROBOTS,
+    PluginWarning,
+    SpecError,
+    all_tasks,
+    gym_id,
+    gym_ids,
+    load,
+    register,
+    register_plugins,
+    robot_spec,
+)
+from envs.observations import flatten_observation, unflatten_observation
 from envs import point_mass, quadrotor2d  # noqa: E402,F401  (the built-in robots register themselves)
+
+register_plugins()  # last: a plugin's module may `import envs` and find everything above
 
 __all__ = [
     "DEFAULT_GOAL_RADIUS",
@@ -27,15 +45,19 @@ __all__ = [
     "ObstaclePool",
     "ObstacleSchedule",
     "Outcome",
+    "PluginWarning",
     "RobotSpec",
     "Scenario",
     "SpecError",
     "StateComponent",
     "StateMap",
     "all_tasks",
+    "flatten_observation",
     "gym_id",
     "gym_ids",
     "load",
     "register",
+    "register_plugins",
     "robot_spec",
+    "unflatten_observation",
 ]

@@ -1,11 +1,11 @@
 """A thin Gymnasium wrapper over the dm_control tasks, and the `safediff/...` ids.
 
-The flat observation concatenates, in this order: `state` (the robot's state, spec order),
-`goal` (2), then one row per obstacle slot of `obstacle_position` (2), `obstacle_velocity`
-(2), `obstacle_size` (2: radius twice, or box half sizes), `obstacle_is_box` (1) and
-`obstacle_mask` (1: whether the slot holds an obstacle), each block slot-major.
-`info` carries `outcome` (None while the episode runs) and the obstacles as arrays.
-`envs.register` makes the ids `safediff/<Title>-<Scenario>-v0` of every robot it registers.
+The observation is the task's observation dictionary flattened (`envs.flatten_observation`;
+the layout is in `envs.observations`); `envs.unflatten_observation(robot, observation)` gives the
+dictionary back. `info` carries `outcome` (None while the episode runs) and the obstacles as arrays.
+`envs.register` makes the ids `safediff/<Title>-<Scenario>-v0` of every robot it registers, and
+`import envs` registers the installed plugin robots: `gymnasium.make("envs:safediff/...")` works
+in a fresh interpreter.
 
 An episode ends once (terminated, or truncated at the time limit): stepping before `reset` or
 after the end raises `gymnasium.error.ResetNeeded`. The wrapped dm_control environment would
@@ -21,6 +21,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
+from envs.observations import flatten_observation
 from envs.render import Polyline, Renderer
 from envs.registry import load
 from envs.video import TRAIL_RGBA
@@ -58,9 +59,6 @@ class NavigationEnv(gymnasium.Env):
         """The wrapped dm_control environment."""
         return self._env
 
-    def _flat(self, observation) -> np.ndarray:
-        return np.concatenate([np.asarray(v, dtype=np.float64).ravel() for v in observation.values()])
-
     def _info(self, observation) -> dict[str, Any]:
         outcome = self._env.task.outcome
         return {
@@ -77,7 +75,7 @@ class NavigationEnv(gymnasium.Env):
         time_step = self._env.reset()
         self._trail = [self._env.physics.robot_position()]
         self._running = True
-        return self._flat(time_step.observation), self._info(time_step.observation)
+        return flatten_observation(time_step.observation), self._info(time_step.observation)
 
     def step(self, action):
         if not self._running:
@@ -91,7 +89,7 @@ class NavigationEnv(gymnasium.Env):
         truncated = outcome is not None and outcome.value == "timeout"
         self._running = not (terminated or truncated)
         return (
-            self._flat(time_step.observation),
+            flatten_observation(time_step.observation),
             float(time_step.reward),
             terminated,
             truncated,

@@ -5,6 +5,12 @@ scenario) and its Gymnasium ids `safediff/<Title>-<Scenario>-v0`; the built-in r
 registered this way too. `robot_spec(name)` finds a robot by its registered name, among the
 `safediff.robots` entry points of the installed packages (the plugin convention: the entry
 point names a `RobotSpec`), or as `module:ATTRIBUTE` (an importable module holding a spec).
+
+`import envs` registers the installed plugins (`register_plugins`), so that their Gymnasium ids
+exist in a fresh interpreter, as `gymnasium.make("envs:safediff/<Title>-<Scenario>-v0")` needs.
+An id holds the spec's title, and only the plugin's module knows it, so each plugin is imported
+and checked then (about 5 ms for the example unicycle), not when its environment is made; a
+plugin that fails is skipped with a `PluginWarning` rather than breaking `import envs`.
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ from __future__ import annotations
 import importlib
 import importlib.metadata
 import sys
+import warnings
 from dataclasses import replace
 from pathlib import Path
 from types import MappingProxyType
@@ -34,6 +41,10 @@ RADIUS_TOLERANCE = 1e-3  # m: how far a spec's radius may be from its MJCF's
 _ROBOTS: dict[str, RobotSpec] = {}
 _SUITES: dict[str, containers.TaggedTasks] = {}
 ROBOTS: Mapping[str, RobotSpec] = MappingProxyType(_ROBOTS)  # live, read-only: robots registered so far
+
+
+class PluginWarning(UserWarning):
+    """An installed robot plugin that `import envs` skipped: its entry point failed to give a robot."""
 
 
 class SpecError(ValueError):
@@ -77,16 +88,51 @@ def robot_spec(name: str) -> RobotSpec:
         return register(_import_spec(name))
     plugins = {entry.name: entry for entry in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
     if name in plugins:
-        spec = plugins[name].load()
-        if not isinstance(spec, RobotSpec) or spec.name != name:
-            raise ValueError(
-                f"entry point {name!r} of group {ENTRY_POINT_GROUP!r} ({plugins[name].value}) must name a RobotSpec "
-                f"called {name!r}, got {spec!r:.80}"
-            )
-        return register(spec)
+        return _register_entry(plugins[name])
     known = sorted(set(_ROBOTS) | set(plugins))
     raise ValueError(
         f"unknown robot {name!r}; valid robots: {known}, or module:ATTRIBUTE naming a RobotSpec in an importable module"
+    )
+
+
+def register_plugins() -> None:
+    """Register the robot of every installed `safediff.robots` entry point (`import envs` calls this).
+
+    A plugin that fails (its module does not import, its spec breaks a rule, its name is taken) is
+    skipped with a `PluginWarning` naming the entry point and the error; `robot_spec(name)` raises
+    that error again. A plugin whose module is partway through its own import (it imported `envs`
+    first) is left to register itself, as the example unicycle does, or to `robot_spec(name)`.
+    """
+    for entry in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if _being_imported(entry.module):
+            continue
+        try:
+            _register_entry(entry)
+        except Exception as error:  # a plugin's fault must not break `import envs`: any error
+            warnings.warn(
+                f"skipped the robot plugin {entry.name!r} (entry point '{entry.name} = {entry.value}' of group "
+                f"{ENTRY_POINT_GROUP!r}): {type(error).__name__}: {error}",
+                PluginWarning,
+                stacklevel=2,
+            )
+
+
+def _register_entry(entry: importlib.metadata.EntryPoint) -> RobotSpec:
+    spec = entry.load()
+    if not isinstance(spec, RobotSpec) or spec.name != entry.name:
+        raise ValueError(
+            f"entry point {entry.name!r} of group {ENTRY_POINT_GROUP!r} ({entry.value}) must name a RobotSpec "
+            f"called {entry.name!r}, got {spec!r:.80}"
+        )
+    return register(spec)
+
+
+def _being_imported(module: str) -> bool:
+    """Whether `module` or a package above it is partway through its import (it has imported `envs`)."""
+    parts = module.split(".")
+    return any(
+        getattr(getattr(sys.modules.get(".".join(parts[:end])), "__spec__", None), "_initializing", False)
+        for end in range(1, len(parts) + 1)
     )
 
 

@@ -27,7 +27,7 @@ from envs import RobotSpec
 from safediff.checkpoint import Models
 from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import EpisodeNoise
-from safediff.planning.planner import PlanRecord, prepare
+from safediff.planning.planner import PlanRecord, episode_observations, prepare
 from safediff.planning.regions import Regions, plan_clearance, regions_over_plan, safe_steps
 from safediff.planning.timing import StageTimer
 
@@ -88,9 +88,10 @@ class SampledMPC:
         self.means: list[torch.Tensor | None] = [None] * len(seeds)
         self.last: PlanRecord | None = None
 
-    def act(self, observations: list, episodes: list[int] | None = None) -> np.ndarray:
-        """Actions (E, action_dim) for the observations of `episodes` (default: all, in order)."""
-        episodes = list(range(len(self.means))) if episodes is None else list(episodes)
+    def act(self, observations, episodes: list[int] | None = None) -> np.ndarray:
+        """Actions (E, action_dim) for the observations of `episodes` (default: all, in order): the
+        task's dictionaries or flat Gymnasium observations, as `Planner.act` takes them."""
+        observations, episodes = episode_observations(self.robot, observations, episodes, len(self.means))
         timer, count, steps = StageTimer(), len(episodes), self.horizon - 1
         with timer("initialise"):
             states = torch.as_tensor(np.stack([o["state"] for o in observations]), dtype=torch.float32)

@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
+from typing import Mapping, Sequence
 
 import numpy as np
 import torch
 
+import envs
 from safediff.checkpoint import Models, channels
 from safediff.diffusion import NoiseSchedule
 from safediff.planning.barrier import BarrierUpdate
@@ -65,8 +67,39 @@ def prepare(network: torch.nn.Module, example: tuple, trace: bool, freeze: bool)
         return torch.jit.freeze(traced) if freeze else traced
 
 
+def episode_observations(
+    robot: envs.RobotSpec, observations, episodes: Sequence[int] | None, count: int
+) -> tuple[list[Mapping[str, np.ndarray]], list[int]]:
+    """What the planners' `act` takes, as one observation dictionary per episode, and the episodes
+    (default: all `count`, in order). `observations` is a list of the task's dictionaries or of
+    flat Gymnasium observations, or an array of flat ones: (size,) for one episode, (E, size) for E."""
+    if isinstance(observations, np.ndarray):
+        flat = envs.unflatten_observation(robot, observations)
+        observations = (
+            [flat] if observations.ndim == 1 else [{k: v[i] for k, v in flat.items()} for i in range(len(observations))]
+        )
+    else:
+        observations = [o if isinstance(o, Mapping) else _one(robot, o) for o in observations]
+    episodes = list(range(count)) if episodes is None else list(episodes)
+    if len(observations) != len(episodes):
+        raise ValueError(f"{len(observations)} observations for {len(episodes)} episodes {episodes}: give one each")
+    return observations, episodes
+
+
+def _one(robot: envs.RobotSpec, flat) -> dict[str, np.ndarray]:
+    if np.ndim(flat) != 1:
+        raise ValueError(
+            f"each item of a list of observations is one observation, a dictionary or a flat array (size,); got shape "
+            f"{np.shape(flat)}: pass a batch (E, size) as one array instead of in a list"
+        )
+    return envs.unflatten_observation(robot, flat)
+
+
 class Planner:
-    """Plans for E episodes at once; `act(observations, episodes)` gives one action each."""
+    """Plans for E episodes at once; `act(observations, episodes)` gives one action each.
+
+    `observations`: the task's observation dictionaries or flat Gymnasium observations, one per
+    episode (`episode_observations`)."""
 
     def __init__(self, models: Models, config: PlannerConfig = PlannerConfig(), seeds: list[int] = (0,)):
         self.schedule = NoiseSchedule(models.diffusion.diffusion)
@@ -154,9 +187,9 @@ class Planner:
             torch.zeros(len(episodes), batch, dtype=torch.bool),
         )
 
-    def act(self, observations: list, episodes: list[int] | None = None) -> np.ndarray:
+    def act(self, observations, episodes: list[int] | None = None) -> np.ndarray:
         """Actions (E, action_dim) for the observations of `episodes` (default: all, in order)."""
-        episodes = list(range(len(self.noise))) if episodes is None else list(episodes)
+        observations, episodes = episode_observations(self.robot, observations, episodes, len(self.noise))
         timer = StageTimer()
         with timer("initialise"):
             step = self._control_step(observations, episodes)

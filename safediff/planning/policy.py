@@ -16,7 +16,8 @@ def make_planner(models: Models, config: PlannerConfig, seeds: list[int]) -> Pla
 
 
 class Policy:
-    """One episode's planner: `policy.act(observation) -> action`.
+    """One episode's planner: `policy.act(observation) -> action`, for the task's observation
+    dictionary or a flat Gymnasium observation (`envs.unflatten_observation` reads it).
 
     `policy.last` holds the last batch of plans, the chosen index and the timings.
     """
