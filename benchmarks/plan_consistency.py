@@ -83,12 +83,14 @@ def episodes(models: Models, scenario: str, count: int, inverse: Checkpoint | No
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robot", choices=sorted(envs.ROBOTS), default="quadrotor2d")
-    parser.add_argument("--checkpoints", type=Path, help="the robot's checkpoint folder (default: the shipped models)")
+    parser.add_argument(
+        "--models", type=Path, metavar="FOLDER", help="the robot's checkpoint folder (default: the shipped models)"
+    )
     parser.add_argument("--scenario", default="empty")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--swap", action="store_true", help="also execute the inverse dynamics' reading of each plan")
     args = parser.parse_args()
-    folder = robot_checkpoints(args.robot, args.checkpoints)
+    folder = robot_checkpoints(args.robot, args.models)
     models = Models.load(folder, args.robot, "states-actions")
     print(f"{args.robot}, state-action model of {models.diffusion.step} steps")
     print(first_step(models))

@@ -13,7 +13,7 @@ from typing import Sequence, Union
 import mujoco
 import numpy as np
 
-from envs import _gl
+from envs import _gl, scene
 from envs.navigation import NavigationPhysics
 
 OVERLAY_OFFSET = 0.15  # m toward the camera, so overlays sit on top of the scene
@@ -82,6 +82,9 @@ class Renderer:
         self._lift = np.zeros(3)
         self._lift[normal] = OVERLAY_OFFSET * np.sign(model.cam_pos[camera_id, normal])
         self._plane = list(physics.robot.plane)
+        self._option = mujoco.MjvOption()
+        self._option.geomgroup[scene.VISUAL_GROUP] = 1  # the robot's drawn-only geoms (envs/scene.py)
+        self._pictured = bool(scene.drawn_geoms(model).any())
 
     def _world(self, points: np.ndarray) -> np.ndarray:
         points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
@@ -114,9 +117,10 @@ class Renderer:
                 )
 
     def render(self, overlays: Sequence[Overlay] = (), halo: bool = True) -> np.ndarray:
-        """One RGB frame (height, width, 3), uint8; `halo` circles the robot so it shows at any scale."""
-        self._renderer.update_scene(self.physics.data.ptr, camera=self.camera)
-        if halo:
+        """One RGB frame (height, width, 3), uint8; `halo` circles the robot so it shows at any scale,
+        unless the robot brings a picture of itself (drawn-only geoms, `scene.VISUAL_GROUP`)."""
+        self._renderer.update_scene(self.physics.data.ptr, camera=self.camera, scene_option=self._option)
+        if halo and not self._pictured:
             overlays = [Markers(self.physics.robot_position()[None], (0.85, 0.2, 0.15, 0.25), HALO), *overlays]
         for overlay in overlays:
             self._draw(overlay)

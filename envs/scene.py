@@ -7,6 +7,10 @@ here, whatever the MJCF says: every geom in the subtree of the body `robot` (a r
 bodies included) has contype 1 and conaffinity 0, armed obstacle geoms contype 0 and
 conaffinity 1, scenery neither, so the only possible contacts are between the robot and an
 obstacle.
+
+The one exception is a robot geom in `VISUAL_GROUP`: it is drawn in frames and nothing else (no
+contact, no mass, no part of the robot's radius), so a robot too small to see in the arena can
+carry a larger picture of itself, its attitude included, without changing its physics.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ STATIC_RGBA = (0.25, 0.65, 0.3, 1.0)
 MOVING_RGBA = (0.1, 0.45, 0.35, 1.0)
 PARKED_DEPTH = 100.0  # unused slots wait this far behind the plane, out of sight and out of reach
 EXTRUSION = 0.1  # obstacles' half-thickness perpendicular to the plane, m
+VISUAL_GROUP = 3  # geom group of a robot's drawn-only geoms (MuJoCo hides group 3 unless asked)
 
 
 @dataclass(frozen=True)
@@ -58,8 +63,14 @@ def robot_bodies(model: mujoco.MjModel) -> np.ndarray:
 
 
 def robot_geoms(model: mujoco.MjModel) -> np.ndarray:
-    """Which geoms belong to the subtree of the body `robot` (a boolean per geom)."""
-    return robot_bodies(model)[model.geom_bodyid]
+    """Which geoms make up the robot's shape (a boolean per geom): those in the subtree of the
+    body `robot`, less the drawn-only ones of `VISUAL_GROUP`."""
+    return robot_bodies(model)[model.geom_bodyid] & (model.geom_group != VISUAL_GROUP)
+
+
+def drawn_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """Which geoms of the robot are drawn only (a boolean per geom): its `VISUAL_GROUP` geoms."""
+    return robot_bodies(model)[model.geom_bodyid] & (model.geom_group == VISUAL_GROUP)
 
 
 def load_scene(robot: RobotSpec) -> mujoco.MjSpec:
@@ -75,6 +86,10 @@ def build_model(
     robot: RobotSpec, pool: ObstaclePool = ObstaclePool(), robot_radius: float | None = None
 ) -> mujoco.MjModel:
     spec = load_scene(robot)
+    body = spec.body("robot")
+    for geom in body.find_all(mujoco.mjtObj.mjOBJ_GEOM) if body is not None else ():
+        if geom.group == VISUAL_GROUP:
+            geom.mass = 0.0
     if robot_radius is not None:
         if robot.radius_geom is None:
             raise ValueError(

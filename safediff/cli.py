@@ -152,7 +152,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             f"--video-episodes must be in [0, {args.episodes}] (the episodes evaluated), got {args.video_episodes}"
         )
     models = Models.load(
-        paths.robot_checkpoints(robot.name, args.checkpoints),
+        paths.robot_checkpoints(robot.name, args.models, args.checkpoints),
         robot.name,
         args.trajectory,
         dynamics=args.method in NEEDS_DYNAMICS,
@@ -425,10 +425,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         help="shorter episodes than the robot's limit, for a quick look (failures count as this limit)",
     )
-    evaluate.add_argument(
-        "--checkpoints",
+    models = evaluate.add_mutually_exclusive_group()
+    models.add_argument("--checkpoints", type=Path, help=CHECKPOINT_ROOT_HELP)
+    models.add_argument(
+        "--models",
         type=Path,
-        help=f"checkpoint folder (default: ${paths.CHECKPOINTS_VARIABLE}/<robot>, else the shipped models)",
+        metavar="FOLDER",
+        help=f"one robot's checkpoint folder, as `safediff train` writes it ({paths.RUNS_FOLDER}/<preset>/<robot>)",
     )
     evaluate.add_argument("--json", type=Path, help="write the results here")
     evaluate.add_argument(

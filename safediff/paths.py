@@ -3,7 +3,8 @@
 - Pretrained models ship inside the package, `safediff/checkpoints/<preset>/<robot>/`, so they
   are found from any working directory and in a non-editable install. They are read-only to
   every command. `SAFEDIFF_CHECKPOINTS` names another folder of the same shape (one folder per
-  robot) to use instead; a command's `--checkpoints` wins over both.
+  robot) to use instead; a command's `--checkpoints` (a folder of the same shape) wins over
+  both, and `evaluate --models` names one robot's folder.
 - What users make goes under `runs/` of the working directory by default (trained models,
   demo videos, reproductions) and datasets under `data/`: never into the committed artefacts.
 - Every output path is checked before the work that produces it starts, so a bad path costs
@@ -30,29 +31,46 @@ def default_data(robot: str, preset_name: str) -> Path:
 
 
 def default_training_folder(robot: str, preset_name: str) -> Path:
-    """Where `safediff train` writes by default; `evaluate --checkpoints` reads it back."""
+    """Where `safediff train` writes by default; `evaluate --models` (or `--checkpoints` at its
+    parent) reads it back."""
     return RUNS_FOLDER / preset_name / robot
 
 
 def checkpoint_root(root: str | Path | None = None) -> Path:
     """The folder holding one checkpoint folder per robot: `root` if given, else
-    `$SAFEDIFF_CHECKPOINTS`, else the models shipped with the package."""
+    `$SAFEDIFF_CHECKPOINTS`, else the models shipped with the package. One robot's own folder
+    is refused there: every command's `--checkpoints` means the folder of robot folders."""
     if root is not None:
-        return _existing_folder(Path(root), "checkpoint folder", "given on the command line")
+        folder = _existing_folder(Path(root), "checkpoint folder", "given on the command line")
+        _refuse_one_robot(folder, f"pass the folder that holds it (--checkpoints {folder.parent})")
+        return folder
     if os.environ.get(CHECKPOINTS_VARIABLE):
-        return _existing_folder(
+        folder = _existing_folder(
             Path(os.environ[CHECKPOINTS_VARIABLE]), "checkpoint folder", f"from ${CHECKPOINTS_VARIABLE}"
         )
+        _refuse_one_robot(folder, f"set ${CHECKPOINTS_VARIABLE} to the folder that holds it ({folder.parent})")
+        return folder
     return _existing_folder(
         SHIPPED_CHECKPOINTS / SHIPPED_PRESET, "shipped checkpoint folder", "inside the installed package"
     )
 
 
 def robot_checkpoints(robot: str, folder: str | Path | None = None, root: str | Path | None = None) -> Path:
-    """A robot's checkpoint folder: `folder` itself, else `<checkpoint_root(root)>/<robot>`."""
+    """A robot's checkpoint folder: `folder` itself (`--models`), else `<checkpoint_root(root)>/<robot>`."""
     if folder is not None:
-        return _existing_folder(Path(folder), "checkpoint folder", "given on the command line")
+        return _existing_folder(Path(folder), "checkpoint folder", "given as --models")
+    if root is not None:
+        _refuse_one_robot(Path(root), f"pass --models {root}")
     return _existing_folder(checkpoint_root(root) / robot, f"checkpoint folder for {robot!r}", "")
+
+
+def _refuse_one_robot(folder: Path, advice: str) -> None:
+    """Refuse one robot's checkpoint folder (its diffusion models lie in it directly) where a
+    folder of robot folders is wanted: the old meaning of `evaluate --checkpoints`."""
+    if any(folder.glob("diffusion-*.pt")):
+        raise ValueError(
+            f"{folder} is one robot's checkpoint folder; {advice} (--checkpoints is a folder with one folder per robot)"
+        )
 
 
 def _existing_folder(folder: Path, what: str, origin: str) -> Path:
@@ -81,7 +99,8 @@ def refuse_shipped(path: str | Path) -> None:
     if is_shipped(path):
         raise ValueError(
             f"{path} is inside the shipped checkpoints, which no command writes; "
-            f"train into another folder (the default is {RUNS_FOLDER}/<preset>/<robot>) and point --checkpoints at it"
+            f"train into another folder (the default is {RUNS_FOLDER}/<preset>/<robot>) "
+            "and point evaluate --models at it"
         )
 
 

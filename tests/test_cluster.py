@@ -81,7 +81,7 @@ def test_evaluation_in_chunks_on_ray_equals_one_process(smoke_models, local_ray)
 def test_an_unreachable_ray_address_is_a_clear_error(smoke_models, capsys):
     checkpoints = str(smoke_models["states"].diffusion_path.parent)
     code = cli.main(
-        ["evaluate", "--robot", "point_mass", "--checkpoints", checkpoints, "--episodes", "1", "--ray", "127.0.0.1:9"]
+        ["evaluate", "--robot", "point_mass", "--models", checkpoints, "--episodes", "1", "--ray", "127.0.0.1:9"]
     )
     assert code == 2
     assert "cannot connect to the Ray cluster at '127.0.0.1:9'" in capsys.readouterr().err
@@ -96,7 +96,7 @@ def test_ray_missing_says_how_to_install_it(monkeypatch, capsys):
 @pytest.mark.slow
 def test_evaluate_command_with_ray_writes_the_summary_of_one_process(smoke_models, tmp_path):
     checkpoints = str(smoke_models["states"].diffusion_path.parent)
-    command = ["evaluate", "--robot", "point_mass", "--checkpoints", checkpoints, "--episodes", "3", "--max-steps"]
+    command = ["evaluate", "--robot", "point_mass", "--models", checkpoints, "--episodes", "3", "--max-steps"]
     assert cli.main([*command, str(SHORT), "--json", str(tmp_path / "alone.json")]) == 0
     assert cli.main([*command, str(SHORT), "--json", str(tmp_path / "ray.json"), "--ray"]) == 0
     alone, chunked = (json.loads((tmp_path / name).read_text()) for name in ("alone.json", "ray.json"))

@@ -98,7 +98,7 @@ def test_evaluate_command_writes_videos(smoke_models, tmp_path, capsys):
         "2",
         "--max-steps",
         str(SHORT),
-        "--checkpoints",
+        "--models",
         str(folder),
     ]
     assert main([*args, "--video", str(tmp_path), "--video-episodes", "2"]) == 0

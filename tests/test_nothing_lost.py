@@ -136,7 +136,7 @@ def test_a_copy_of_the_shipped_checkpoints_is_read_only_too(data_file, tmp_path)
 def test_bad_output_paths_are_refused_before_any_evaluation(smoke_models, tmp_path, monkeypatch, capsys):
     _no_work(monkeypatch, "safediff.evaluate", "evaluate")
     folder = str(smoke_models["states"].diffusion_path.parent)
-    evaluate = ["evaluate", "--robot", "point_mass", "--episodes", "1", "--checkpoints", folder]
+    evaluate = ["evaluate", "--robot", "point_mass", "--episodes", "1", "--models", folder]
     existing = tmp_path / "a_file"
     existing.write_text("kept")
     assert main([*evaluate, "--json", str(tmp_path)]) == 2

@@ -105,7 +105,7 @@ def test_evaluate_command_writes_the_summary(smoke_models, tmp_path, capsys):
             "2",
             "--warm-start",
             "2",
-            "--checkpoints",
+            "--models",
             str(folder),
             "--json",
             str(out),
@@ -118,7 +118,7 @@ def test_evaluate_command_writes_the_summary(smoke_models, tmp_path, capsys):
         summary["collisions"] + summary["out_of_bounds"] + summary["timeouts"] + round(2 * summary["success_rate"]) == 2
     )
     assert [e["seed"] for e in summary["per_episode"]] == [0, 1]
-    assert main(["evaluate", "--robot", "quadrotor2d", "--checkpoints", str(folder), "--episodes", "1"]) == 2
+    assert main(["evaluate", "--robot", "quadrotor2d", "--models", str(folder), "--episodes", "1"]) == 2
     assert "quadrotor2d" in capsys.readouterr().err
 
 

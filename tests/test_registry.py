@@ -157,7 +157,7 @@ def test_the_cli_collects_trains_and_evaluates_a_robot_given_as_module_attribute
         "2",
         "--max-steps",
         "5",
-        "--checkpoints",
+        "--models",
         str(checkpoints),
         "--json",
         str(out),
