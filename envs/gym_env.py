@@ -101,7 +101,7 @@ class NavigationEnv(gymnasium.Env):
             return None
         if self._renderer is None:
             self._renderer = Renderer(self._env.physics, *self._size)
-        return self._renderer.render([Polyline(np.array(self._trail), TRAIL_RGBA, 0.015)])
+        return self._renderer.render([Polyline(np.array(self._trail), TRAIL_RGBA, 2.5)])
 
     def close(self) -> None:
         if self._renderer is not None:

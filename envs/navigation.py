@@ -27,6 +27,7 @@ from envs import scene
 from envs.obstacles import SCENARIOS, Layout, ObstacleSchedule, Scenario
 from envs.robot import RobotSpec, StateMap
 
+SNAPSHOT = mujoco.mjtState.mjSTATE_FULLPHYSICS | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
 DEFAULT_GOAL_RADIUS = 0.5  # docs/protocol.md, "Metrics": the radius that produced the paper's Table III
 
 
@@ -80,6 +81,18 @@ class NavigationPhysics(dm_mujoco.Physics):
 
     def robot_position(self) -> np.ndarray:
         return self.robot_state()[list(self.robot.position_indices)]
+
+    def snapshot(self) -> np.ndarray:
+        """What a frame shows (time, joints, velocities, obstacles and goal), to draw it again later
+        without simulating: videos of an episode run in a batch are drawn from its snapshots."""
+        state = np.empty(mujoco.mj_stateSize(self.model.ptr, SNAPSHOT))
+        mujoco.mj_getState(self.model.ptr, self.data.ptr, state, SNAPSHOT)
+        return state
+
+    def restore(self, snapshot: np.ndarray) -> None:
+        """Put the physics back where `snapshot` was taken (the same episode's model) and update its poses."""
+        mujoco.mj_setState(self.model.ptr, self.data.ptr, np.asarray(snapshot, dtype=np.float64), SNAPSHOT)
+        mujoco.mj_forward(self.model.ptr, self.data.ptr)
 
     # --- obstacles and goal ----------------------------------------------------------------
 

@@ -22,11 +22,12 @@ HALO = 0.2  # m, radius of the translucent disc that marks the (small) robot in 
 
 @dataclass(frozen=True)
 class Polyline:
-    """A path through `points` (n, 2), drawn as capsules of radius `width`."""
+    """A path through `points` (n, 2), drawn as line segments `width` pixels wide (lines, not
+    capsules: a batch of 16 plans as capsules took 0.85 s a frame on a CPU renderer, as lines 35 ms)."""
 
     points: np.ndarray
     rgba: tuple[float, float, float, float] = (0.2, 0.4, 0.9, 0.8)
-    width: float = 0.02
+    width: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -105,10 +106,8 @@ class Renderer:
         if isinstance(overlay, Polyline):
             for start, end in zip(world[:-1], world[1:]):
                 geom = self._next_geom()
-                mujoco.mjv_initGeom(
-                    geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba
-                )
-                mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, overlay.width, start, end)
+                mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba)
+                mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_LINE, overlay.width, start, end)
         else:
             size = np.full(3, overlay.radius)
             for position in world:

@@ -1,4 +1,5 @@
-"""Rollout videos: record an episode's frames with the robot's trail, and write them with mediapy.
+"""Rollout videos: an episode's frames with the robot's trail (recorded live, or drawn again from
+snapshots of an episode run elsewhere), captions, and writing them with mediapy.
 
 mediapy needs an ffmpeg program; the one in the imageio-ffmpeg wheel is used, so no system
 ffmpeg is needed.
@@ -13,6 +14,7 @@ import imageio_ffmpeg
 import mediapy
 import numpy as np
 from dm_control.rl import control
+from PIL import Image, ImageDraw, ImageFont
 from tqdm import tqdm
 
 from envs.files import write_atomically
@@ -20,6 +22,8 @@ from envs.navigation import Outcome
 from envs.render import Overlay, Polyline, Renderer
 
 TRAIL_RGBA = (0.85, 0.2, 0.15, 0.9)
+CAPTION_BAND = (20, 20, 20)
+CAPTION_TEXT = (255, 255, 255)
 
 
 def write_video(path: str | Path, frames: Sequence[np.ndarray], fps: float) -> Path:
@@ -31,6 +35,17 @@ def write_video(path: str | Path, frames: Sequence[np.ndarray], fps: float) -> P
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
     codec = "gif" if path.suffix.lower() == ".gif" else "h264"
     return write_atomically(path, lambda partial: mediapy.write_video(partial, list(frames), fps=fps, codec=codec))
+
+
+class _Film:
+    """Frames of one episode: the scene, the robot's trail so far and the caller's overlays."""
+
+    def __init__(self, renderer: Renderer):
+        self.renderer, self.trail = renderer, []
+
+    def shoot(self, overlays: Sequence[Overlay] = ()) -> np.ndarray:
+        self.trail.append(self.renderer.physics.robot_position())
+        return self.renderer.render([Polyline(np.array(self.trail), TRAIL_RGBA, 2.5), *overlays])
 
 
 def record_episode(
@@ -49,24 +64,54 @@ def record_episode(
     """
     physics, task = env.physics, env.task
     time_step = env.reset()
-    trail = [physics.robot_position()]
     frames = []
     limit = task.max_steps if max_steps is None else min(max_steps, task.max_steps)
+    extra = overlays or (lambda: ())
     with (
         Renderer(physics, width, height) as renderer,
         tqdm(total=limit, desc="episode", unit="step", disable=not progress) as bar,
     ):
-
-        def frame() -> np.ndarray:
-            extra = list(overlays()) if overlays else []
-            return renderer.render([Polyline(np.array(trail), TRAIL_RGBA, 0.015), *extra])
-
-        frames.append(frame())
+        film = _Film(renderer)
+        frames.append(film.shoot(extra()))
         for _ in range(limit):
             time_step = env.step(policy(time_step.observation))
-            trail.append(physics.robot_position())
-            frames.append(frame())
+            frames.append(film.shoot(extra()))
             bar.update()
             if time_step.last():
                 break
     return frames, task.outcome
+
+
+def replay_episode(
+    env: control.Environment,
+    snapshots: Sequence[np.ndarray],
+    width: int = 640,
+    height: int = 480,
+    overlays: Sequence[Sequence[Overlay]] = (),
+    progress: bool = True,
+    description: str = "video",
+) -> list[np.ndarray]:
+    """Frames of an episode drawn again from its `NavigationPhysics.snapshot()`s, one per control
+    step, without simulating: `env` is reset to the episode's layout (load it with the episode's
+    seed) and each snapshot restored in turn; `overlays[i]` is drawn on frame i."""
+    env.reset()
+    frames = []
+    with Renderer(env.physics, width, height) as renderer:
+        film = _Film(renderer)
+        for i, snapshot in enumerate(tqdm(snapshots, desc=description, unit="frame", disable=not progress)):
+            env.physics.restore(snapshot)
+            frames.append(film.shoot(overlays[i] if i < len(overlays) else ()))
+    return frames
+
+
+def caption(frame: np.ndarray, text: str) -> np.ndarray:
+    """`frame` with `text` on a dark band along its top edge, sized to the frame."""
+    image = Image.fromarray(frame)
+    draw = ImageDraw.Draw(image)
+    font = ImageFont.load_default(size=max(10, frame.shape[0] // 24))
+    left, top, right, bottom = draw.textbbox((0, 0), text, font=font)
+    margin = max(2, (bottom - top) // 3)
+    band = bottom + 2 * margin
+    draw.rectangle((0, 0, frame.shape[1], band), fill=CAPTION_BAND)
+    draw.text((margin, margin), text, font=font, fill=CAPTION_TEXT)
+    return np.asarray(image)

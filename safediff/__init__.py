@@ -5,5 +5,8 @@ schedule and the robot specs of `envs`.
 """
 
 import envs  # noqa: F401  (chooses MuJoCo's OpenGL backend before any module imports mujoco)
+from safediff import threads
+
+threads.apply_default()
 
 __version__ = "0.1.0"

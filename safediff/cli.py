@@ -56,9 +56,9 @@ def _collect(args: argparse.Namespace) -> int:
     config = chosen.data if args.trajectories is None else replace(chosen.data, trajectories=args.trajectories)
     robot = envs.robot_spec(args.robot)
     if args.format == "minari":
-        minari_data.require_minari()
         if args.out:
             raise ValueError("--out names an .npz file; a Minari dataset is named with --id")
+        dataset_id = minari_data.check_id(args.id, robot.name, args.overwrite)
     else:
         out = paths.check_output_file(
             args.out or paths.default_data(robot.name, chosen.name), "dataset", args.overwrite, (".npz",)
@@ -66,7 +66,7 @@ def _collect(args: argparse.Namespace) -> int:
     dataset = collect(robot, config, chosen.horizon(robot), seed=args.seed)
     held_out = int(dataset.test.sum())
     if args.format == "minari":
-        where = f"Minari dataset {minari_data.export(dataset, args.id, args.overwrite)}"
+        where = f"Minari dataset {minari_data.export(dataset, dataset_id, args.overwrite)}"
     else:
         where = dataset.save(out)
     print(
@@ -109,8 +109,9 @@ def _train(args: argparse.Namespace) -> int:
             chosen, training={**chosen.training, args.model: replace(chosen.training[args.model], **changes)}
         )
     robot = envs.robot_spec(args.robot)
-    out = args.out or paths.default_training_folder(robot.name, chosen.name)
-    paths.refuse_shipped(out)
+    out = paths.check_output_folder(
+        args.out or paths.default_training_folder(robot.name, chosen.name), "checkpoint folder"
+    )
     dataset = _load_dataset(args.data or str(paths.default_data(robot.name, chosen.name)))
     trajectory = ("states-actions" if args.actions else "states") if args.model == "diffusion" else None
     checkpoint = train(
@@ -231,18 +232,15 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from safediff.demo import demo
-    from safediff.reproduce import PAPER_ROBOTS
+    from safediff.demo import DemoConfig, demo
 
     _at_least(args.episodes, 1, "--episodes")
+    _at_least(args.search, args.episodes, "--search", " (--episodes)")
+    config = DemoConfig(episodes=args.episodes, search=args.search, seed=args.seed, methods=tuple(args.methods))
+    if args.robots:
+        config = replace(config, robots=_robot_names(args.robots))
     table, videos, _ = demo(
-        args.episodes,
-        args.out,
-        paths.checkpoint_root(args.checkpoints),
-        _planner_config(args),
-        seed=args.seed,
-        robots=_robot_names(args.robots) if args.robots else PAPER_ROBOTS,
-        overwrite=args.overwrite,
+        config, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args), overwrite=args.overwrite
     )
     print(table)
     print("\n".join(videos))
@@ -489,12 +487,34 @@ def build_parser() -> argparse.ArgumentParser:
     _add_planner_options(reproduce)
     reproduce.set_defaults(run=_reproduce)
 
+    from safediff.demo import DEMO_METHODS, DemoConfig
+
+    demo_defaults = DemoConfig()
     demo = commands.add_parser(
         "demo",
-        help="projection vs Diffuser in the dynamic scenario, the paper's robots or --robots: a table and videos",
+        help="feasible, projection and Diffuser side by side in the dynamic scenario: a table and a video per robot",
     )
-    demo.add_argument("--episodes", type=int, default=5, help="episodes per robot and method")
-    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument(
+        "--episodes",
+        type=int,
+        default=demo_defaults.episodes,
+        help=f"seeds per round, every method on each (default {demo_defaults.episodes})",
+    )
+    demo.add_argument(
+        "--search",
+        type=int,
+        default=demo_defaults.search,
+        help="the most seeds per robot tried in rounds for one on which the methods end differently "
+        f"(default {demo_defaults.search})",
+    )
+    demo.add_argument("--seed", type=int, default=0, help="the first seed (default 0)")
+    demo.add_argument(
+        "--methods",
+        nargs="+",
+        choices=METHODS,
+        default=DEMO_METHODS,
+        help=f"left to right in the video (default: {' '.join(DEMO_METHODS)})",
+    )
     demo.add_argument(
         "--robots", nargs="+", metavar="ROBOT", help="by name or module:ATTRIBUTE (default: the paper's two)"
     )
@@ -519,3 +539,37 @@ def main(argv: list[str] | None = None) -> int:
     ) as error:  # what safediff raises on purpose; anything else is a bug and keeps its traceback
         print(f"safediff {args.command}: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as interruption:
+        line = _after_interruption(args, interruption)
+        if line:
+            print(f"safediff {args.command}: {line}", file=sys.stderr)
+        return INTERRUPTED
+
+
+INTERRUPTED = 128 + 2  # the shell's status for a command stopped by SIGINT (Ctrl-C)
+
+
+def _after_interruption(args: argparse.Namespace, interruption: KeyboardInterrupt) -> str:
+    """What Ctrl-C kept and how to go on, in one line (none from torchrun's other processes)."""
+    if args.command == "train":
+        from safediff.distributed import Processes
+        from safediff.train import Interrupted
+
+        if not Processes.from_environment().main:
+            return ""
+        if isinstance(interruption, Interrupted):
+            return (
+                f"interrupted at step {interruption.step}; the resume state is in {interruption.resume_path}: "
+                "run the same command with --resume"
+            )
+        return (
+            "interrupted outside the training steps; a resume state written before is kept: run the same command "
+            "with --resume"
+        )
+    if args.command == "reproduce":
+        runs = args.out / "runs"
+        cells = len(list(runs.glob("*.json")))
+        return (
+            f"interrupted; the {cells} cells already written in {runs} are kept and the same command goes on from them"
+        )
+    return "interrupted; every file it reported writing is complete and no other was written (files are written whole)"

@@ -1,82 +1,156 @@
-"""`safediff demo`: the dynamic scenario for both robots, projection vs the Diffuser baseline.
+"""`safediff demo`: the case for safe planning in two minutes, on the dynamic scenario.
 
-For each robot: a few episodes with each method (batched evaluation), a table of the results,
-and a side-by-side video of one seed (projection left, Diffuser right): the first seed on
-which the two methods end differently, or the first seed when they never do.
+For each robot the safest method (`feasible`), the paper's (`projection`) and the Diffuser
+baseline run the same seeds, batched, in rounds of `episodes` seeds until a seed turns up on
+which they end differently (at most `search` seeds). The video shows that seed, the three side by
+side, drawn from the evaluated episodes themselves (their traces), captioned in every frame.
+The seed shown is the first on which the outcomes differ and the first method succeeds, else
+the first on which they differ at all, else the first seed, and the line under the table says which.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 from envs.video import write_video
-from safediff.evaluate import evaluate
-from safediff.paths import check_output_folder, check_replaceable
 from safediff.checkpoint import Models
-from safediff.planning import PlannerConfig
+from safediff.evaluate import EpisodeResult, method_config, run_episodes, summarise
+from safediff.paths import check_output_folder, check_replaceable
+from safediff.planning import NEEDS_DYNAMICS, PlannerConfig
+from safediff.planning.config import METHOD_SUMMARIES
 from safediff.reproduce import PAPER_ROBOTS
-from safediff.videos import comparison
+from safediff.videos import side_by_side, trace_frames
 
 DEMO_SCENARIO = "dynamic"
-DEMO_METHODS = ("projection", "diffuser")  # left and right of the video
+DEMO_METHODS = ("feasible", "projection", "diffuser")  # left to right in the video; the first is the safest
 
 
-def _showcase_seed(results: dict[str, dict]) -> int:
-    episodes = zip(*(results[m]["per_episode"] for m in DEMO_METHODS))
-    differing = [rows[0]["seed"] for rows in episodes if len({r["outcome"] for r in rows}) > 1]
-    return differing[0] if differing else results[DEMO_METHODS[0]]["per_episode"][0]["seed"]
+@dataclass(frozen=True)
+class DemoConfig:
+    episodes: int = 6  # seeds per round, evaluated together
+    search: int = 24  # the most seeds per robot tried for one on which the methods end differently
+    seed: int = 0  # the first seed
+    robots: tuple[str, ...] = PAPER_ROBOTS
+    methods: tuple[str, ...] = DEMO_METHODS
+    max_steps: int | None = None  # shorter episodes than the robot's limit (tests); None: the protocol's
+    width: int = 480  # of each panel
+    height: int = 360
+    gif: bool = True  # a half-size GIF beside the MP4, for a README
+
+    def check(self) -> None:
+        if self.episodes < 1:
+            raise ValueError(f"episodes must be at least 1, got {self.episodes}")
+        if self.search < self.episodes:
+            raise ValueError(f"search must be at least episodes ({self.episodes}), got {self.search}")
+        if len(self.methods) < 2 or len(set(self.methods)) < len(self.methods):
+            raise ValueError(f"the demo compares two or more different methods, got {list(self.methods)}")
+        for method in self.methods:
+            method_config(PlannerConfig(), method)
 
 
-def demo(
-    episodes: int,
-    out: Path,
-    checkpoints: Path,
-    config: PlannerConfig = PlannerConfig(),
-    seed: int = 0,
-    gif: bool = True,
-    robots: tuple[str, ...] = PAPER_ROBOTS,
-    max_steps: int | None = None,
-    overwrite: bool = False,
-) -> tuple[str, list[str], list[Path]]:
+@dataclass
+class Showcase:
+    """The seed a robot's video shows, and why."""
+
+    seed: int
+    outcomes: dict[str, str]  # method -> outcome on that seed
+    reason: str  # said under the table
+
+
+def showcase(results: dict[str, list[EpisodeResult]], methods: tuple[str, ...]) -> Showcase | None:
+    """The first seed on which the methods end differently and the first succeeds, else the first on which
+    they end differently; None when they agree on every seed."""
+    rows = [{m: r for m, r in zip(methods, episodes)} for episodes in zip(*(results[m] for m in methods))]
+    differing = [row for row in rows if len({r.outcome for r in row.values()}) > 1]
+    best = [row for row in differing if row[methods[0]].outcome == "success"]
+    for candidates, reason in ((best, f"{methods[0]} succeeds where another does not"), (differing, "outcomes differ")):
+        if candidates:
+            row = candidates[0]
+            return Showcase(row[methods[0]].seed, {m: r.outcome for m, r in row.items()}, reason)
+    return None
+
+
+def demo(config: DemoConfig, out: Path, checkpoints: Path, planner: PlannerConfig = PlannerConfig(), overwrite=False):
     """A Markdown table of the results, a line per video saying what it shows, and the files written.
 
-    Every input is checked before any episode runs: each robot's models, the planner settings
-    and the output folder, where earlier demo videos are replaced only with `overwrite`.
-    `max_steps` shortens the episodes (None: the robot's limit)."""
-    if episodes < 1:
-        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    Every input is checked before any episode runs: the settings, each robot's models and the output
+    folder, where earlier demo videos are replaced only with `overwrite`."""
+    config.check()
     out = check_output_folder(out, "demo folder")
-    check_replaceable(sorted(p for robot in robots for p in out.glob(f"demo_{robot}_seed*")), "demo", overwrite)
-    loaded = {robot: Models.load(Path(checkpoints) / robot, robot, "states") for robot in robots}
+    check_replaceable(sorted(p for robot in config.robots for p in out.glob(f"demo_{robot}_seed*")), "demo", overwrite)
+    dynamics = any(m in NEEDS_DYNAMICS for m in config.methods)
+    loaded = {
+        robot: Models.load(Path(checkpoints) / robot, robot, "states", dynamics=dynamics) for robot in config.robots
+    }
     for models in loaded.values():
-        config.check(models.diffusion.diffusion.steps)
+        planner.check(models.diffusion.diffusion.steps)
     rows = [
-        "| robot | method | success | mean timesteps | collisions | out of bounds | timeouts |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| robot | method | what it is | success | mean timesteps | collisions | out of bounds | timeouts |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     written: list[Path] = []
-    videos: list[str] = []
+    lines: list[str] = []
     for robot, models in loaded.items():
-        results = {
-            method: evaluate(models, DEMO_SCENARIO, method, config, episodes, seed=seed, max_steps=max_steps)
-            for method in DEMO_METHODS
-        }
-        for method, r in results.items():
+        results, chosen = _search(models, config, planner)
+        limit = config.max_steps or models.robot.episode_steps
+        for method in config.methods:
+            s = summarise(results[method], limit)
             rows.append(
-                f"| {robot} | {method} | {r['success_rate']:.2f} | {r['mean_timesteps']:.1f} | {r['collisions']} | "
-                f"{r['out_of_bounds']} | {r['timeouts']} |"
+                f"| {robot} | {method} | {METHOD_SUMMARIES[method]} | {s['success_rate']:.2f} | "
+                f"{s['mean_timesteps']:.1f} | {s['collisions']} | {s['out_of_bounds']} | {s['timeouts']} |"
             )
-        shown = _showcase_seed(results)
-        frames, outcome_projected, outcome_baseline = comparison(
-            models, config, DEMO_SCENARIO, shown, max_steps=max_steps
-        )
+        seeds = f"seeds {config.seed}-{config.seed + len(results[config.methods[0]]) - 1}"
+        if chosen is None:
+            first = results[config.methods[0]][0]
+            chosen = Showcase(first.seed, {m: results[m][0].outcome for m in config.methods}, "")
+            why = f"no seed of {seeds} where the methods end differently; showing the first"
+        else:
+            why = f"the first of {seeds} where {chosen.reason}"
+        episodes = {m: next(r for r in results[m] if r.seed == chosen.seed) for m in config.methods}
+        panels = [
+            trace_frames(robot, DEMO_SCENARIO, episodes[m], m, config.width, config.height, config.max_steps)
+            for m in config.methods
+        ]
+        frames = side_by_side(*panels)
         fps = 1 / models.robot.control_timestep
-        stem = out / f"demo_{robot}_seed{shown}"
+        stem = out / f"demo_{robot}_seed{chosen.seed}"
         mp4 = write_video(stem.with_suffix(".mp4"), frames, fps)
         written.append(mp4)
-        if gif:  # half size, for a README
+        if config.gif:
             written.append(write_video(stem.with_suffix(".gif"), [f[::2, ::2] for f in frames], fps))
-        videos.append(
-            f"{mp4}: {robot}, seed {shown}: projection (left) {outcome_projected}, Diffuser (right) {outcome_baseline}"
-        )
-    return "\n".join(rows) + "\n", videos, written
+        said = ", ".join(f"{m} {o.replace('_', ' ')}" for m, o in chosen.outcomes.items())
+        lines.append(f"{mp4}: {robot}, seed {chosen.seed} ({why}): {said}, left to right")
+    return "\n".join(rows) + "\n", lines, written
+
+
+def _search(models: Models, config: DemoConfig, planner: PlannerConfig):
+    """Every method on rounds of seeds until a showcase seed is found or `search` seeds are spent; the
+    traces of episodes not shown are dropped as each round ends."""
+    results: dict[str, list[EpisodeResult]] = {m: [] for m in config.methods}
+    first = config.seed
+    chosen = None
+    while chosen is None and first < config.seed + config.search:
+        count = min(config.episodes, config.seed + config.search - first)
+        round_results = {
+            method: run_episodes(
+                models,
+                DEMO_SCENARIO,
+                method_config(planner, method),
+                count,
+                seed=first,
+                max_steps=config.max_steps,
+                trace=True,
+                description=f"{models.robot.name} {method} seeds {first}-{first + count - 1}",
+            )
+            for method in config.methods
+        }
+        chosen = showcase(round_results, config.methods)
+        for method, episodes in round_results.items():
+            keep = chosen.seed if chosen else config.seed
+            for episode in episodes:
+                if episode.seed != keep:
+                    episode.trace = None
+            results[method].extend(episodes)
+        first += count
+    return results, chosen

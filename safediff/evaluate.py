@@ -10,11 +10,23 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
+import torch
+from dm_control.rl import control
 from tqdm import tqdm
 
 import envs
 from safediff.checkpoint import Models
 from safediff.planning import METHODS, PlannerConfig, make_planner
+
+
+@dataclass
+class EpisodeTrace:
+    """What a video of an episode draws, kept while it runs in a batch: the physics at every
+    control step from the reset on, and the plans made there (so the video is that episode)."""
+
+    snapshots: list[np.ndarray]  # `NavigationPhysics.snapshot()` after the reset and after every step
+    plans: list[np.ndarray]  # (B, H, 2) positions of the batch planned at each step, float32
+    chosen: list[int]  # the executed plan of each batch
 
 
 @dataclass
@@ -28,6 +40,7 @@ class EpisodeResult:
     tracking_errors: list[float]  # m per control step, distance of the position reached to the chosen plan's next one
     plan_seconds: list[float]  # wall time of each control step's planning call (shared by the batch)
     planned_together: list[int]  # episodes in that call
+    trace: EpisodeTrace | None = None  # with `run_episodes(..., trace=True)`
 
     def row(self) -> dict:
         """The episode's line of a summary: its numbers, without the per-step lists."""
@@ -49,6 +62,17 @@ def method_config(config: PlannerConfig, method: str) -> PlannerConfig:
     return replace(config, method=method)
 
 
+def episode_environment(
+    robot: str,
+    scenario: str,
+    seed: int,
+    goal_radius: float = envs.DEFAULT_GOAL_RADIUS,
+    max_steps: int | None = None,
+) -> control.Environment:
+    """The environment of the episode with seed `seed`, as evaluation runs it."""
+    return envs.load(robot, scenario, task_kwargs={"random": seed, "goal_radius": goal_radius, "max_steps": max_steps})
+
+
 def run_episodes(
     models: Models,
     scenario: str,
@@ -58,20 +82,21 @@ def run_episodes(
     goal_radius: float = envs.DEFAULT_GOAL_RADIUS,
     max_steps: int | None = None,
     progress: bool = True,
+    trace: bool = False,
+    description: str | None = None,
 ) -> list[EpisodeResult]:
-    """`max_steps` shortens the episode limit (None: the robot's, as the protocol asks)."""
+    """`max_steps` shortens the episode limit (None: the robot's, as the protocol asks); `trace`
+    keeps each episode's `EpisodeTrace`, to draw its video afterwards."""
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes}")
     if scenario not in envs.SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {sorted(envs.SCENARIOS)}")
     robot = models.robot
     seeds = [seed + e for e in range(episodes)]
-    environments = [
-        envs.load(robot.name, scenario, task_kwargs={"random": s, "goal_radius": goal_radius, "max_steps": max_steps})
-        for s in seeds
-    ]
+    environments = [episode_environment(robot.name, scenario, s, goal_radius, max_steps) for s in seeds]
     planner = make_planner(models, config, seeds)
     observations = [env.reset().observation for env in environments]
+    traces = [EpisodeTrace([env.physics.snapshot()], [], []) if trace else None for env in environments]
     clearance, substep_clearance = np.full(episodes, np.inf), np.full(episodes, np.inf)
     tracking: list[list[float]] = [[] for _ in seeds]
     fallbacks = np.zeros(episodes, dtype=int)
@@ -79,7 +104,7 @@ def run_episodes(
     together: list[list[int]] = [[] for _ in seeds]
     results: dict[int, EpisodeResult] = {}
     active = list(range(episodes))
-    description = f"{robot.name} {scenario} {config.method}"
+    description = description or f"{robot.name} {scenario} {config.method}"
     with tqdm(total=episodes, desc=description, unit="episode", disable=not progress) as bar:
         while active:
             actions = planner.act([observations[e] for e in active], active)
@@ -96,6 +121,10 @@ def run_episodes(
                 position = physics.robot_position()
                 tracking[e].append(float(np.linalg.norm(position - planned_next[i])))
                 fallbacks[e] += int(last.fallback[i])
+                if trace:
+                    traces[e].snapshots.append(physics.snapshot())
+                    traces[e].plans.append(last.plans[i][..., list(robot.position_indices)].astype(np.float32))
+                    traces[e].chosen.append(int(last.chosen[i]))
                 if len(physics.schedule):
                     distance = physics.schedule.signed_distance(position, physics.data.time).min() - robot.radius
                     clearance[e] = min(clearance[e], distance)
@@ -111,6 +140,7 @@ def run_episodes(
                         tracking[e],
                         timings[e],
                         together[e],
+                        traces[e],
                     )
                     bar.update()
             active = [e for e in active if e not in results]
@@ -179,6 +209,7 @@ def evaluate(
         "episode_limit": limit,
         **summarise(results, limit),
         "settings": config.recorded(),
+        "torch_threads": torch.get_num_threads(),  # torch's last bits depend on it (safediff.threads)
         "checkpoint": str(models.diffusion_path),
         "models": models.fingerprint,
     }

@@ -1,33 +1,38 @@
 """Rollout videos of the planner in the style of the paper's Fig. 3: at every control step the
 batch of sampled plans (blue), the executed plan (red), the obstacles (green), the goal and
-the robot's trail; optionally two methods side by side on the same seed."""
+the robot's trail; captioned, and several methods side by side on the same seed.
+
+An episode run in a batched evaluation with `trace=True` is drawn again from its trace
+(`trace_frames`), so its video is that very episode; `record` runs one episode on its own.
+"""
 
 from __future__ import annotations
-
-from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
 import envs
-from envs.render import Markers, Polyline
-from envs.video import record_episode, write_video
+from envs.render import Markers, Overlay, Polyline
+from envs.video import caption, record_episode, replay_episode
 from safediff.checkpoint import Models
+from safediff.evaluate import EpisodeResult, episode_environment
 from safediff.planning import PlannerConfig, Policy
 
 PLAN_RGBA = (0.2, 0.4, 0.9, 0.45)
 CHOSEN_RGBA = (0.9, 0.1, 0.1, 0.95)
+PANEL_GAP = 8  # white pixels between side-by-side panels
 
 
-def plan_overlays(policy: Policy, robot: envs.RobotSpec) -> list:
-    """The last batch of plans as lines in the robot's plane, the executed one on top."""
+def plan_overlays(positions: np.ndarray, chosen: int) -> list[Overlay]:
+    """A batch of plans' positions (B, H, 2) as lines in the robot's plane, the executed one on top."""
+    lines = [Polyline(p, PLAN_RGBA, 1.5) for i, p in enumerate(positions) if i != chosen]
+    return [*lines, Polyline(positions[chosen], CHOSEN_RGBA, 3.0), Markers(positions[chosen][-1:], CHOSEN_RGBA, 0.05)]
+
+
+def _last_plans(policy: Policy, robot: envs.RobotSpec) -> list[Overlay]:
     last = policy.last
     if last is None:
         return []
-    positions = last.plans[0][..., list(robot.position_indices)]
-    chosen = int(last.chosen[0])
-    lines = [Polyline(p, PLAN_RGBA, 0.012) for i, p in enumerate(positions) if i != chosen]
-    return [*lines, Polyline(positions[chosen], CHOSEN_RGBA, 0.022), Markers(positions[chosen][-1:], CHOSEN_RGBA, 0.05)]
+    return plan_overlays(last.plans[0][..., list(robot.position_indices)], int(last.chosen[0]))
 
 
 def record(
@@ -45,40 +50,41 @@ def record(
     env = envs.load(models.robot.name, scenario, task_kwargs={"random": seed, "max_steps": max_steps})
     policy = Policy(models, config, seed=seed)
     return record_episode(
-        env, policy.act, width, height, overlays=lambda: plan_overlays(policy, models.robot), progress=progress
+        env, policy.act, width, height, overlays=lambda: _last_plans(policy, models.robot), progress=progress
     )
 
 
-def side_by_side(left: list[np.ndarray], right: list[np.ndarray]) -> list[np.ndarray]:
-    """Two recordings in one frame; the shorter holds its last frame."""
-    length = max(len(left), len(right))
-    pad = lambda frames: frames + [frames[-1]] * (length - len(frames))  # noqa: E731
-    gap = np.full((left[0].shape[0], 8, 3), 255, dtype=np.uint8)
-    return [np.concatenate([a, gap, b], axis=1) for a, b in zip(pad(left), pad(right))]
-
-
-def comparison(
-    models: Models,
-    config: PlannerConfig,
+def trace_frames(
+    robot: str,
     scenario: str,
-    seed: int,
+    result: EpisodeResult,
+    label: str,
     width: int = 480,
     height: int = 360,
     max_steps: int | None = None,
-) -> tuple[list[np.ndarray], str, str]:
-    """Frames of projection (left) and the Diffuser baseline (right) on the same seed, and their outcomes."""
-    projected, outcome_projected = record(
-        models, replace(config, method="projection"), scenario, seed, width, height, max_steps
+    progress: bool = True,
+) -> list[np.ndarray]:
+    """The frames of an episode evaluated with `trace=True`, drawn from its trace and captioned
+    with `label`, its seed, the control step and how it ended. Frame k shows the plans of step k - 1,
+    the ones that brought the robot there, as `record` does."""
+    trace = result.trace
+    if trace is None:
+        raise ValueError(f"episode {result.seed} was run without trace=True; its video cannot be drawn")
+    overlays = [[], *(plan_overlays(p, c) for p, c in zip(trace.plans, trace.chosen))]
+    env = episode_environment(robot, scenario, result.seed, max_steps=max_steps)
+    frames = replay_episode(
+        env, trace.snapshots, width, height, overlays, progress, description=f"video {robot} {label}"
     )
-    baseline, outcome_baseline = record(
-        models, replace(config, method="diffuser"), scenario, seed, width, height, max_steps
-    )
-    return side_by_side(projected, baseline), outcome_projected.value, outcome_baseline.value
+    last = len(frames) - 1
+    return [
+        caption(frame, f"{label} | seed {result.seed} | step {k}/{last} | {result.outcome.replace('_', ' ')}")
+        for k, frame in enumerate(frames)
+    ]
 
 
-def write_comparison(
-    models: Models, config: PlannerConfig, scenario: str, seed: int, path: Path, width: int = 480, height: int = 360
-) -> tuple[Path, str, str]:
-    """`comparison` written as one video."""
-    frames, outcome_projected, outcome_baseline = comparison(models, config, scenario, seed, width, height)
-    return write_video(path, frames, 1 / models.robot.control_timestep), outcome_projected, outcome_baseline
+def side_by_side(*panels: list[np.ndarray]) -> list[np.ndarray]:
+    """Recordings next to each other in one frame, left to right; the shorter hold their last frame."""
+    length = max(len(frames) for frames in panels)
+    gap = np.full((panels[0][0].shape[0], PANEL_GAP, 3), 255, dtype=np.uint8)
+    held = [frames + [frames[-1]] * (length - len(frames)) for frames in panels]
+    return [np.concatenate([part for frame in row for part in (gap, frame)][1:], axis=1) for row in zip(*held)]

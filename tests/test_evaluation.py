@@ -1,4 +1,4 @@
-"""Closed-loop evaluation, reproduction, demo and bad worlds, on smoke models."""
+"""Closed-loop evaluation, reproduction and bad worlds, on smoke models."""
 
 import json
 import re
@@ -11,7 +11,6 @@ import pytest
 import envs
 from envs import Layout, Obstacle, ObstacleSchedule
 from safediff.cli import main
-from safediff.demo import demo
 from safediff.evaluate import evaluate, run_episodes
 from safediff.planning import METHODS, PlannerConfig, Policy
 from safediff.reproduce import SAFETY_METHODS, ReproduceConfig, reproduce, wilson
@@ -169,11 +168,3 @@ def test_the_wilson_interval_matches_its_formula_and_holds_the_rate():
     for successes in range(0, 21):
         low, high = wilson(successes, 20)
         assert low <= successes / 20 <= high
-
-
-def test_demo_prints_a_table_and_writes_a_comparison_video(smoke_models, tmp_path):
-    checkpoints = smoke_models["states"].diffusion_path.parent.parent
-    table, lines, written = demo(1, tmp_path, checkpoints, CONFIG, robots=("point_mass",), max_steps=SHORT)
-    assert "| point_mass | projection |" in table and "| point_mass | diffuser |" in table
-    assert [p.suffix for p in written] == [".mp4", ".gif"] and all(p.stat().st_size > 0 for p in written)
-    assert "projection (left)" in lines[0]

@@ -180,17 +180,17 @@ def test_out_of_range_settings_say_the_valid_range_before_any_work(arguments, me
 
 
 def test_demo_checks_every_robots_models_before_running_any(smoke_models, tmp_path, monkeypatch):
-    _no_work(monkeypatch, "safediff.demo", "evaluate")
+    _no_work(monkeypatch, "safediff.demo", "run_episodes")
     root = tmp_path / "checkpoints"
     root.mkdir()
     (root / "point_mass").symlink_to(smoke_models["states"].diffusion_path.parent)
     (root / "quadrotor2d").mkdir(parents=True)
     for name in ("diffusion-states.pt", "value.pt", "inverse-dynamics.pt"):
         (root / "quadrotor2d" / name).write_bytes(b"damaged")
-    from safediff.demo import demo
+    from safediff.demo import DemoConfig, demo
 
     with pytest.raises(ValueError, match="quadrotor2d/diffusion-states.pt cannot be read"):
-        demo(1, tmp_path / "videos", root, CONFIG, robots=("point_mass", "quadrotor2d"))
+        demo(DemoConfig(episodes=1, robots=("point_mass", "quadrotor2d")), tmp_path / "videos", root, CONFIG)
 
 
 # --- datasets ----------------------------------------------------------------------------

@@ -120,16 +120,3 @@ def test_evaluate_command_writes_the_summary(smoke_models, tmp_path, capsys):
     assert [e["seed"] for e in summary["per_episode"]] == [0, 1]
     assert main(["evaluate", "--robot", "quadrotor2d", "--models", str(folder), "--episodes", "1"]) == 2
     assert "quadrotor2d" in capsys.readouterr().err
-
-
-@pytest.mark.slow
-def test_comparison_video_of_projection_and_diffuser(smoke_models, tmp_path):
-    import imageio_ffmpeg
-
-    from safediff.videos import write_comparison
-
-    path, projected, baseline = write_comparison(
-        smoke_models["states"], replace(CONFIG, batch=2), "dynamic", 0, tmp_path / "cmp.mp4", 160, 120
-    )
-    frames, _ = imageio_ffmpeg.count_frames_and_secs(str(path))
-    assert frames >= 2 and projected in {o.value for o in envs.Outcome} and baseline in {o.value for o in envs.Outcome}

@@ -16,7 +16,7 @@ def test_frames_have_the_requested_shape_and_show_the_scene(robot_name):
     with Renderer(env.physics, 320, 240) as renderer:
         frame = renderer.render()
         plan = np.stack([np.linspace(-4, 4, 30), np.linspace(-4, 4, 30)], axis=1)
-        drawn = renderer.render([Polyline(plan, (0, 0, 1, 1), 0.05), Markers(plan[:1], (1, 0, 0, 1), 0.2)])
+        drawn = renderer.render([Polyline(plan, (0, 0, 1, 1), 4.0), Markers(plan[:1], (1, 0, 0, 1), 0.2)])
     assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 20  # not blank: floor, border, obstacles, goal
     assert np.mean(np.any(drawn != frame, axis=-1)) > 0.005  # the overlay shows

@@ -25,6 +25,14 @@ import numpy as np
 METHODS = ("projection", "diffuser", "cbf", "feasible", "mppi", "oracle")  # the paper's method first: the default
 NEEDS_DYNAMICS = ("feasible", "mppi")  # methods that roll plans out through the learned forward model
 MPC_METHODS = ("mppi", "oracle")  # methods that plan by sampling actions, without the diffusion model
+METHOD_SUMMARIES = {  # one line each, for tables and help
+    "projection": "the paper's: every denoised plan projected out of the obstacles",
+    "diffuser": "the Diffuser baseline: the same planner with no safety stage",
+    "cbf": "SafeDiffuser's barrier: every denoising update kept inside a barrier condition",
+    "feasible": "ours: the projection, then a plan the robot can follow (learned forward model), checked between steps",
+    "mppi": "sampling MPC on the forward model learned from the data, no diffusion model",
+    "oracle": "the same MPC on the true equations of motion, a ceiling",
+}
 
 
 def _only(*methods: str, default):
