@@ -23,6 +23,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import shutil
+from pathlib import Path
 from types import ModuleType
 
 import numpy as np
@@ -30,10 +33,12 @@ import numpy as np
 import envs
 from envs.gym_env import NavigationEnv
 from safediff.data import Dataset, next_states
+from safediff.paths import check_output_folder
 
 INSTALL = 'pip install "safediff[minari]"'
 SCENARIO = "empty"  # random-action data have no obstacles
 METADATA_KEY = "safediff_metadata"
+DATASETS_VARIABLE = "MINARI_DATASETS_PATH"
 
 
 def require_minari() -> ModuleType:
@@ -48,18 +53,44 @@ def default_id(robot: str) -> str:
     return f"safediff/{robot}/random-v0"
 
 
+def datasets_folder() -> Path:
+    """Where Minari keeps its datasets, found by Minari's rule without making the folder, as
+    Minari's own lookup does."""
+    return Path(os.environ.get(DATASETS_VARIABLE, os.path.join(os.path.expanduser("~"), ".minari", "datasets")))
+
+
+def check_id(dataset_id: str | None, robot: str, overwrite: bool = False) -> str:
+    """The id `export` would write (default `default_id`), refused before any work if Minari
+    would refuse it after: malformed, existing without `overwrite`, or not writable there."""
+    require_minari()
+    from minari.dataset.minari_dataset import parse_dataset_id
+
+    dataset_id = dataset_id or default_id(robot)
+    try:
+        parse_dataset_id(dataset_id)
+    except (ValueError, TypeError):  # Minari's parser raises TypeError for an id without its version
+        raise ValueError(
+            f"{dataset_id!r} is not a Minari dataset id; give one of the form namespace/name-vN, e.g. "
+            f"{default_id(robot)!r}"
+        ) from None
+    folder = datasets_folder() / dataset_id
+    if folder.exists() and not overwrite:
+        raise ValueError(
+            f"a Minari dataset {dataset_id!r} exists in {folder}; pass --overwrite to replace it, or give --id"
+        )
+    check_output_folder(folder, "Minari dataset folder")
+    return dataset_id
+
+
 def export(dataset: Dataset, dataset_id: str | None = None, overwrite: bool = False) -> str:
     """Write `dataset` as the Minari dataset `dataset_id` (default `default_id`); returns the id.
-    An existing dataset of that id is replaced only with `overwrite`."""
+    An existing dataset of that id is replaced only with `overwrite`, and kept if the writing
+    fails or is interrupted: Minari writes a dataset in place, file by file."""
     minari = require_minari()
     from minari.data_collector import EpisodeBuffer
 
     robot = envs.robot_spec(dataset.robot)
-    dataset_id = dataset_id or default_id(robot.name)
-    if dataset_id in minari.list_local_datasets():
-        if not overwrite:
-            raise ValueError(f"a Minari dataset {dataset_id!r} exists; pass --overwrite to replace it, or give --id")
-        minari.delete_dataset(dataset_id)
+    dataset_id = check_id(dataset_id, robot.name, overwrite)
     env = NavigationEnv(robot.name, SCENARIO)
     obstacle_slots = env.reset(seed=0)[0][robot.state_dim + 2 :]  # constant without obstacles
     ends = dataset.starts + dataset.lengths - 1
@@ -91,19 +122,31 @@ def export(dataset: Dataset, dataset_id: str | None = None, overwrite: bool = Fa
                 infos={"held_out": np.full(length + 1, bool(dataset.test[i])), "reward_at_state": reward_at},
             )
         )
-    created = minari.create_dataset_from_buffers(
-        dataset_id,
-        episodes,
-        env=envs.gym_id(robot, SCENARIO),
-        eval_env=envs.gym_id(robot, "dynamic"),  # where the benchmark evaluates planners
-        algorithm_name="uniformly random actions (safediff collect)",
-        author="safediff",
-        code_permalink="https://pypi.org/project/safediff/",
-        description=f"{robot.name}: {dataset.trajectories} trajectories of uniformly random actions without "
-        "obstacles, from `safediff collect`; infos['held_out'] marks the held-out split.",
-        requirements=["safediff"],
-    )
-    created.storage.update_metadata({METADATA_KEY: json.dumps(dataset.metadata)})
+    folder = datasets_folder() / dataset_id
+    replaced = folder.with_name(f".{folder.name}.replaced")  # Minari lists no hidden folder
+    shutil.rmtree(replaced, ignore_errors=True)
+    if folder.exists():
+        os.replace(folder, replaced)
+    try:
+        created = minari.create_dataset_from_buffers(
+            dataset_id,
+            episodes,
+            env=envs.gym_id(robot, SCENARIO),
+            eval_env=envs.gym_id(robot, "dynamic"),  # where the benchmark evaluates planners
+            algorithm_name="uniformly random actions (safediff collect)",
+            author="safediff",
+            code_permalink="https://pypi.org/project/safediff/",
+            description=f"{robot.name}: {dataset.trajectories} trajectories of uniformly random actions without "
+            "obstacles, from `safediff collect`; infos['held_out'] marks the held-out split.",
+            requirements=["safediff"],
+        )
+        created.storage.update_metadata({METADATA_KEY: json.dumps(dataset.metadata)})
+    except BaseException:  # Ctrl-C included: no half-written dataset, and the replaced one back
+        shutil.rmtree(folder, ignore_errors=True)
+        if replaced.exists():
+            os.replace(replaced, folder)
+        raise
+    shutil.rmtree(replaced, ignore_errors=True)
     return dataset_id
 
 
@@ -113,7 +156,7 @@ def load(dataset_id: str) -> Dataset:
     if dataset_id not in minari.list_local_datasets():
         raise ValueError(
             f"no Minari dataset {dataset_id!r} here (found {sorted(minari.list_local_datasets()) or 'none'}; "
-            "MINARI_DATASETS_PATH sets where they are looked for); make one with `safediff export-minari`"
+            f"{DATASETS_VARIABLE} sets where they are looked for); make one with `safediff export-minari`"
         )
     minari_dataset = minari.load_dataset(dataset_id)
     metadata = minari_dataset.storage.metadata.get(METADATA_KEY)

@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 from typing import Iterable
 
@@ -104,15 +105,23 @@ def refuse_shipped(path: str | Path) -> None:
         )
 
 
-def _writable_from(path: Path) -> None:
-    """The nearest existing ancestor of `path` must be a folder this process can write in."""
-    ancestor = path.parent
+def _writable_from(path: Path, folder: Path, what: str) -> None:
+    """Create and remove a file in `folder`, where `path` is written, or in its nearest existing
+    ancestor. Permission bits cannot tell: they let root write anywhere, read-only mounts and
+    /proc included. Nothing is left behind, and no missing folder is made."""
+    ancestor = folder
     while not ancestor.exists():
         ancestor = ancestor.parent
     if not ancestor.is_dir():
-        raise ValueError(f"cannot write {path}: {ancestor} is a file, not a folder")
-    if not os.access(ancestor, os.W_OK | os.X_OK):
-        raise ValueError(f"cannot write {path}: no permission to write in {ancestor}")
+        raise ValueError(f"cannot write the {what} {path}: {ancestor} is a file, not a folder")
+    try:
+        with tempfile.NamedTemporaryFile(dir=ancestor, prefix=".safediff-probe-"):
+            pass
+    except OSError as error:
+        raise ValueError(
+            f"cannot write the {what} {path}: creating a file in {ancestor} failed ({error.strerror}); "
+            "give a location this process can write in"
+        ) from None
 
 
 def check_output_file(path: str | Path, what: str, overwrite: bool = True, suffixes: Iterable[str] = ()) -> Path:
@@ -126,7 +135,7 @@ def check_output_file(path: str | Path, what: str, overwrite: bool = True, suffi
     if path.exists() and not overwrite:
         raise ValueError(f"{what} {path} exists; pass --overwrite to replace it, or give another path")
     refuse_shipped(path)
-    _writable_from(path)
+    _writable_from(path, path.parent, what)
     return path
 
 
@@ -136,14 +145,16 @@ def check_output_folder(path: str | Path, what: str) -> Path:
     if path.exists() and not path.is_dir():
         raise ValueError(f"{what} {path} is a file; give a folder")
     refuse_shipped(path)
-    _writable_from(path / "file")
+    _writable_from(path, path, what)
     return path
 
 
-def check_replaceable(paths: Iterable[Path], what: str, overwrite: bool) -> None:
-    """Refuse to start work that would replace existing files, unless asked to."""
+def check_replaceable(paths: Iterable[Path], what: str, overwrite: bool, instead: str = "") -> None:
+    """Refuse to start work that would replace existing files, unless asked to; `instead` says
+    what else the user may want (continue the run those files hold, say)."""
     existing = [str(p) for p in paths if p.exists()]
     if existing and not overwrite:
         raise ValueError(
-            f"{what} would replace {', '.join(existing)}; pass --overwrite to replace, or choose another output"
+            f"{what} would replace {', '.join(existing)}; {instead + ', or ' if instead else ''}pass --overwrite to "
+            "replace, or choose another output"
         )
