@@ -75,8 +75,13 @@ def wilson(successes: int, episodes: int, z: float = 1.96) -> tuple[float, float
     return float(max(0.0, centre - half)), float(min(1.0, centre + half))
 
 
+def success_interval(result: dict) -> tuple[float, float]:
+    """The Wilson interval of a cell's success rate."""
+    return wilson(round(result["success_rate"] * result["episodes"]), result["episodes"])
+
+
 def success_with_interval(result: dict) -> str:
-    low, high = wilson(round(result["success_rate"] * result["episodes"]), result["episodes"])
+    low, high = success_interval(result)
     return f"{result['success_rate']:.2f} [{low:.2f}, {high:.2f}]"
 
 
@@ -364,7 +369,8 @@ def figure_1_requests(config: ReproduceConfig, robot: str) -> list[Request]:
 
 
 def figure_1(reproduction: Reproduction, config: ReproduceConfig, path: Path) -> Path:
-    """Heat maps of success and mean timesteps over s x B, one row per robot."""
+    """Heat maps of success and mean timesteps over s x B, one row per robot; each success rate
+    with its 95 % Wilson interval below it (a heat map's error bar: few episodes per cell)."""
     pyplot = figures.pyplot()
     robots = sweep_robots(config)
     figure, axes = pyplot.subplots(len(robots), 2, figsize=(10, 4 * len(robots)), squeeze=False)
@@ -378,15 +384,20 @@ def figure_1(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
             values = np.array([cell[metric] for cell in cells]).reshape(shape)
             image = axis.imshow(values, cmap=colours, origin="lower", aspect="auto")
             for (i, j), value in np.ndenumerate(values):
-                axis.text(
-                    j,
-                    i,
-                    fmt.format(value),
-                    ha="center",
-                    va="center",
-                    color="white" if image.norm(value) < 0.5 else "black",
-                    fontsize=9,
-                )
+                lines = [(fmt.format(value), 0.0, 9)]  # text, height above the cell's centre, font size
+                if metric == "success_rate":
+                    interval = "[{:.2f}, {:.2f}]".format(*success_interval(cells[i * shape[1] + j]))
+                    lines = [(lines[0][0], 0.14, 9), (interval, -0.18, 7)]
+                for text, lift, size in lines:
+                    axis.text(
+                        j,
+                        i + lift,
+                        text,
+                        ha="center",
+                        va="center",
+                        color="white" if image.norm(value) < 0.5 else "black",
+                        fontsize=size,
+                    )
             axis.set(
                 xticks=range(len(config.scales)),
                 xticklabels=[f"{s:g}" for s in config.scales],
@@ -396,7 +407,7 @@ def figure_1(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
             axis.set(
                 xlabel="guidance scale s",
                 ylabel="batch size B",
-                title=f"{robot}: {'success rate' if metric == 'success_rate' else 'mean timesteps'}",
+                title=f"{robot}: {'success rate [95 % CI]' if metric == 'success_rate' else 'mean timesteps'}",
             )
             figure.colorbar(image, ax=axis)
     figure.suptitle(f"Fig. 1: obstacle-free, w/ ID ({config.label(config.sweep_episodes)})")
@@ -412,7 +423,8 @@ def figure_2_requests(config: ReproduceConfig, robot: str) -> list[Request]:
 
 
 def figure_2(reproduction: Reproduction, config: ReproduceConfig, path: Path) -> Path:
-    """Bars of collisions and success, Diffuser vs projection, static and dynamic."""
+    """Bars of collisions and success, Diffuser vs projection, static and dynamic; the success
+    rates with their 95 % Wilson intervals as error bars, as the tables give them."""
     pyplot = figures.pyplot()
     scenarios = FIGURE_2_SCENARIOS
     figure, axes = pyplot.subplots(len(config.robots), 2, figsize=(10, 3.5 * len(config.robots)), squeeze=False)
@@ -421,14 +433,21 @@ def figure_2(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
         results = {(r.method, r.scenario): cell for r, cell in zip(requests, reproduction.cells(requests))}
         for axis, metric, label in (
             (row[0], "collisions", f"collisions in {config.episodes} episodes"),
-            (row[1], "success_rate", "success rate"),
+            (row[1], "success_rate", "success rate [95 % CI]"),
         ):
             for offset, method in zip((-0.2, 0.2), FIGURE_2_METHODS):
-                heights = [results[(method, s)][metric] for s in scenarios]
+                cells = [results[(method, s)] for s in scenarios]
+                heights = np.array([cell[metric] for cell in cells])
+                errors = None
+                if metric == "success_rate":
+                    low, high = np.array([success_interval(cell) for cell in cells]).T
+                    errors = [heights - low, high - heights]
                 bars = axis.bar(
                     np.arange(len(scenarios)) + offset,
                     heights,
                     width=0.4,
+                    yerr=errors,
+                    capsize=4,
                     label="Diffuser" if method == "diffuser" else "projection (ours)",
                 )
                 axis.bar_label(bars, fmt="%.2f" if metric == "success_rate" else "%d")
