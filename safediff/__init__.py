@@ -9,4 +9,4 @@ from safediff import threads
 
 threads.apply_default()
 
-__version__ = "0.1.0"
+__version__ = "0.1.0"  # the package's version: pyproject.toml reads it from here

@@ -11,7 +11,7 @@ import envs
 from envs.policies import POLICIES, make_policy
 from envs.render import RenderingUnavailable
 from envs.video import record_episode, write_video
-from safediff import minari_data, paths
+from safediff import __version__, minari_data, paths
 from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
 from safediff.planning.config import METHODS, NEEDS_DYNAMICS, SELECTIONS
 
@@ -139,6 +139,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     from safediff.evaluate import evaluate, method_config
     from safediff.checkpoint import Models
+    from safediff.reproduce import success_with_interval
     from safediff.videos import record
 
     robot = envs.robot_spec(args.robot)
@@ -176,10 +177,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     summary = evaluate(
         models, args.scenario, args.method, config, args.episodes, seed=args.seed, max_steps=args.max_steps, **runner
     )
-    line = ", ".join(
-        f"{k} {summary[k]}" for k in ("success_rate", "mean_timesteps", "collisions", "out_of_bounds", "timeouts")
+    counts = ", ".join(f"{k} {summary[k]}" for k in ("collisions", "out_of_bounds", "timeouts"))
+    print(  # rounded as the tables round them (the JSON keeps every digit)
+        f"{robot.name} {args.scenario} {args.method} {args.trajectory}: success_rate "
+        f"{success_with_interval(summary)} (95 % CI), mean_timesteps {summary['mean_timesteps']:.1f}, {counts}"
     )
-    print(f"{robot.name} {args.scenario} {args.method} {args.trajectory}: {line}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(summary, indent=2) + "\n")
@@ -313,6 +315,7 @@ def _add_overwrite(parser: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="safediff", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
 
     video = commands.add_parser("video", help="record one episode of a model-free policy, to see the benchmark")

@@ -1,6 +1,7 @@
 """The smaller points of issue 19: the layout/scenario rule, one meaning of --checkpoints, the
 quadrotor's attitude in frames, Wilson error bars on the figures, rounded printing, --version."""
 
+import importlib.metadata
 import json
 import shutil
 from dataclasses import replace
@@ -11,6 +12,7 @@ import pytest
 from matplotlib.container import BarContainer
 
 import envs
+import safediff
 from envs import Layout, Obstacle, ObstacleSchedule, Scenario, quadrotor2d, scene
 from envs.navigation import make_environment
 from envs.render import Renderer
@@ -220,3 +222,36 @@ def test_figure_1_gives_every_success_rate_its_wilson_interval(drawn, tmp_path):
     texts = [text.get_text() for text in drawn[0].axes[0].texts]
     low, high = reproduce.wilson(17, 20)
     assert texts.count(f"[{low:.2f}, {high:.2f}]") == len(CONFIG.scales) * len(CONFIG.batches)
+
+
+# --- printed numbers are rounded; the JSON keeps them whole -------------------------------------
+
+
+def test_evaluate_prints_rounded_numbers_and_writes_every_digit(smoke_models, tmp_path, monkeypatch, capsys):
+    summary = {"success_rate": 1 / 3, "episodes": 3, "mean_timesteps": 70 / 3, "per_episode": []}
+    summary |= {"collisions": 1, "out_of_bounds": 0, "timeouts": 1}
+    monkeypatch.setattr("safediff.evaluate.evaluate", lambda *a, **k: summary)
+    out = tmp_path / "result.json"
+    folder = str(smoke_models["states"].diffusion_path.parent)
+    assert main(["evaluate", "--robot", "point_mass", "--models", folder, "--episodes", "3", "--json", str(out)]) == 0
+    low, high = reproduce.wilson(1, 3)
+    assert (
+        f"point_mass dynamic projection states: success_rate 0.33 [{low:.2f}, {high:.2f}] (95 % CI), "
+        "mean_timesteps 23.3, collisions 1, out_of_bounds 0, timeouts 1\n"
+    ) in capsys.readouterr().out
+    assert json.loads(out.read_text())["success_rate"] == 1 / 3
+
+
+# --- safediff --version, from the one place the version is written ------------------------------
+
+
+def test_version_prints_the_packages_version_kept_in_one_place(capsys):
+    with pytest.raises(SystemExit) as exit:
+        main(["--version"])
+    assert exit.value.code == 0
+    assert capsys.readouterr().out == f"safediff {safediff.__version__}\n"
+    assert importlib.metadata.version("safediff") == safediff.__version__  # what pip installed
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11 on
+    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    assert "version" not in project["project"] and project["project"]["dynamic"] == ["version"]
+    assert project["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "safediff.__version__"}
