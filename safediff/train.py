@@ -21,7 +21,9 @@
 
 Every `eval_every` steps the EMA weights are scored on fixed held-out windows; the best are
 kept in `<name>.pt`, and `<name>.resume.pt` holds what `--resume` needs. Both are written
-atomically, with a CSV log of the losses and, at the end, a PNG of the curves.
+atomically, with a CSV log of the losses and, at the end, a PNG of the curves. Ctrl-C stops
+the run at the end of the step it interrupts and writes the resume state of that step first
+(`Interrupted`), so no step is lost and `--resume` goes on as if there had been no stop.
 
 Under `torchrun` every process trains on its shard of the windows with its own random stream
 (rank 0's is a single process's), DistributedDataParallel averages the gradients, and rank 0
@@ -35,6 +37,8 @@ from __future__ import annotations
 
 import copy
 import csv
+import signal
+import threading
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -157,6 +161,41 @@ class Batches:
         return error[~given].mean()
 
 
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C stopped training after `step`, whose resume state is in `resume_path`."""
+
+    def __init__(self, step: int, resume_path: Path):
+        super().__init__(f"interrupted at step {step}; the resume state is in {resume_path}")
+        self.step, self.resume_path = step, resume_path
+
+
+class _CtrlC:
+    """Notes Ctrl-C instead of raising it mid-step, where a batch is drawn but not trained on or the
+    optimiser half applied; `asked` then says, at a step boundary, whether any process was
+    interrupted, so all stop at the same step. Outside the main thread, or where SIGINT has a
+    handler of its own or is ignored, Ctrl-C is left as it was."""
+
+    def __init__(self) -> None:
+        self.noted, self.previous = False, None
+
+    def __enter__(self) -> _CtrlC:
+        if threading.current_thread() is threading.main_thread() and (
+            signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        ):
+            self.previous = signal.signal(signal.SIGINT, self._note)
+        return self
+
+    def _note(self, signum: int, frame: object) -> None:
+        self.noted = True
+
+    def __exit__(self, *exception: object) -> None:
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+
+    def asked(self, processes: Processes) -> bool:
+        return processes.mean(float(self.noted)) > 0
+
+
 def _update_ema(ema: nn.Module, network: nn.Module, decay: float) -> None:
     with torch.no_grad():
         for average, current in zip(ema.parameters(), network.parameters()):
@@ -207,7 +246,12 @@ def train(
     )
     check_output_folder(out, "checkpoint folder")
     if not (resume and resume_path.is_file()):
-        check_replaceable([best_path, resume_path, log_path, plot_path], f"training {name} into {out}", overwrite)
+        check_replaceable(
+            [best_path, resume_path, log_path, plot_path],
+            f"training {name} into {out}",
+            overwrite,
+            f"add --resume to continue the run in {resume_path}" if resume_path.is_file() else "",
+        )
     settings = preset.training[kind]
     horizon = preset.horizon(robot)
     processes = Processes.from_environment()
@@ -230,7 +274,8 @@ def train(
     optimiser = torch.optim.Adam(network.parameters(), lr=settings.learning_rate)
     random = _random_stream(settings.seed, processes)
     held_out = batches.draw(np.random.default_rng(settings.seed + 1), settings.eval_windows, test=True)
-    step, best, log, seconds, spans = 0, float("inf"), [], 0.0, []
+    step, best, log, seconds, spans, saved = 0, float("inf"), [], 0.0, [], None
+    running, count = 0.0, 0
     if resume and resume_path.is_file():
         state = read(resume_path)
         if (
@@ -248,10 +293,12 @@ def train(
         ema.load_state_dict(state["ema"])
         optimiser.load_state_dict(state["optimiser"])
         step, best, log, seconds = state["step"], state["best"], state["log"], state["seconds"]
+        saved = step
         spans = state.get("processes", [{"from_step": 0, "world_size": 1}])
         streams = state["random_of_ranks"] if "random_of_ranks" in state else [state["random"]]
         if len(streams) == processes.world_size:
             random.bit_generator.state = streams[processes.rank]
+            running, count = state.get("loss_sums_of_ranks", [[0.0, 0]] * len(streams))[processes.rank]
         else:
             random = _random_stream(settings.seed, processes, step)
     elif resume and processes.main:
@@ -262,7 +309,6 @@ def train(
     if processes.main:
         out.mkdir(parents=True, exist_ok=True)
     extra = {"target": VALUE_TARGET, "goal_scale": 1.0 / robot.arena} if kind == "value" else {}
-    running, count = 0.0, 0
     started = time.perf_counter() - seconds
     bar = tqdm(
         total=settings.steps,
@@ -272,65 +318,80 @@ def train(
         disable=not (progress and processes.main),
     )
     trained = processes.wrap(network, device)
+
+    def save_resume(ranks: list[tuple[dict, float, int]]) -> None:
+        """What `--resume` needs to go on exactly: with the networks, optimiser and log, each
+        process's random stream and the losses it summed since the last evaluation, by rank."""
+        atomic_save(
+            {
+                "config": config,
+                "dataset": dataset.fingerprint,
+                "robot": robot.name,
+                "network": network.state_dict(),
+                "ema": ema.state_dict(),
+                "optimiser": optimiser.state_dict(),
+                "random_of_ranks": [stream for stream, _, _ in ranks],  # files before torchrun hold one, "random"
+                "loss_sums_of_ranks": [[summed, steps] for _, summed, steps in ranks],
+                "processes": spans,
+                "step": step,
+                "best": best,
+                "log": log,
+                "seconds": time.perf_counter() - started,
+            },
+            resume_path,
+        )
+
     network.train()
-    while step < settings.steps:
-        optimiser.zero_grad(set_to_none=True)
-        for _ in range(settings.grad_accumulation):
-            loss = batches.loss(trained, batches.draw(random, settings.batch)) / settings.grad_accumulation
-            loss.backward()
-            running += loss.item()
-        optimiser.step()
-        step, count = step + 1, count + 1
-        if step % settings.ema_every == 0:
-            _update_ema(ema, network, min(settings.ema_decay, (1 + step) / (10 + step)))
-        bar.update()
-        if step % settings.eval_every == 0 or step == settings.steps:
-            train_loss = processes.mean(running / count)
-            streams = processes.gather(random.bit_generator.state)
-            running, count = 0.0, 0
-            if not processes.main:
-                continue
-            with torch.no_grad():
-                held_out_loss = batches.loss(ema, held_out).item()
-            log.append({"step": step, "train_loss": train_loss, "held_out_loss": held_out_loss})
-            bar.set_postfix(train=f"{train_loss:.4f}", held_out=f"{held_out_loss:.4f}")
-            if held_out_loss < best:
-                best = held_out_loss
-                Checkpoint(
-                    kind,
-                    robot.name,
-                    horizon,
-                    trajectory,
-                    config,
-                    Normaliser.for_robot(robot),
-                    step,
-                    best,
-                    dataset.fingerprint,
-                    copy.deepcopy(ema).cpu().state_dict(),
-                    extra,
-                    record,
-                ).save(best_path)
-            atomic_save(
-                {
-                    "config": config,
-                    "dataset": dataset.fingerprint,
-                    "robot": robot.name,
-                    "network": network.state_dict(),
-                    "ema": ema.state_dict(),
-                    "optimiser": optimiser.state_dict(),
-                    "random_of_ranks": streams,  # resume files before torchrun hold one stream, "random"
-                    "processes": spans,
-                    "step": step,
-                    "best": best,
-                    "log": log,
-                    "seconds": time.perf_counter() - started,
-                },
-                resume_path,
-            )
-            with open(log_path, "w", newline="") as file:
-                writer = csv.DictWriter(file, fieldnames=["step", "train_loss", "held_out_loss"])
-                writer.writeheader()
-                writer.writerows(log)
+    with _CtrlC() as ctrl_c:
+        while step < settings.steps:
+            if ctrl_c.asked(processes):
+                ranks = processes.gather((random.bit_generator.state, running, count))
+                if processes.main and saved != step:
+                    save_resume(ranks)
+                bar.close()
+                raise Interrupted(step, resume_path)
+            optimiser.zero_grad(set_to_none=True)
+            for _ in range(settings.grad_accumulation):
+                loss = batches.loss(trained, batches.draw(random, settings.batch)) / settings.grad_accumulation
+                loss.backward()
+                running += loss.item()
+            optimiser.step()
+            step, count = step + 1, count + 1
+            if step % settings.ema_every == 0:
+                _update_ema(ema, network, min(settings.ema_decay, (1 + step) / (10 + step)))
+            bar.update()
+            if step % settings.eval_every == 0 or step == settings.steps:
+                train_loss = processes.mean(running / count)
+                running, count = 0.0, 0
+                ranks = processes.gather((random.bit_generator.state, running, count))
+                if not processes.main:
+                    continue
+                with torch.no_grad():
+                    held_out_loss = batches.loss(ema, held_out).item()
+                log.append({"step": step, "train_loss": train_loss, "held_out_loss": held_out_loss})
+                bar.set_postfix(train=f"{train_loss:.4f}", held_out=f"{held_out_loss:.4f}")
+                if held_out_loss < best:
+                    best = held_out_loss
+                    Checkpoint(
+                        kind,
+                        robot.name,
+                        horizon,
+                        trajectory,
+                        config,
+                        Normaliser.for_robot(robot),
+                        step,
+                        best,
+                        dataset.fingerprint,
+                        copy.deepcopy(ema).cpu().state_dict(),
+                        extra,
+                        record,
+                    ).save(best_path)
+                save_resume(ranks)
+                saved = step
+                with open(log_path, "w", newline="") as file:
+                    writer = csv.DictWriter(file, fieldnames=["step", "train_loss", "held_out_loss"])
+                    writer.writeheader()
+                    writer.writerows(log)
     bar.close()
     if processes.main:
         _plot(log, plot_path, f"{robot.name} {name}")
