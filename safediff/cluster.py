@@ -12,6 +12,10 @@ as the driver does (and asks Ray for as many CPUs), because torch's gradients on
 differ in their last bits between thread counts (measured: the value model's guidance
 gradient, 1.5e-8 between 1 and 2 threads), which a closed loop can grow into another outcome.
 For more tasks at once, give the driver fewer threads (`OMP_NUM_THREADS=1 safediff ...`).
+
+A task whose worker dies (killed, out of memory, its node lost) runs again on another worker, up
+to `RETRIES` times, and gives the same result there, so a sweep still ends complete; a task that
+raises (our ValueErrors: bad settings) is not run again, since it would raise again.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from safediff.checkpoint import Models
 
 INSTALL = 'pip install "safediff[ray]"'
 LOCAL = "local"  # the address that starts (or joins) a Ray on this machine
+RETRIES = 3  # runs again of a task whose worker died
 
 
 def require_ray() -> ModuleType:
@@ -88,7 +93,8 @@ def run_tasks(
 ) -> Iterator[tuple[int, Any]]:
     """`function(*job)` for every job as a Ray task with this process's torch threads; yields
     (job index, result) as each finishes, so the caller can write it at once. Models among the
-    arguments go to the object store once, however many jobs share them."""
+    arguments go to the object store once, however many jobs share them. A task whose worker
+    dies runs again (`RETRIES`); one that raises does not."""
     threads = torch.get_num_threads()
     with session(address) as ray:
         largest = max((node["Resources"].get("CPU", 0) for node in ray.nodes() if node["Alive"]), default=0)
@@ -98,7 +104,7 @@ def run_tasks(
                 f"run's), but no node of the Ray cluster has more than {largest:g} CPUs; run with "
                 f"OMP_NUM_THREADS={max(1, int(largest))}"
             )
-        task = ray.remote(num_cpus=threads)(_with_threads)
+        task = ray.remote(num_cpus=threads, max_retries=RETRIES, retry_exceptions=False)(_with_threads)
         stored: dict[int, Any] = {}
 
         def reference(argument: Any) -> Any:

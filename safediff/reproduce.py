@@ -7,7 +7,10 @@ planner setting, the models' weights), and the file holds those settings under `
 already on disk is read back instead of run again, so an interrupted reproduction goes on
 where it stopped, cells shared between the table and the figures run once, and a run with
 other settings adds its own cells beside the others. A damaged cell file is moved aside
-(`.damaged`) with a warning that names it, and the cell runs again.
+(`.damaged`) with a warning that names it, and the cell runs again. Two runs into one folder at
+the same time share the cells out between them (a claim per cell, `Reproduction`), and every
+file they both write (tables, figures, videos, `index.html`, `reproduce.json`) is replaced
+atomically, so neither reads or leaves half of one.
 
 `reproduce.json` records the settings the table and figures were made with; a folder whose
 table and figures came from other settings is not written into without `overwrite`.
@@ -31,6 +34,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import time
 import warnings
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -42,6 +46,7 @@ import envs
 from envs.files import write_atomically
 from envs.video import write_video
 from safediff import figures, report
+from safediff.claims import Claim
 from safediff.evaluate import evaluate
 from safediff.paths import check_output_folder
 from safediff.checkpoint import Models
@@ -155,7 +160,12 @@ class Reproduction:
 
     Locally a cell runs when a table first asks for it. With `ray` (an address, or
     `safediff.cluster.LOCAL`) `run_missing` first sends every missing cell out as a Ray task and
-    writes each one's file as it returns; the tables then read them back."""
+    writes each one's file as it returns; the tables then read them back.
+
+    Runs into one folder at the same time share its cells: a process claims a cell
+    (`<cell>.json.claim`, `safediff.claims`) before it evaluates it, and a cell another process
+    holds is passed over for the next, then waited for; a claim left by a process that ended
+    is taken over with a warning. Every cell is evaluated once, and its file is a lone run's."""
 
     def __init__(
         self,
@@ -196,30 +206,87 @@ class Reproduction:
 
     def cell(self, request: Request) -> dict:
         """The cell's summary: read back from its file, else evaluated here and written."""
-        cell, models = self.resolve(request)
-        path = self.runs / f"{cell.name}.json"
-        saved = self._read(path, cell.key())
-        if saved is not None:
-            return saved
-        return self._write(path, cell, _evaluate_cell(*self._job(cell, models), progress=self.progress))
+        return self.cells([request])[0]
 
     def cells(self, requests: list[Request]) -> list[dict]:
-        return [self.cell(request) for request in requests]
+        """The cells' summaries, each read back or evaluated here, in order; a cell that another
+        process is evaluating (it holds the cell's claim) is passed over for the others, then
+        waited for and read back, or taken over should that process end without writing it."""
+        jobs = [self.resolve(request) for request in requests]
+        resolved = {cell.name: (cell, models) for cell, models in jobs}
+        done = {name: summary for name, job in resolved.items() if (summary := self._read_or_run(*job)) is not None}
+        waiting = {name: job for name, job in resolved.items() if name not in done}
+        if waiting:
+            done |= self._wait_for(waiting)
+        return [done[cell.name] for cell, _ in jobs]
 
     def run_missing(self, requests: list[Request], ray: str) -> None:
-        """Every cell of `requests` not yet on disk, as Ray tasks on `ray`."""
+        """Every cell of `requests` not yet on disk, as Ray tasks on `ray`: each claimed before it
+        is sent out (a cell another process holds is left to it: the tables wait for it), its
+        claim released when its file is written or the run stops."""
         from safediff import cluster
 
-        missing: dict[str, tuple[Cell, Models]] = {}
-        for cell, models in map(self.resolve, requests):
-            path = self.runs / f"{cell.name}.json"
-            if path.name not in missing and self._read(path, cell.key()) is None:
-                missing[path.name] = (cell, models)
-        cells = list(missing.values())
-        jobs = [self._job(cell, models) for cell, models in cells]
-        for index, summary in cluster.run_tasks(_evaluate_cell, jobs, ray, "reproduce cells", self.progress):
-            cell = cells[index][0]
-            self._write(self.runs / f"{cell.name}.json", cell, summary)
+        claimed: dict[str, tuple[Claim, Cell, Models]] = {}
+        try:
+            for cell, models in map(self.resolve, requests):
+                if cell.name not in claimed:
+                    _, claim = self._claim(cell)
+                    if claim is not None:
+                        claimed[cell.name] = (claim, cell, models)
+            sent = list(claimed.values())
+            jobs = [self._job(cell, models) for _, cell, models in sent]
+            for index, summary in cluster.run_tasks(_evaluate_cell, jobs, ray, "reproduce cells", self.progress):
+                claim, cell, _ = sent[index]
+                self._write(self._path(cell), cell, summary)
+                claim.release()
+        finally:
+            for claim, _, _ in claimed.values():
+                claim.release()
+
+    def _path(self, cell: Cell) -> Path:
+        return self.runs / f"{cell.name}.json"
+
+    def _claim(self, cell: Cell) -> tuple[dict | None, Claim | None]:
+        """(the cell read back, None), or (None, this process's claim on it), or (None, None) while
+        another process holds it."""
+        path = self._path(cell)
+        saved, _ = self._load(path, cell.key())  # without a claim: a read-only folder's cells are read too
+        if saved is not None:
+            return saved, None
+        self.runs.mkdir(parents=True, exist_ok=True)
+        claim = Claim.take(path)
+        if claim is None:
+            return None, None
+        saved = self._read(path, cell.key())  # written just before the claim was taken, or damaged: moved aside
+        if saved is not None:
+            claim.release()
+            return saved, None
+        return None, claim
+
+    def _read_or_run(self, cell: Cell, models: Models) -> dict | None:
+        """The cell read back, or evaluated here and written; None while another process holds it."""
+        saved, claim = self._claim(cell)
+        if claim is None:
+            return saved
+        try:
+            return self._write(self._path(cell), cell, _evaluate_cell(*self._job(cell, models), progress=self.progress))
+        finally:
+            claim.release()
+
+    def _wait_for(self, waiting: dict[str, tuple[Cell, Models]], poll_seconds: float = 0.5) -> dict[str, dict]:
+        """The cells other processes hold, as each appears (or is taken over)."""
+        if self.progress:
+            holders = "; ".join(f"{name} ({Claim.holder(self._path(cell))})" for name, (cell, _) in waiting.items())
+            tqdm.write(f"waiting for {len(waiting)} cell(s) that another process is evaluating: {holders}")
+        done: dict[str, dict] = {}
+        with tqdm(total=len(waiting), desc="cells of another process", unit="cell", disable=not self.progress) as bar:
+            while len(done) < len(waiting):
+                time.sleep(poll_seconds)
+                for name, job in waiting.items():
+                    if name not in done and (summary := self._read_or_run(*job)) is not None:
+                        done[name] = summary
+                        bar.update()
+        return done
 
     def _job(self, cell: Cell, models: Models) -> tuple:
         return models, cell.scenario, cell.method, cell.planner, cell.episodes, self.max_steps
@@ -231,21 +298,28 @@ class Reproduction:
         return summary
 
     @staticmethod
-    def _read(path: Path, key: dict) -> dict | None:
-        """The finished cell at `path`, or None; a damaged file (or one of other settings) is moved aside."""
+    def _load(path: Path, key: dict) -> tuple[dict | None, str | None]:
+        """(the finished cell at `path`, None), or (None, what is wrong with its file), or (None, None)."""
         if not path.exists():
-            return None
+            return None, None
         try:
             saved = json.loads(path.read_text())
             if saved.get("key") == key:
-                return saved
-            problem = "it holds the results of other settings"
+                return saved, None
+            return None, "it holds the results of other settings"
         except (ValueError, UnicodeDecodeError, AttributeError) as error:
-            problem = f"it cannot be read ({error})"
-        aside = path.with_name(f"{path.name}.damaged")
-        path.replace(aside)
-        warnings.warn(f"cell file {path}: {problem}; moved to {aside}, running the cell again", stacklevel=3)
-        return None
+            return None, f"it cannot be read ({error})"
+
+    @classmethod
+    def _read(cls, path: Path, key: dict) -> dict | None:
+        """The finished cell at `path`, or None; a damaged file (or one of other settings) is moved
+        aside. Only with the cell's claim: the file is not moved from under another process."""
+        saved, problem = cls._load(path, key)
+        if problem is not None:
+            aside = path.with_name(f"{path.name}.damaged")
+            path.replace(aside)
+            warnings.warn(f"cell file {path}: {problem}; moved to {aside}, running the cell again", stacklevel=2)
+        return saved
 
 
 def _evaluate_cell(
@@ -468,6 +542,11 @@ def _manifest(config: ReproduceConfig, planner: PlannerConfig, models: dict[tupl
     return json.loads(json.dumps(manifest))  # as it reads back from its file
 
 
+def _write_text(path: Path, text: str) -> None:
+    """Atomically: another run into the folder (or index.html, which copies the tables) never reads half of it."""
+    write_atomically(path, lambda partial: partial.write_text(text))
+
+
 def reproduce(
     config: ReproduceConfig,
     out: Path,
@@ -541,19 +620,19 @@ def reproduce(
                 "folder"
             )
     out.mkdir(parents=True, exist_ok=True)
-    record.write_text(json.dumps(manifest, indent=2) + "\n")
+    _write_text(record, json.dumps(manifest, indent=2) + "\n")
     reproduction = Reproduction(out, planner, models, config.max_steps, progress)
     if ray is not None:
         reproduction.run_missing(requests(config), ray)
-    table.write_text(table_iii(reproduction, config))
+    _write_text(table, table_iii(reproduction, config))
     further = {selection: out / f"table_iii_{selection}.md" for selection in config.selections}
     written = [table]
     for selection, path in further.items():
-        path.write_text(table_iii(reproduction, config, selection))
+        _write_text(path, table_iii(reproduction, config, selection))
         written.append(path)
     written.append(figure_2(reproduction, config, figure2))
     if config.safety_methods:
-        safety.write_text(safety_table(reproduction, config))
+        _write_text(safety, safety_table(reproduction, config))
         written.append(safety)
     if robots_of_sweep:
         written.append(figure_1(reproduction, config, figure1))
