@@ -324,7 +324,10 @@ def build_parser() -> argparse.ArgumentParser:
     video.add_argument("--policy", choices=sorted(POLICIES), default="random")
     video.add_argument("--seed", type=int, default=0)
     video.add_argument(
-        "--layout", type=Path, help="JSON layout file with the obstacles (and optionally start and goal)"
+        "--layout",
+        type=Path,
+        help="JSON layout file: its obstacles instead of the scenario's, of kinds the scenario has (moving ones: "
+        "--scenario dynamic), and optionally start and goal",
     )
     video.add_argument("--steps", type=int, help="stop after this many control steps (default: the episode limit)")
     video.add_argument("--width", type=int, default=640)
