@@ -165,7 +165,7 @@ class Interrupted(KeyboardInterrupt):
     """Ctrl-C stopped training after `step`, whose resume state is in `resume_path`."""
 
     def __init__(self, step: int, resume_path: Path):
-        super().__init__(f"interrupted at step {step}; the resume state is in {resume_path}")
+        super().__init__(f"stopped at step {step}; train(..., resume=True) goes on from {resume_path}")
         self.step, self.resume_path = step, resume_path
 
 
