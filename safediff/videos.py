@@ -46,12 +46,14 @@ def record(
     progress: bool = False,
 ):
     """Frames and outcome of one planned episode (episode seed and planner seed `seed`), the
-    same episode as `safediff.evaluate.run_episodes` runs for that seed."""
+    same episode as `safediff.evaluate.run_episodes` runs for that seed, captioned with the method."""
     env = envs.load(models.robot.name, scenario, task_kwargs={"random": seed, "max_steps": max_steps})
     policy = Policy(models, config, seed=seed)
-    return record_episode(
+    frames, outcome = record_episode(
         env, policy.act, width, height, overlays=lambda: _last_plans(policy, models.robot), progress=progress
     )
+    ending = outcome.value if outcome is not None else "stopped"
+    return _captioned(frames, config.method, seed, ending), outcome
 
 
 def trace_frames(
@@ -75,11 +77,13 @@ def trace_frames(
     frames = replay_episode(
         env, trace.snapshots, width, height, overlays, progress, description=f"video {robot} {label}"
     )
+    return _captioned(frames, label, result.seed, result.outcome)
+
+
+def _captioned(frames: list[np.ndarray], label: str, seed: int, outcome: str) -> list[np.ndarray]:
     last = len(frames) - 1
-    return [
-        caption(frame, f"{label} | seed {result.seed} | step {k}/{last} | {result.outcome.replace('_', ' ')}")
-        for k, frame in enumerate(frames)
-    ]
+    ending = outcome.replace("_", " ")
+    return [caption(frame, f"{label} | seed {seed} | step {k}/{last} | {ending}") for k, frame in enumerate(frames)]
 
 
 def side_by_side(*panels: list[np.ndarray]) -> list[np.ndarray]:

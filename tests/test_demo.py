@@ -82,11 +82,11 @@ def test_a_traced_episode_is_drawn_again_exactly_as_it_was_run(smoke_models):
     overlays = [[], *(plan_overlays(p, c) for p, c in zip(trace.plans, trace.chosen))]
     env = episode_environment("point_mass", "dynamic", episode.seed, max_steps=SHORT)
     drawn = replay_episode(env, trace.snapshots, 96, 72, overlays, progress=False)
-    alone, outcome = record(models, config, "dynamic", episode.seed, 96, 72, max_steps=SHORT)
+    alone, outcome = record(models, config, "dynamic", episode.seed, 96, 72, max_steps=SHORT)  # captioned
     assert len(drawn) == len(alone) == episode.steps + 1
-    assert all(np.array_equal(a, b) for a, b in zip(drawn, alone))
+    assert not np.array_equal(drawn[0], alone[0])
     captioned = trace_frames("point_mass", "dynamic", episode, "projection", 96, 72, SHORT, progress=False)
-    assert len(captioned) == len(drawn) and not np.array_equal(captioned[0], drawn[0])
+    assert all(np.array_equal(a, b) for a, b in zip(captioned, alone))
 
 
 def test_an_episode_run_without_a_trace_has_no_video(smoke_models):
