@@ -115,3 +115,10 @@ def caption(frame: np.ndarray, text: str) -> np.ndarray:
     draw.rectangle((0, 0, frame.shape[1], band), fill=CAPTION_BAND)
     draw.text((margin, margin), text, font=font, fill=CAPTION_TEXT)
     return np.asarray(image)
+
+
+def caption_episode(frames: Sequence[np.ndarray], label: str, seed: int, ending: str) -> list[np.ndarray]:
+    """An episode's frames captioned with what ran (`label`), its seed, each frame's control step and how it ended."""
+    last = len(frames) - 1
+    ending = ending.replace("_", " ")
+    return [caption(frame, f"{label} | seed {seed} | step {k}/{last} | {ending}") for k, frame in enumerate(frames)]

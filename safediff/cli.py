@@ -10,7 +10,7 @@ from pathlib import Path
 import envs
 from envs.policies import POLICIES, make_policy
 from envs.render import RenderingUnavailable
-from envs.video import record_episode, write_video
+from envs.video import caption_episode, record_episode, write_video
 from safediff import __version__, minari_data, paths
 from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
 from safediff.planning.config import METHODS, NEEDS_DYNAMICS, SELECTIONS
@@ -42,8 +42,9 @@ def _video(args: argparse.Namespace) -> int:
     env = envs.load(args.robot, args.scenario, task_kwargs=task_kwargs)
     policy = make_policy(args.policy, env.task.robot, args.seed)
     frames, outcome = record_episode(env, policy, args.width, args.height, max_steps=args.steps)
-    path = write_video(args.out, frames, fps=1 / env.task.robot.control_timestep)
     ending = outcome.value if outcome is not None else f"stopped after {len(frames) - 1} steps"
+    frames = caption_episode(frames, f"{args.policy} policy", args.seed, ending)
+    path = write_video(args.out, frames, fps=1 / env.task.robot.control_timestep)
     print(f"wrote {path} ({len(frames)} frames, episode ended: {ending})")
     return 0
 

@@ -12,7 +12,7 @@ import numpy as np
 
 import envs
 from envs.render import Markers, Overlay, Polyline
-from envs.video import caption, record_episode, replay_episode
+from envs.video import caption_episode, record_episode, replay_episode
 from safediff.checkpoint import Models
 from safediff.evaluate import EpisodeResult, episode_environment
 from safediff.planning import PlannerConfig, Policy
@@ -53,7 +53,7 @@ def record(
         env, policy.act, width, height, overlays=lambda: _last_plans(policy, models.robot), progress=progress
     )
     ending = outcome.value if outcome is not None else "stopped"
-    return _captioned(frames, config.method, seed, ending), outcome
+    return caption_episode(frames, config.method, seed, ending), outcome
 
 
 def trace_frames(
@@ -77,13 +77,7 @@ def trace_frames(
     frames = replay_episode(
         env, trace.snapshots, width, height, overlays, progress, description=f"video {robot} {label}"
     )
-    return _captioned(frames, label, result.seed, result.outcome)
-
-
-def _captioned(frames: list[np.ndarray], label: str, seed: int, outcome: str) -> list[np.ndarray]:
-    last = len(frames) - 1
-    ending = outcome.replace("_", " ")
-    return [caption(frame, f"{label} | seed {seed} | step {k}/{last} | {ending}") for k, frame in enumerate(frames)]
+    return caption_episode(frames, label, result.seed, result.outcome)
 
 
 def side_by_side(*panels: list[np.ndarray]) -> list[np.ndarray]:

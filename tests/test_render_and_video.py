@@ -61,6 +61,10 @@ def test_video_command_records_an_episode(tmp_path, capsys):
     count, _ = imageio_ffmpeg.count_frames_and_secs(str(out))
     assert count == 9  # the first observation and one frame per step
     assert "wrote" in capsys.readouterr().out
+    reader = imageio_ffmpeg.read_frames(str(out))
+    width, height = next(reader)["size"]
+    first = np.frombuffer(next(reader), np.uint8).reshape(height, width, 3)
+    assert first[:4].mean() < 80 and first[:12].max() > 180  # the caption: light text on a dark band
 
 
 def test_video_command_reports_a_bad_layout(tmp_path, capsys):
