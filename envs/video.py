@@ -21,7 +21,7 @@ from envs.files import write_atomically
 from envs.navigation import Outcome
 from envs.render import Overlay, Polyline, Renderer
 
-TRAIL_RGBA = (0.85, 0.2, 0.15, 0.9)
+TRAIL_RGBA = (0.15, 0.15, 0.15, 0.9)  # dark: the executed plan is red
 CAPTION_BAND = (20, 20, 20)
 CAPTION_TEXT = (255, 255, 255)
 

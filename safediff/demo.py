@@ -4,8 +4,9 @@ For each robot the safest method (`feasible`), the paper's (`projection`) and th
 baseline run the same seeds, batched, in rounds of `episodes` seeds until a seed turns up on
 which they end differently (at most `search` seeds). The video shows that seed, the three side by
 side, drawn from the evaluated episodes themselves (their traces), captioned in every frame.
-The seed shown is the first on which the outcomes differ and the first method succeeds, else
-the first on which they differ at all, else the first seed, and the line under the table says which.
+The seed shown is one on which the first method succeeds and most of the others fail (the earliest
+of equals), else the first on which they differ at all, else the first seed; the line under the
+table says which rule chose it.
 """
 
 from __future__ import annotations
@@ -28,8 +29,8 @@ DEMO_METHODS = ("feasible", "projection", "diffuser")  # left to right in the vi
 
 @dataclass(frozen=True)
 class DemoConfig:
-    episodes: int = 6  # seeds per round, evaluated together
-    search: int = 24  # the most seeds per robot tried for one on which the methods end differently
+    episodes: int = 10  # seeds per round, evaluated together
+    search: int = 30  # the most seeds per robot tried for one on which the methods end differently
     seed: int = 0  # the first seed
     robots: tuple[str, ...] = PAPER_ROBOTS
     methods: tuple[str, ...] = DEMO_METHODS
@@ -59,16 +60,21 @@ class Showcase:
 
 
 def showcase(results: dict[str, list[EpisodeResult]], methods: tuple[str, ...]) -> Showcase | None:
-    """The first seed on which the methods end differently and the first succeeds, else the first on which
-    they end differently; None when they agree on every seed."""
+    """Of the seeds on which the first method succeeds, the one on which most of the others fail (the
+    earliest of equals); else the first on which the methods end differently; None when they agree on
+    every seed."""
     rows = [{m: r for m, r in zip(methods, episodes)} for episodes in zip(*(results[m] for m in methods))]
-    differing = [row for row in rows if len({r.outcome for r in row.values()}) > 1]
-    best = [row for row in differing if row[methods[0]].outcome == "success"]
-    for candidates, reason in ((best, f"{methods[0]} succeeds where another does not"), (differing, "outcomes differ")):
-        if candidates:
-            row = candidates[0]
-            return Showcase(row[methods[0]].seed, {m: r.outcome for m, r in row.items()}, reason)
-    return None
+    failures = [sum(r.outcome != "success" for r in row.values()) for row in rows]
+    best = [i for i, row in enumerate(rows) if row[methods[0]].outcome == "success" and failures[i]]
+    differing = [i for i, row in enumerate(rows) if len({r.outcome for r in row.values()}) > 1]
+    if best:
+        index, reason = max(best, key=lambda i: (failures[i], -i)), f"{methods[0]} succeeds and most others fail"
+    elif differing:
+        index, reason = differing[0], "outcomes differ"
+    else:
+        return None
+    row = rows[index]
+    return Showcase(row[methods[0]].seed, {m: r.outcome for m, r in row.items()}, reason)
 
 
 def demo(config: DemoConfig, out: Path, checkpoints: Path, planner: PlannerConfig = PlannerConfig(), overwrite=False):

@@ -24,14 +24,11 @@ def _results(**outcomes: str) -> dict[str, list[EpisodeResult]]:
     return {m: [_episode(seed, names[o]) for seed, o in enumerate(letters)] for m, letters in outcomes.items()}
 
 
-def test_the_seed_shown_is_the_first_where_the_safest_method_succeeds_and_another_does_not():
-    results = _results(feasible="tcss", projection="sscs", diffuser="sccs")
+def test_the_seed_shown_is_where_the_safest_method_succeeds_and_most_others_fail():
+    results = _results(feasible="tscsss", projection="sssccs", diffuser="scscct")
     chosen = showcase(results, ("feasible", "projection", "diffuser"))
-    assert chosen.seed == 2 and chosen.outcomes == {
-        "feasible": "success",
-        "projection": "collision",
-        "diffuser": "collision",
-    }
+    assert chosen.seed == 3  # seeds 1, 3 and 4 qualify; 3 and 4 have two failures, 3 comes first
+    assert chosen.outcomes == {"feasible": "success", "projection": "collision", "diffuser": "collision"}
 
 
 def test_without_such_a_seed_the_first_where_outcomes_differ_is_shown_and_none_when_all_agree():
