@@ -9,6 +9,7 @@ from pathlib import Path
 
 import envs
 from envs.policies import POLICIES, make_policy
+from envs.files import write_atomically
 from envs.render import RenderingUnavailable
 from envs.video import caption_episode, record_episode, write_video
 from safediff import __version__, minari_data, paths
@@ -184,8 +185,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         f"{success_with_interval(summary)} (95 % CI), mean_timesteps {summary['mean_timesteps']:.1f}, {counts}"
     )
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(summary, indent=2) + "\n")
+        write_atomically(args.json, lambda partial: partial.write_text(json.dumps(summary, indent=2) + "\n"))
         print(f"wrote {args.json}")
     for row, name in zip(summary["per_episode"], video_names):
         frames, outcome = record(
