@@ -15,6 +15,7 @@ from dm_control.rl import control
 from tqdm import tqdm
 
 import envs
+from safediff.cells import recorded_settings
 from safediff.checkpoint import Models
 from safediff.planning import METHODS, PlannerConfig, make_planner
 
@@ -208,7 +209,7 @@ def evaluate(
         "seed": seed,
         "episode_limit": limit,
         **summarise(results, limit),
-        "settings": config.recorded(),
+        "settings": recorded_settings(config),
         "torch_threads": torch.get_num_threads(),  # torch's last bits depend on it (safediff.threads)
         "checkpoint": str(models.diffusion_path),
         "models": models.fingerprint,

@@ -46,6 +46,7 @@ import envs
 from envs.files import write_atomically
 from envs.video import write_video
 from safediff import figures, report
+from safediff.cells import recorded_settings, settings_key
 from safediff.claims import Claim
 from safediff.evaluate import evaluate
 from safediff.paths import check_output_folder
@@ -134,7 +135,7 @@ class Cell:
     def key(self) -> dict:
         """Everything that changes the cell's numbers; stored in its file, hashed into its name."""
         fields = {k: v for k, v in asdict(self).items() if k not in ("planner", "trajectory")}
-        return {**fields, "kind": self.trajectory, "seed": 0, "settings": self.planner.key()}
+        return {**fields, "kind": self.trajectory, "seed": 0, "settings": settings_key(self.planner)}
 
     @property
     def name(self) -> str:
@@ -536,7 +537,7 @@ def _manifest(config: ReproduceConfig, planner: PlannerConfig, models: dict[tupl
     manifest = {
         # What changes the numbers of the files there: videos and further Table IIIs only add files.
         "reproduce": {k: v for k, v in asdict(config).items() if k not in ("videos", "selections")},
-        "planner": planner.recorded(),
+        "planner": recorded_settings(planner),
         "models": {f"{robot} {kind}": m.fingerprint for (robot, kind), m in sorted(models.items())},
     }
     return json.loads(json.dumps(manifest))  # as it reads back from its file
@@ -645,7 +646,7 @@ def reproduce(
     pictures = {"Fig. 2: Diffuser vs projection": figure2, "Fig. 1: guidance scale and batch size": figure1}
     settings = (
         f"{config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}. Planner: "
-        + ", ".join(f"{k} {v}" for k, v in planner.recorded().items())
+        + ", ".join(f"{k} {v}" for k, v in recorded_settings(planner).items())
         + f". Models: {', '.join(f'{robot} {kind} {m.fingerprint}' for (robot, kind), m in sorted(models.items()))}."
     )
     page = report.write(

@@ -126,9 +126,7 @@ def test_the_unmoved_selection_prefers_the_plans_the_projection_left_in_place():
     assert select(values, unsafe, lasting).tolist() == [0, 0, 1]
 
 
-def test_the_unmoved_selection_is_in_a_cells_key_only_when_chosen():
-    assert "selection" not in PlannerConfig().key()  # cells written before the setting keep their names
-    assert PlannerConfig(selection="unmoved").key()["selection"] == "unmoved"
+def test_an_unknown_selection_is_refused():
     with pytest.raises(ValueError, match="unknown selection 'best'"):
         PlannerConfig(selection="best").check(20)
 

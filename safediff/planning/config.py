@@ -18,7 +18,7 @@ or a planner of its own that needs no diffusion model (`safediff.planning.mppi`)
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -33,18 +33,6 @@ METHOD_SUMMARIES = {  # one line each, for tables and help
     "mppi": "sampling MPC on the forward model learned from the data, no diffusion model",
     "oracle": "the same MPC on the true equations of motion, a ceiling",
 }
-
-
-def _only(*methods: str, default):
-    """A setting read by `methods` alone: it enters a results cell's key only for them."""
-    return field(default=default, metadata={"methods": methods})
-
-
-def _added(default):
-    """A setting added after results were written, whose default does what the planner did
-    before it: it enters a results cell's key only when it differs from the default, so the
-    cells written before it keep their names."""
-    return field(default=default, metadata={"added": True})
 
 
 SELECTIONS = ("value", "unmoved")
@@ -66,31 +54,19 @@ class PlannerConfig:
     margin: float = 0.2  # m, safety distance added to the robot's radius
     iterations: int = 10  # projection passes where enlarged regions overlap
     consistent_velocities: bool = True  # move velocities with the projected positions
-    feasible_levels: int = _only("feasible", default=1)  # make plans feasible in the last this many denoising levels
-    evade_steps: int = _only(
-        "feasible", default=5
-    )  # steps of an evasive manoeuvre before it returns to the action set's centre
-    feasible_passes: int = _only(
-        "feasible", default=1
-    )  # rollouts per level (more alternate with the projection; measured worse, README)
-    barrier_rate: float = _only(
-        "cbf", default=1.0
-    )  # gamma of the barrier condition h(x') >= (1 - gamma) h(x) at each denoising update
-    samples: int = _only(*MPC_METHODS, default=256)  # action sequences sampled per episode and MPC iteration
-    mpc_iterations: int = _only(
-        *MPC_METHODS, default=1
-    )  # MPPI updates per control step (the first step of an episode: 4 times as many)
-    temperature: float = _only(
-        *MPC_METHODS, default=0.05
-    )  # MPPI's lambda, relative to the spread of the costs of a step's samples
-    exploration: float = _only(
-        *MPC_METHODS, default=0.5
-    )  # std of the sampled action noise, as a fraction of the action set's half-width
-    noise_hold: int = _only(*MPC_METHODS, default=5)  # control steps each sampled noise value is held
+    feasible_levels: int = 1  # make plans feasible in the last this many denoising levels
+    evade_steps: int = 5  # steps of an evasive manoeuvre before it returns to the action set's centre
+    feasible_passes: int = 1  # rollouts per level (more alternate with the projection; measured worse, README)
+    barrier_rate: float = 1.0  # gamma of the barrier condition h(x') >= (1 - gamma) h(x) at each denoising update
+    samples: int = 256  # action sequences sampled per episode and MPC iteration
+    mpc_iterations: int = 1  # MPPI updates per control step (the first step of an episode: 4 times as many)
+    temperature: float = 0.05  # MPPI's lambda, relative to the spread of the costs of a step's samples
+    exploration: float = 0.5  # std of the sampled action noise, as a fraction of the action set's half-width
+    noise_hold: int = 5  # control steps each sampled noise value is held
     trace: bool = True  # run the networks as traced TorchScript: the same numbers, less per-call overhead on CPU
     # value: the safe plan of highest value (the paper); unmoved: of the safe plans, those the
     # last safety stages moved by at most UNMOVED_TOLERANCE, else the least moved (README, "Results")
-    selection: str = _added("value")
+    selection: str = "value"
 
     def __post_init__(self) -> None:
         for name in (
@@ -101,19 +77,6 @@ class PlannerConfig:
             "exploration",
         ):  # s = 100 and s = 100.0 are one setting, in results files too
             object.__setattr__(self, name, float(getattr(self, name)))
-
-    def recorded(self) -> dict:
-        """Every setting, less those added later at their defaults: what a record of a run holds."""
-        return {
-            f.name: getattr(self, f.name)
-            for f in fields(self)
-            if not (f.metadata.get("added") and getattr(self, f.name) == f.default)
-        }
-
-    def key(self) -> dict:
-        """The settings that change this method's numbers: the shared ones, and those of its own."""
-        own = {f.name for f in fields(self) if self.method in f.metadata.get("methods", (self.method,))}
-        return {name: value for name, value in self.recorded().items() if name in own}
 
     def check(self, diffusion_steps: int) -> None:
         if self.method not in METHODS:

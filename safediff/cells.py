@@ -1,0 +1,78 @@
+"""Which planner settings name a results cell, and which a record of a run holds.
+
+A results cell (`safediff.reproduce`) is found again by a key of the settings that change its
+numbers; the committed cells were written under the rules below, so these rules are part of
+their file names: a change here renames (and so reruns) them. The planner's configuration
+(`safediff.planning.PlannerConfig`) knows nothing of this: it is a plain set of settings, and a
+setting with no rule here enters every cell's key, so a new setting can never make two cells
+with other numbers share a file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, is_dataclass
+from typing import Any
+
+from safediff.planning import PlannerConfig
+
+
+@dataclass(frozen=True)
+class SettingRule:
+    """How one setting enters a cell's key.
+
+    `read_by`: the methods (of `KEYED_METHODS`) that read it; it enters only their cells' keys.
+    `added`: added after results were written, its default doing what the planner did before it:
+    it is recorded, and enters a key, only away from its default, so older cells keep their names."""
+
+    read_by: tuple[str, ...] | None = None  # None: every method
+    added: bool = False
+
+
+_MPC = ("mppi", "oracle")
+SETTING_RULES: dict[str, SettingRule] = {
+    "feasible_levels": SettingRule(read_by=("feasible",)),
+    "evade_steps": SettingRule(read_by=("feasible",)),
+    "feasible_passes": SettingRule(read_by=("feasible",)),
+    "barrier_rate": SettingRule(read_by=("cbf",)),
+    "samples": SettingRule(read_by=_MPC),
+    "mpc_iterations": SettingRule(read_by=_MPC),
+    "temperature": SettingRule(read_by=_MPC),
+    "exploration": SettingRule(read_by=_MPC),
+    "noise_hold": SettingRule(read_by=_MPC),
+    "selection": SettingRule(added=True),
+}
+# The methods whose cells `read_by` describes; a method added later keys every setting: its
+# cells are never found under settings it reads but its key leaves out.
+KEYED_METHODS = ("projection", "diffuser", "cbf", "feasible", "mppi", "oracle")
+
+
+def _settings(config: Any) -> dict[str, tuple[Any, Any]]:
+    """Every setting by name, with its default, in declaration order; the settings of a nested
+    settings dataclass are its owner's, so grouping settings does not change a key."""
+    found: dict[str, tuple[Any, Any]] = {}
+    for f in fields(config):
+        value = getattr(config, f.name)
+        if is_dataclass(value):
+            found |= _settings(value)
+        else:
+            found[f.name] = (value, f.default)
+    return found
+
+
+def recorded_settings(config: PlannerConfig) -> dict:
+    """Every setting, less those added later at their defaults: what a record of a run holds."""
+    return {
+        name: value
+        for name, (value, default) in _settings(config).items()
+        if not (SETTING_RULES.get(name, SettingRule()).added and value == default)
+    }
+
+
+def settings_key(config: PlannerConfig) -> dict:
+    """The settings that change a cell's numbers: those its method reads, as recorded."""
+
+    def read(name: str) -> bool:
+        methods = SETTING_RULES.get(name, SettingRule()).read_by
+        return methods is None or config.method not in KEYED_METHODS or config.method in methods
+
+    return {name: value for name, value in recorded_settings(config).items() if read(name)}
