@@ -29,6 +29,16 @@ def shipped_robot(request) -> str:
 
 
 @pytest.fixture(scope="session")
+def data_file(tmp_path_factory):
+    """A point-mass dataset of the smoke preset, saved (test files that need a smaller one make their own)."""
+    smoke = preset("smoke")
+    path = tmp_path_factory.mktemp("data") / "point_mass.npz"
+    return collect(
+        envs.ROBOTS["point_mass"], smoke.data, smoke.horizon(envs.ROBOTS["point_mass"]), seed=0, progress=False
+    ).save(path)
+
+
+@pytest.fixture(scope="session")
 def smoke_models(tmp_path_factory) -> dict[str, Models]:
     """Point-mass models of every kind trained for seconds (the `smoke` preset), by trajectory kind,
     with the forward dynamics model loaded."""

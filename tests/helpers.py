@@ -1,8 +1,10 @@
-"""Helpers shared by the tests: actions derived from a robot's spec, and running an episode out."""
+"""Helpers shared by the tests: actions derived from a robot's spec, running an episode out, and
+work that must never start."""
 
 import functools
 
 import numpy as np
+import pytest
 
 import envs
 from envs import Layout, ObstacleSchedule
@@ -50,3 +52,8 @@ def run_until_done(env, action, limit: int = 1000):
         if time_step.last():
             return time_step
     raise AssertionError("episode did not end")
+
+
+def _no_work(monkeypatch, module: str, name: str) -> None:
+    """Replace `module.name` with a function that fails the test: the work must never start."""
+    monkeypatch.setattr(f"{module}.{name}", lambda *a, **k: pytest.fail(f"{name} ran"))

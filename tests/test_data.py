@@ -1,4 +1,5 @@
-"""Offline data: determinism, layout of the file, the split, and replay through the benchmark's task."""
+"""Offline data: determinism, layout of the file, the split, replay through the benchmark's task, and
+damaged files refused with their name."""
 
 import numpy as np
 import pytest
@@ -136,3 +137,55 @@ def test_quadrotor_actions_span_total_thrust_and_difference():
     hover = robot.actions.centre
     tilt = hover + np.array([1.0, -1.0]) * robot.actions.high[1] / 2  # the largest thrust difference, total unchanged
     np.testing.assert_allclose(normaliser.normalise(np.stack([hover, tilt]), "action"), [[0, 0], [0, 1]], atol=1e-12)
+
+
+def _rewritten(data_file, path, **changes):
+    with np.load(data_file) as file:
+        arrays = {name: file[name] for name in file.files}
+    arrays.update(changes)
+    arrays = {k: v for k, v in arrays.items() if v is not None}
+    with open(path, "wb") as file:
+        np.savez(file, **arrays)
+    return path
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        ("empty", "cannot be read"),
+        ("text", "cannot be read"),
+        ("truncated", "cannot be read"),
+        ("bit_flip", "cannot be read"),
+        ("no_actions", r"lacks \['actions'\]"),
+        ("short_actions", "actions has .* rows but states have"),
+        ("lengths", "do not tile"),
+        ("nan", "non-finite"),
+    ],
+)
+def test_a_damaged_dataset_is_refused_with_its_name_and_what_is_wrong(data_file, tmp_path, damage, message):
+    path = tmp_path / "damaged.npz"
+    raw = data_file.read_bytes()
+    with np.load(data_file) as file:
+        states, actions, lengths = file["states"], file["actions"], file["lengths"]
+    if damage == "empty":
+        path.write_bytes(b"")
+    elif damage == "text":
+        path.write_text("states,actions\n1,2\n")
+    elif damage == "truncated":
+        path.write_bytes(raw[: len(raw) // 2])
+    elif damage == "bit_flip":
+        flipped = bytearray(raw)
+        flipped[len(raw) // 3] ^= 0x10
+        path.write_bytes(bytes(flipped))
+    elif damage == "no_actions":
+        _rewritten(data_file, path, actions=None)
+    elif damage == "short_actions":
+        _rewritten(data_file, path, actions=actions[:-5])
+    elif damage == "lengths":
+        _rewritten(data_file, path, lengths=lengths + 1)
+    elif damage == "nan":
+        poisoned = states.copy()
+        poisoned[7, 0] = np.nan
+        _rewritten(data_file, path, states=poisoned)
+    with pytest.raises(ValueError, match=f"dataset {path}.*{message}"):
+        Dataset.load(path)

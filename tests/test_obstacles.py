@@ -1,4 +1,5 @@
-"""The obstacle schedule: wall bounces, the mocap bodies at every substep, random layouts, explicit layouts."""
+"""The obstacle schedule: wall bounces, the mocap bodies at every substep, random layouts, explicit layouts,
+and the layouts refused (a start or goal inside an obstacle, a file of the wrong shape, no room for a start)."""
 
 import json
 
@@ -186,3 +187,51 @@ def test_bad_layout_files_name_the_file(tmp_path):
     odd.write_text(json.dumps({"obstacles": [], "goal": [9.0, 0.0]}))
     with pytest.raises(ValueError, match="goal"):
         Layout.load(odd)
+
+
+@pytest.mark.parametrize(
+    "layout, message",
+    [
+        (
+            Layout(ObstacleSchedule([Obstacle.circle((0.0, 0.0), 0.5)]), start=(0.1, 0.0), goal=(4.0, 4.0)),
+            "start .* lies inside obstacle 0",
+        ),
+        (
+            Layout(ObstacleSchedule([Obstacle.circle((0.0, 0.0), 0.5)]), start=(0.53, 0.0), goal=(4.0, 4.0)),
+            r"start .* lies 0.030 m from obstacle 0.*radius 0.05",
+        ),
+        (
+            Layout(ObstacleSchedule([Obstacle.box((1.0, 0.0), (0.5, 0.5))]), start=(-1.0, 0.0), goal=(1.0, 0.0)),
+            "goal .* inside static obstacle 0",
+        ),
+    ],
+)
+def test_a_start_or_goal_inside_an_obstacle_is_refused(layout, message):
+    with pytest.raises(ValueError, match=message):
+        envs.load("point_mass", "static", task_kwargs={"layout": layout})
+
+
+def test_a_goal_inside_a_moving_obstacle_is_allowed():
+    layout = Layout(
+        ObstacleSchedule([Obstacle.circle((1.0, 0.0), 0.5, velocity=(1.0, 0.0))]), start=(-2.0, 0.0), goal=(1.0, 0.0)
+    )
+    envs.load("point_mass", "dynamic", task_kwargs={"layout": layout}).reset()
+
+
+def test_layout_files_with_the_wrong_shape_say_so(tmp_path):
+    path = tmp_path / "layout.json"
+    path.write_text(json.dumps({"obstacles": {"shape": "circle", "center": [0, 0], "radius": 0.3}}))
+    with pytest.raises(ValueError, match="'obstacles' must be a list of obstacle objects, got dict"):
+        Layout.load(path)
+    path.write_text(json.dumps([{"shape": "circle"}]))
+    with pytest.raises(ValueError, match="a layout is a JSON object"):
+        Layout.load(path)
+
+
+def test_a_layout_with_no_room_for_a_start_blames_the_layout():
+    crowded = [Obstacle.box((x, y), (0.45, 0.45)) for x in np.arange(-4.0, 4.1, 2.0) for y in np.arange(-4.0, 4.1, 2.0)]
+    env = envs.load(
+        "point_mass", "static", task_kwargs={"layout": Layout(ObstacleSchedule(crowded), goal=(4.9, 4.9)), "random": 0}
+    )
+    with pytest.raises(ValueError, match="the layout leaves no room for a start.*give the layout a 'start'"):
+        env.reset()
