@@ -28,4 +28,3 @@ def apply_default() -> None:
     import torch
 
     torch.set_num_threads(DEFAULT_THREADS)
-
