@@ -194,7 +194,11 @@ def check(spec: RobotSpec) -> RobotSpec:
     try:
         model = scene.build_model(spec)
     except FileNotFoundError as error:
-        raise fail("the scene exists", str(error), "point RobotSpec.scene at the scene file") from None
+        raise fail(
+            "the scene exists",
+            str(error),
+            "point RobotSpec.scene at the scene file: an absolute path, or one relative to RobotSpec(base=...)",
+        ) from None
     except ValueError as error:
         raise fail(
             "the scene compiles", f"MuJoCo cannot build the scene with obstacle slots: {error}", "fix the MJCF"

@@ -1,7 +1,9 @@
 """What a robot is to the benchmark and to the planner: its MJCF scene plus one `RobotSpec`.
 
 Adding a robot means writing its MJCF (a robot file and a scene that includes it, anywhere on
-disk) and one spec like `envs.point_mass.SPEC`, then `envs.register(spec)`; everything else
+disk) and one spec like `envs.point_mass.SPEC`, then `envs.register(spec)`; the spec names its
+scene by an absolute path, or by one relative to its `base` folder (`base=Path(__file__).parent`
+for a scene beside the spec's module, as the example unicycle does). Everything else
 (tasks, Gymnasium ids, rendering, data collection, the planner's defaults) is derived from
 the spec. `envs.registry` checks the spec against its MJCF when it is registered.
 """
@@ -9,8 +11,7 @@ the spec. `envs.registry` checks the spec against its MJCF when it is registered
 from __future__ import annotations
 
 import functools
-import sys
-from dataclasses import dataclass, field
+from dataclasses import InitVar, dataclass, field
 from pathlib import Path
 from typing import Callable, Literal
 
@@ -126,7 +127,7 @@ class RobotSpec:
 
     name: str  # registry name, e.g. "point_mass"
     title: str  # CamelCase name for Gymnasium ids, e.g. "PointMass"
-    scene: str | Path  # MJCF scene: absolute, or relative to the file that defines the spec
+    scene: str | Path  # MJCF scene: absolute, or relative to `base`; the spec holds it absolute
     state: tuple[StateComponent, ...]
     position: tuple[str, str]  # names of the state components that are the planar position
     plane: tuple[int, int]  # world axes (0 x, 1 y, 2 z) of the plane the robot moves in
@@ -144,10 +145,13 @@ class RobotSpec:
     # leading axes (the paper's; MuJoCo is checked against them in tests/test_physics.py). Only
     # the `oracle` planner reads them, as the true dynamics; None where a robot has none.
     equations: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+    # The folder a relative `scene` is relative to, named by the spec's author rather than guessed
+    # from the caller, so that a spec built by a function in another module still finds its scene.
+    base: InitVar[str | Path | None] = None
     state_names: tuple[str, ...] = field(init=False)
     position_indices: tuple[int, int] = field(init=False)
 
-    def __post_init__(self) -> None:
+    def __post_init__(self, base: str | Path | None) -> None:
         names = tuple(component.name for component in self.state)
         if len(set(names)) != len(names):
             raise ValueError(f"robot {self.name!r}: state component names must be unique, got {names}")
@@ -162,7 +166,7 @@ class RobotSpec:
             raise ValueError(
                 f"robot {self.name!r}: the planning horizon must be at least 2 control steps, got {self.horizon}"
             )
-        object.__setattr__(self, "scene", _resolve_scene(self.scene, sys._getframe(2).f_code.co_filename))
+        object.__setattr__(self, "scene", _resolve_scene(self.name, self.scene, base))
         object.__setattr__(self, "state_names", names)
         object.__setattr__(self, "position_indices", tuple(names.index(p) for p in self.position))
 
@@ -239,14 +243,18 @@ class RobotSpec:
         return states
 
 
-def _resolve_scene(scene: str | Path, defined_in: str) -> Path:
-    """`scene` as an absolute path: a relative one is taken from the folder of the file that
-    constructs the spec (the working directory for a spec typed at a prompt)."""
+def _resolve_scene(robot: str, scene: str | Path, base: str | Path | None) -> Path:
+    """`scene` as an absolute path: a relative one is joined to `base`, and refused without one."""
     scene = Path(scene).expanduser()
     if scene.is_absolute():
         return scene
-    origin = Path(defined_in)
-    return ((origin.parent if origin.is_file() else Path.cwd()) / scene).resolve()
+    if base is None:
+        raise ValueError(
+            f"robot {robot!r}: scene {str(scene)!r} is a relative path, but no base folder says what it is relative "
+            "to; fix: pass base=Path(__file__).parent (the folder of the module that defines the spec), or give the "
+            "scene as an absolute path"
+        )
+    return (Path(base).expanduser() / scene).resolve()
 
 
 class StateMap:

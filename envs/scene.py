@@ -77,7 +77,7 @@ def load_scene(robot: RobotSpec) -> mujoco.MjSpec:
     if not Path(robot.scene).is_file():
         raise FileNotFoundError(
             f"robot {robot.name!r}: no MJCF scene at {robot.scene}; RobotSpec.scene is absolute or relative to the "
-            "file that defines the spec"
+            "spec's base folder"
         )
     return mujoco.MjSpec.from_file(str(robot.scene))
 

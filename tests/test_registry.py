@@ -46,14 +46,17 @@ SCENE_XML = """
   </worldbody>
 </mujoco>
 """
-# The robot's module as a user writes it: the scene path is relative to this file.
+# The robot's module as a user writes it: the scene is relative to the module's folder, its base.
 MODULE = """
+from pathlib import Path
+
 import envs
 
 SPEC = envs.RobotSpec(
     name="two_body",
     title="TwoBody",
     scene="two_body_scene.xml",
+    base=Path(__file__).parent,
     state=(
         envs.StateComponent("x", "x", "position", 5.0),
         envs.StateComponent("vx", "x", "velocity", 5.0),
@@ -68,6 +71,10 @@ SPEC = envs.RobotSpec(
     camera="top",
 )
 """
+# The same spec built by a function in one module, for a robot whose scene lies in the folder it is given.
+FACTORY = MODULE.replace("SPEC = envs.RobotSpec(", "def make_two_body(base):\n    return envs.RobotSpec(").replace(
+    "base=Path(__file__).parent", "base=base"
+)
 ARM_REACH = float(np.hypot(0.2, 0.05))  # the arm box's far corner, from the robot's position
 
 
@@ -99,7 +106,7 @@ def two_body(robot_folder) -> envs.RobotSpec:
 
 def test_registration_measures_the_radius_and_makes_tasks_and_ids(two_body, robot_folder):
     assert envs.ROBOTS["two_body"] is two_body
-    assert two_body.scene == (robot_folder / "two_body_scene.xml").resolve()  # relative to the module's file
+    assert two_body.scene == (robot_folder / "two_body_scene.xml").resolve()  # relative to the module's folder
     assert two_body.radius == pytest.approx(ARM_REACH, abs=1e-4)
     assert {("two_body", s) for s in envs.SCENARIOS} <= set(envs.all_tasks())
     assert envs.robot_spec("two_body") is two_body
@@ -179,8 +186,8 @@ def test_an_unknown_robot_names_every_way_to_give_one(capsys):
 
 
 def _spec(**changes) -> envs.RobotSpec:
-    """The module's spec under another name, with `changes`."""
-    namespace: dict = {}
+    """The module's spec under another name, with `changes` (each caller gives its own scene)."""
+    namespace: dict = {"__file__": __file__}
     exec(textwrap.dedent(MODULE), namespace)
     return replace(namespace["SPEC"], **{"name": "broken", "title": "Broken", **changes})
 
@@ -232,6 +239,31 @@ def test_a_second_robot_under_a_registered_name_is_refused(tmp_path):
     scene = _write_robot(tmp_path)
     with pytest.raises(ValueError, match="already registered"):
         envs.register(_spec(scene=scene, name="point_mass", title="Other"))
+
+
+def test_a_relative_scene_without_a_base_is_refused_naming_the_fix(robot_folder, monkeypatch):
+    """Not guessed from the file that builds the spec, nor from the working directory, though the scene lies in both."""
+    (robot_folder / "no_base_robot.py").write_text(MODULE.replace("    base=Path(__file__).parent,\n", ""))
+    monkeypatch.chdir(robot_folder)
+    monkeypatch.syspath_prepend(str(robot_folder))
+    with pytest.raises(
+        ValueError,
+        match=r"scene 'two_body_scene.xml' is a relative path.*fix: pass base=Path\(__file__\)\.parent",
+    ):
+        envs.robot_spec("no_base_robot:SPEC")
+
+
+def test_a_spec_built_in_one_file_and_registered_from_another_finds_its_scene_in_its_base(
+    robot_folder, tmp_path, monkeypatch
+):
+    factory = tmp_path / "factory"  # holds no scene: the folder of the file that calls RobotSpec does not count
+    factory.mkdir()
+    (factory / "two_body_factory.py").write_text(FACTORY)
+    monkeypatch.syspath_prepend(str(factory))
+    from two_body_factory import make_two_body
+
+    spec = envs.register(replace(make_two_body(base=robot_folder), name="built_elsewhere", title="BuiltElsewhere"))
+    assert spec.scene == (robot_folder / "two_body_scene.xml").resolve() and envs.ROBOTS["built_elsewhere"] is spec
 
 
 def test_robot_radius_gives_a_spec_that_agrees_with_the_geom():

@@ -6,6 +6,8 @@ through the `safediff.robots` entry point; without installing, `--robot safediff
 from this folder does the same.
 """
 
+from pathlib import Path
+
 import numpy as np
 
 import envs
@@ -38,7 +40,8 @@ SPEC = envs.register(
     envs.RobotSpec(
         name="unicycle",
         title="Unicycle",
-        scene="scene.xml",  # relative to this file
+        scene="scene.xml",
+        base=Path(__file__).parent,  # the folder the scene is relative to: this file's
         state=(
             envs.StateComponent("x", "x", "position", 5.0),
             envs.StateComponent("vx", "x", "velocity", 5.0),
