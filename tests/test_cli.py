@@ -1,10 +1,16 @@
-"""The command line checks what it is given before any work: output paths, and settings out of range."""
+"""The command line: what it is given is checked before any work (output paths, settings out of range),
+printed numbers are rounded while the JSON keeps every digit, and --version."""
 
+import importlib.metadata
+import json
 import re
+from pathlib import Path
 
 import pytest
 
+import safediff
 from helpers import _no_work
+from safediff import reproduce
 from safediff.cli import main
 
 
@@ -52,3 +58,30 @@ def test_out_of_range_settings_say_the_valid_range_before_any_work(arguments, me
     _no_work(monkeypatch, "envs.video", "record_episode")
     assert main(arguments) == 2
     assert re.search(message, capsys.readouterr().err)
+
+
+def test_evaluate_prints_rounded_numbers_and_writes_every_digit(smoke_models, tmp_path, monkeypatch, capsys):
+    summary = {"success_rate": 1 / 3, "episodes": 3, "mean_timesteps": 70 / 3, "per_episode": []}
+    summary |= {"collisions": 1, "out_of_bounds": 0, "timeouts": 1}
+    monkeypatch.setattr("safediff.evaluate.evaluate", lambda *a, **k: summary)
+    out = tmp_path / "result.json"
+    folder = str(smoke_models["states"].diffusion_path.parent)
+    assert main(["evaluate", "--robot", "point_mass", "--models", folder, "--episodes", "3", "--json", str(out)]) == 0
+    low, high = reproduce.wilson(1, 3)
+    assert (
+        f"point_mass dynamic projection states: success_rate 0.33 [{low:.2f}, {high:.2f}] (95 % CI), "
+        "mean_timesteps 23.3, collisions 1, out_of_bounds 0, timeouts 1\n"
+    ) in capsys.readouterr().out
+    assert json.loads(out.read_text())["success_rate"] == 1 / 3
+
+
+def test_version_prints_the_packages_version_kept_in_one_place(capsys):
+    with pytest.raises(SystemExit) as exit:
+        main(["--version"])
+    assert exit.value.code == 0
+    assert capsys.readouterr().out == f"safediff {safediff.__version__}\n"
+    assert importlib.metadata.version("safediff") == safediff.__version__  # what pip installed
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11 on
+    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    assert "version" not in project["project"] and project["project"]["dynamic"] == ["version"]
+    assert project["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "safediff.__version__"}

@@ -1,5 +1,8 @@
 """Where models are found (the shipped ones, `SAFEDIFF_CHECKPOINTS`, a folder given relative to the
-working directory) and which are never written: the shipped checkpoints and any copy marked read-only."""
+working directory; --checkpoints a folder of robot folders everywhere, --models one robot's) and which
+are never written: the shipped checkpoints and any copy marked read-only."""
+
+import json
 
 import pytest
 
@@ -75,3 +78,35 @@ def test_a_copy_of_the_shipped_checkpoints_is_read_only_too(data_file, tmp_path)
             progress=False,
         )
     assert not (tmp_path / "cpu").exists()
+
+
+def test_evaluate_reads_a_folder_of_robot_folders_from_checkpoints(smoke_models, tmp_path, capsys):
+    root = smoke_models["states"].diffusion_path.parent.parent
+    out = tmp_path / "result.json"
+    command = ["evaluate", "--robot", "point_mass", "--episodes", "1", "--max-steps", "2", "--json", str(out)]
+    assert main([*command, "--checkpoints", str(root)]) == 0
+    assert json.loads(out.read_text())["episodes"] == 1
+
+
+def test_one_robots_folder_as_checkpoints_is_refused_with_the_new_spelling(smoke_models, monkeypatch, capsys):
+    monkeypatch.setattr("safediff.evaluate.evaluate", lambda *a, **k: pytest.fail("evaluate ran"))
+    folder = smoke_models["states"].diffusion_path.parent
+    assert main(["evaluate", "--robot", "point_mass", "--checkpoints", str(folder)]) == 2
+    assert (
+        f"{folder} is one robot's checkpoint folder; pass --models {folder} "
+        "(--checkpoints is a folder with one folder per robot)"
+    ) in capsys.readouterr().err
+    with pytest.raises(
+        ValueError, match=f"one robot's checkpoint folder; pass the folder that holds it.*{folder.parent}"
+    ):
+        paths.checkpoint_root(folder)  # demo and reproduce
+    monkeypatch.setenv(paths.CHECKPOINTS_VARIABLE, str(folder))
+    with pytest.raises(ValueError, match=f"set \\${paths.CHECKPOINTS_VARIABLE} to the folder that holds it"):
+        paths.checkpoint_root()
+
+
+def test_evaluate_takes_models_or_checkpoints_not_both(smoke_models, capsys):
+    folder = smoke_models["states"].diffusion_path.parent
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--robot", "point_mass", "--models", str(folder), "--checkpoints", str(folder.parent)])
+    assert "not allowed with argument" in capsys.readouterr().err

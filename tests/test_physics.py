@@ -1,4 +1,9 @@
-"""MuJoCo's trajectories against the paper's equations, and the action constraints."""
+"""MuJoCo's trajectories against the paper's equations, the action constraints, and the quadrotor's
+drawn-only geoms, which change neither."""
+
+import shutil
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -6,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import envs
-from envs import quadrotor2d
-from envs.navigation import NavigationPhysics
+from envs import Layout, Obstacle, ObstacleSchedule, quadrotor2d, scene
+from envs.navigation import NavigationPhysics, make_environment
+from envs.robot import RobotSpec
 
 
 def _simulate(robot: envs.RobotSpec, state: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -147,3 +153,45 @@ def test_the_specs_equations_of_motion_are_what_mujoco_simulates(name):
         states = robot.integrate(states, actions[k])
     for start, end, sequence in zip(starts, states, actions.transpose(1, 0, 2)):
         np.testing.assert_allclose(end, _simulate(robot, start, robot.actions.project(sequence))[-1], atol=1e-5)
+
+
+def _bare_quadrotor(tmp_path: Path) -> RobotSpec:
+    """The quadrotor with its MJCF less the drawn-only geoms: the robot as it was before its picture."""
+    spec = envs.ROBOTS["quadrotor2d"]
+    folder = tmp_path / "quadrotor2d"
+    shutil.copytree(Path(spec.scene).parent, folder)
+    robot = folder / "quadrotor2d.xml"
+    lines = robot.read_text().splitlines(keepends=True)
+    robot.write_text("".join(line for line in lines if f'group="{scene.VISUAL_GROUP}"' not in line))
+    return replace(spec, scene=folder / "scene.xml")
+
+
+def _episode(spec: RobotSpec) -> tuple[list, list, str]:
+    """Falling at low thrust while turning onto a wide box: every substep's joints, contacts, outcome."""
+    layout = Layout(ObstacleSchedule([Obstacle.box((0.0, -1.5), (3.0, 0.3))]), start=(0.0, 0.0), goal=(4.0, 4.0))
+    env = make_environment(spec, "static", layout=layout, random=0)
+    env.reset()
+    random, low, high = np.random.RandomState(0), *spec.action_bounds
+    states, contacts = [], []
+    for _ in range(200):
+        time_step = env.step(random.uniform(low, [low[0] * 1.05, high[1]]))
+        states.append(env.physics.data.qpos.copy())
+        contacts.append([(c.geom1, c.geom2, *c.pos) for c in env.physics.data.contact])
+        if time_step.last():
+            break
+    return states, contacts, env.task.outcome.value
+
+
+def test_the_quadrotors_picture_changes_neither_its_dynamics_nor_its_contacts(tmp_path):
+    pictured, bare = envs.ROBOTS["quadrotor2d"], _bare_quadrotor(tmp_path)
+    models = [scene.build_model(spec) for spec in (pictured, bare)]
+    assert models[0].ngeom == models[1].ngeom + 6 and scene.drawn_geoms(models[0]).sum() == 6
+    for name in ("body_mass", "body_inertia", "body_ipos"):
+        np.testing.assert_array_equal(getattr(models[0], name), getattr(models[1], name))
+    assert scene.bounding_radius(models[0], pictured.plane) == scene.bounding_radius(models[1], bare.plane)
+    assert pictured.radius == quadrotor2d.ARM  # checked against the MJCF at registration
+    (states, contacts, outcome), (bare_states, bare_contacts, bare_outcome) = _episode(pictured), _episode(bare)
+    assert outcome == bare_outcome == "collision" and len(states) == len(bare_states) > 10
+    np.testing.assert_array_equal(states, bare_states)
+    assert [len(c) for c in contacts] == [len(c) for c in bare_contacts] and contacts[-1]
+    assert [c[2:] for c in contacts[-1]] == [c[2:] for c in bare_contacts[-1]]  # where the robot touches

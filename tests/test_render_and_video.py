@@ -1,10 +1,11 @@
-"""Headless frames, overlays, videos, and the `safediff video` command."""
+"""Headless frames (the quadrotor's pitch shows in them), overlays, videos, and the `safediff video` command."""
 
 import imageio_ffmpeg
 import numpy as np
 import pytest
 
 import envs
+from envs import Layout, ObstacleSchedule
 from envs.render import Markers, Polyline, Renderer
 from envs.video import write_video
 from safediff.cli import main
@@ -71,3 +72,35 @@ def test_video_command_reports_a_bad_layout(tmp_path, capsys):
     code = main(["video", "--layout", str(tmp_path / "none.json"), "--out", str(tmp_path / "v.mp4")])
     assert code == 2
     assert "none.json" in capsys.readouterr().err
+
+
+def _robot_pixels(pitch: float) -> np.ndarray:
+    """Where a 480x360 frame of the quadrotor at the arena's centre, pitched by `pitch`, differs
+    from one without it (moved to a corner): the pixel coordinates (row, column) of the robot."""
+    env = envs.load(
+        "quadrotor2d", "empty", task_kwargs={"layout": Layout(ObstacleSchedule([]), (0.0, 0.0), (4.0, 4.0))}
+    )
+    env.reset()
+    frames = []
+    with Renderer(env.physics, 480, 360) as renderer:
+        for position in ((0.0, 0.0), (-4.0, -4.0)):
+            state = env.physics.robot_state()
+            state[[0, 2, 4, 5]] = *position, np.sin(pitch), np.cos(pitch)
+            env.physics.set_robot_state(state)
+            env.physics.forward()
+            frames.append(renderer.render().astype(int))
+    changed = np.abs(frames[0] - frames[1]).sum(-1) > 30
+    rows, columns = np.nonzero(changed[130:230, 190:290])  # 50 px (1.5 m) around the centre
+    return np.stack([rows, columns], axis=1)
+
+
+@pytest.mark.parametrize("pitch", [0.0, 0.6, -1.0])
+def test_the_quadrotors_pitch_shows_in_its_frame(pitch):
+    """The robot's pixels form a bar (its arm) along its pitch, not a disc."""
+    pixels = _robot_pixels(pitch)
+    assert len(pixels) > 50
+    values, vectors = np.linalg.eigh(np.cov(pixels.T))
+    assert values[1] > 4 * values[0]
+    row, column = vectors[:, 1]
+    drawn = np.arctan2(-row, column)  # rows grow downwards
+    assert abs(np.angle(np.exp(2j * (drawn - pitch)))) / 2 < 0.15  # a bar has no head: modulo pi
