@@ -14,7 +14,8 @@ from envs.render import RenderingUnavailable
 from envs.video import caption_episode, record_episode, write_video
 from safediff import __version__, minari_data, paths
 from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
-from safediff.planning.config import METHODS, NEEDS_DYNAMICS, SELECTIONS
+from safediff.planning.config import SELECTIONS, PlannerConfig
+from safediff.planning.methods import METHODS, NEEDS_DYNAMICS, methods_help
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
@@ -201,7 +202,7 @@ def _video_name(robot: str, args: argparse.Namespace, seed: int) -> str:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from safediff.reproduce import REPRODUCE_PRESETS, reproduce
+    from safediff.reproduce import REPRODUCE_PRESETS, check, reproduce
 
     config = REPRODUCE_PRESETS["quick" if args.quick else "full"]
     if args.robots:
@@ -217,6 +218,19 @@ def _reproduce(args: argparse.Namespace) -> int:
     _at_least(args.sweep_episodes, 1, "--sweep-episodes")
     if args.sweep_episodes is not None:
         config = replace(config, sweep_episodes=args.sweep_episodes)
+    if args.check:
+        if args.overwrite or args.ray is not None:
+            raise ValueError("--check runs and writes nothing: leave out --overwrite and --ray")
+        problems = check(config, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args))
+        for problem in problems:
+            print(problem)
+        print(
+            f"{args.out}: {len(problems)} difference(s) from what this reproduce would write"
+            if problems
+            else f"{args.out} is what this reproduce writes: it would run no cell and rewrite every table and "
+            "reproduce.json byte for byte"
+        )
+        return 1 if problems else 0
     print(
         f"reproduce ({config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}) into {args.out}; "
         f"finished cells are kept in {args.out / 'runs'} and not run again"
@@ -410,11 +424,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument(
         "--method",
         choices=METHODS,
-        default=METHODS[0],
-        help="projection: the paper's (default); diffuser: no safety stage; cbf: SafeDiffuser's barrier; feasible: "
-        "projection, then plans the robot can follow "
-        "(needs dynamics.pt); mppi: sampling MPC on the learned forward model (needs dynamics.pt); oracle: the same "
-        "MPC on the true equations of motion, a ceiling",
+        default=PlannerConfig.method,
+        help=f"{methods_help()} (default: {PlannerConfig.method})",
     )
     evaluate.add_argument(
         "--trajectory",
@@ -471,7 +482,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--safety-methods",
         nargs="*",
         choices=METHODS,
-        help="methods of the safety table (default: all; none: no safety table)",
+        help="methods of the safety table (default: the package's own, in this order; none: no safety table)",
     )
     reproduce.add_argument(
         "--no-videos",
@@ -489,6 +500,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--overwrite",
         action="store_true",
         help="replace a table and figures made with other settings in --out (default: refuse)",
+    )
+    reproduce.add_argument(
+        "--check",
+        action="store_true",
+        help="run and write nothing: list each cell this command would run and each table or reproduce.json it "
+        "would change in --out (exit 1 if any, 0 if none)",
     )
     _add_ray(reproduce, "every missing cell")
     _add_planner_options(reproduce)

@@ -13,7 +13,9 @@ file they both write (tables, figures, videos, `index.html`, `reproduce.json`) i
 atomically, so neither reads or leaves half of one.
 
 `reproduce.json` records the settings the table and figures were made with; a folder whose
-table and figures came from other settings is not written into without `overwrite`.
+table and figures came from other settings is not written into without `overwrite`. `check`
+(`safediff reproduce --check`) says, running and writing nothing, which cells a run into a
+folder would evaluate and which of its tables it would change.
 
 - Table III: success and mean timesteps, w/ ID (states) and w/o ID (states-actions), empty
   and dynamic, with projection, next to the paper's numbers.
@@ -36,7 +38,9 @@ import hashlib
 import json
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -64,7 +68,7 @@ PAPER_TABLE_III = {
 }
 PAPER_ROBOTS = ("point_mass", "quadrotor2d")
 TRAJECTORY_LABELS = {"states": "w/ ID", "states-actions": "w/o ID"}
-SAFETY_METHODS = ("diffuser", "projection", "cbf", "feasible", "mppi", "oracle")  # every method, baselines first
+SAFETY_METHODS = tuple(METHODS)  # the package's methods, in the registry's order: baselines first
 SELECTION_LABELS = {
     "value": "the safe plan of highest value (the paper's selection)",
     "unmoved": "selection unmoved: of the safe plans, those the projection left in place (ours)",
@@ -220,6 +224,15 @@ class Reproduction:
         if waiting:
             done |= self._wait_for(waiting)
         return [done[cell.name] for cell, _ in jobs]
+
+    def missing(self, requests: list[Request]) -> dict[str, str]:
+        """The cells of `requests` that `cells` would run, by name, each with why; none is run."""
+        found = {}
+        for cell, _ in map(self.resolve, requests):
+            saved, problem = self._load(self._path(cell), cell.key())
+            if saved is None:
+                found[cell.name] = problem or "no file"
+        return found
 
     def run_missing(self, requests: list[Request], ray: str) -> None:
         """Every cell of `requests` not yet on disk, as Ray tasks on `ray`: each claimed before it
@@ -543,9 +556,66 @@ def _manifest(config: ReproduceConfig, planner: PlannerConfig, models: dict[tupl
     return json.loads(json.dumps(manifest))  # as it reads back from its file
 
 
+def _manifest_text(manifest: dict) -> str:
+    return json.dumps(manifest, indent=2) + "\n"
+
+
 def _write_text(path: Path, text: str) -> None:
     """Atomically: another run into the folder (or index.html, which copies the tables) never reads half of it."""
     write_atomically(path, lambda partial: partial.write_text(text))
+
+
+SAFETY_TABLE = "safety.md"
+
+
+def _tables(config: ReproduceConfig) -> dict[str, tuple[str, Callable[[Reproduction], str]]]:
+    """Every table of a reproduction: its file name, its title in index.html and what renders it."""
+    return {
+        "table_iii.md": ("Table III", partial(table_iii, config=config)),
+        **{
+            f"table_iii_{s}.md": (f"Table III, selection {s} (ours)", partial(table_iii, config=config, selection=s))
+            for s in config.selections
+        },
+        **(
+            {SAFETY_TABLE: ("Safety: every method", partial(safety_table, config=config))}
+            if config.safety_methods
+            else {}
+        ),
+    }
+
+
+def _prepare(config: ReproduceConfig, checkpoints: Path, planner: PlannerConfig) -> dict[tuple[str, str], Models]:
+    """The models of every cell, with the robots, trajectory kinds, selections, methods and planner
+    settings checked: everything that can be wrong, before any work."""
+    robots_of_sweep = sweep_robots(config)
+    for robot in {*config.robots, *robots_of_sweep}:
+        envs.robot_spec(robot)  # a clear error for an unknown robot, before any work
+    unknown_kinds = set(config.trajectories) - set(TRAJECTORY_LABELS)
+    if unknown_kinds or not config.trajectories:
+        raise ValueError(
+            f"Table III's trajectory kinds must be some of {list(TRAJECTORY_LABELS)}, got {list(config.trajectories)}"
+        )
+    if any(s not in SELECTION_LABELS or s == "value" for s in config.selections):
+        raise ValueError(
+            f"further selections must be some of {[s for s in SELECTION_LABELS if s != 'value']} (table_iii.md has "
+            f"the paper's), got {list(config.selections)}"
+        )
+    unknown_methods = set(config.safety_methods) - set(METHODS)
+    if unknown_methods:
+        raise ValueError(f"unknown methods {sorted(unknown_methods)}; valid methods: {list(METHODS)}")
+    needed = sorted(
+        {(robot, kind) for robot in config.robots for kind in config.trajectories}
+        | {(robot, "states") for robot in config.robots}
+        | {(robot, "states") for robot in robots_of_sweep}
+    )
+    dynamics = bool(set(config.safety_methods) & set(NEEDS_DYNAMICS))
+    models = {
+        (robot, kind): Models.load(Path(checkpoints) / robot, robot, kind, dynamics=dynamics and kind == "states")
+        for robot, kind in needed
+    }
+    for loaded in models.values():
+        planner.check(loaded.diffusion.diffusion.steps)
+    return models
 
 
 def reproduce(
@@ -567,47 +637,15 @@ def reproduce(
         from safediff import cluster
 
         cluster.require_ray()
-    robots_of_sweep = sweep_robots(config)
-    for robot in {*config.robots, *robots_of_sweep}:
-        envs.robot_spec(robot)  # a clear error for an unknown robot, before any work
-    unknown_kinds = set(config.trajectories) - set(TRAJECTORY_LABELS)
-    if unknown_kinds or not config.trajectories:
-        raise ValueError(
-            f"Table III's trajectory kinds must be some of {list(TRAJECTORY_LABELS)}, got {list(config.trajectories)}"
-        )
-    if any(s not in SELECTION_LABELS or s == "value" for s in config.selections):
-        raise ValueError(
-            f"further selections must be some of {[s for s in SELECTION_LABELS if s != 'value']} (table_iii.md has "
-            f"the paper's), got {list(config.selections)}"
-        )
     out = check_output_folder(out, "reproduce folder")
-    unknown_methods = set(config.safety_methods) - set(METHODS)
-    if unknown_methods:
-        raise ValueError(f"unknown methods {sorted(unknown_methods)}; valid methods: {list(METHODS)}")
-    needed = sorted(
-        {(robot, kind) for robot in config.robots for kind in config.trajectories}
-        | {(robot, "states") for robot in config.robots}
-        | {(robot, "states") for robot in robots_of_sweep}
-    )
-    dynamics = bool(set(config.safety_methods) & set(NEEDS_DYNAMICS))
-    models = {
-        (robot, kind): Models.load(Path(checkpoints) / robot, robot, kind, dynamics=dynamics and kind == "states")
-        for robot, kind in needed
-    }
-    for loaded in models.values():
-        planner.check(loaded.diffusion.diffusion.steps)
-    table, safety, figure2, figure1, record = (
-        out / name
-        for name in (
-            "table_iii.md",
-            "safety.md",
-            "fig2_projection_vs_diffuser.png",
-            "fig1_scale_and_batch.png",
-            "reproduce.json",
-        )
+    models = _prepare(config, checkpoints, planner)
+    tables = _tables(config)
+    figure2, figure1, record = (
+        out / name for name in ("fig2_projection_vs_diffuser.png", "fig1_scale_and_batch.png", "reproduce.json")
     )
     manifest = _manifest(config, planner, models)
-    existing = [str(p) for p in (table, safety, figure2, figure1, out / "index.html") if p.exists()]
+    replaced = (out / "table_iii.md", out / SAFETY_TABLE, figure2, figure1, out / "index.html")
+    existing = [str(p) for p in replaced if p.exists()]
     if existing and not overwrite:
         recorded = json.loads(record.read_text()) if record.is_file() else None
         if recorded != manifest:
@@ -621,28 +659,21 @@ def reproduce(
                 "folder"
             )
     out.mkdir(parents=True, exist_ok=True)
-    _write_text(record, json.dumps(manifest, indent=2) + "\n")
+    _write_text(record, _manifest_text(manifest))
     reproduction = Reproduction(out, planner, models, config.max_steps, progress)
     if ray is not None:
         reproduction.run_missing(requests(config), ray)
-    _write_text(table, table_iii(reproduction, config))
-    further = {selection: out / f"table_iii_{selection}.md" for selection in config.selections}
-    written = [table]
-    for selection, path in further.items():
-        _write_text(path, table_iii(reproduction, config, selection))
-        written.append(path)
-    written.append(figure_2(reproduction, config, figure2))
-    if config.safety_methods:
-        _write_text(safety, safety_table(reproduction, config))
-        written.append(safety)
-    if robots_of_sweep:
+    written = []
+    for name, (_, render) in tables.items():
+        if name == SAFETY_TABLE:  # Fig. 2's cells run before the safety table's others
+            written.append(figure_2(reproduction, config, figure2))
+        _write_text(out / name, render(reproduction))
+        written.append(out / name)
+    if figure2 not in written:
+        written.append(figure_2(reproduction, config, figure2))
+    if sweep_robots(config):
         written.append(figure_1(reproduction, config, figure1))
     videos = rollout_videos(reproduction, config, out / "videos") if config.videos else []
-    tables = {
-        "Table III": table,
-        **{f"Table III, selection {s} (ours)": path for s, path in further.items()},
-        "Safety: every method": safety,
-    }
     pictures = {"Fig. 2: Diffuser vs projection": figure2, "Fig. 1: guidance scale and batch size": figure1}
     settings = (
         f"{config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}. Planner: "
@@ -652,7 +683,7 @@ def reproduce(
     page = report.write(
         out,
         settings,
-        {title: path for title, path in tables.items() if path in written},
+        {title: out / name for name, (title, _) in tables.items()},
         {title: path for title, path in pictures.items() if path in written},
         videos,
         sorted(reproduction.runs.glob("*.json")),
@@ -660,15 +691,52 @@ def reproduce(
     return [*written, *(video.path for video in videos), page]
 
 
-def rollout_videos(reproduction: Reproduction, config: ReproduceConfig, folder: Path) -> list[report.Video]:
-    """One video per robot and method: the first episode (seed 0) of its cell in the dynamic
-    scenario, named after the cell, so a video already there is the same and is kept."""
+def check(config: ReproduceConfig, out: Path, checkpoints: Path, planner: PlannerConfig = PlannerConfig()) -> list[str]:
+    """What `reproduce` into `out` would change, found without running or writing anything: each
+    cell it would run (no file, or one of other settings), each rollout video it would record,
+    and each table or `reproduce.json` it would write other than it is. None: it runs nothing
+    and rewrites those files byte for byte (the figures are redrawn from the same cells; their
+    PNG bytes depend on matplotlib's version)."""
+    out = Path(out)
+    if not out.is_dir():
+        raise ValueError(f"reproduce folder {out} is not a folder; give the --out of the reproduction to check")
+    models = _prepare(config, checkpoints, planner)
+    reproduction = Reproduction(out, planner, models, config.max_steps, progress=False)
+    problems = [f"cell {name} would run: {why}" for name, why in reproduction.missing(requests(config)).items()]
+    record = out / "reproduce.json"
+    if not record.is_file() or record.read_text() != _manifest_text(_manifest(config, planner, models)):
+        problems.append(f"{record} would be written with other settings (or is missing)")
+    if config.videos:
+        for request in video_requests(config):
+            path = _video_path(out / "videos", reproduction.resolve(request)[0])
+            if not path.exists():
+                problems.append(f"video {path} would be recorded")
+    if any(problem.startswith("cell ") for problem in problems):
+        return [*problems, "the tables were not compared: they need the missing cells"]
+    for name, (_, render) in _tables(config).items():
+        path = out / name
+        if not path.is_file() or path.read_text() != render(reproduction):
+            problems.append(f"{path} would be written other than it is (or is missing)")
+    return problems
+
+
+def video_requests(config: ReproduceConfig) -> list[Request]:
+    """One cell per robot and method whose first episode (seed 0, dynamic) the report shows."""
     methods = config.safety_methods or FIGURE_2_METHODS
-    wanted = [Request(robot, "dynamic", method=m, episodes=config.episodes) for robot in config.robots for m in methods]
+    return [Request(robot, "dynamic", method=m, episodes=config.episodes) for robot in config.robots for m in methods]
+
+
+def _video_path(folder: Path, cell: Cell) -> Path:
+    """Named after the cell, so a video already there is the same and is kept."""
+    return folder / f"{cell.name}-seed0.mp4"
+
+
+def rollout_videos(reproduction: Reproduction, config: ReproduceConfig, folder: Path) -> list[report.Video]:
+    """One video per robot and method: the first episode (seed 0) of its cell in the dynamic scenario."""
     videos = []
-    for request in tqdm(wanted, desc="rollout videos", unit="video", disable=not reproduction.progress):
+    for request in tqdm(video_requests(config), desc="rollout videos", unit="video", disable=not reproduction.progress):
         cell, models = reproduction.resolve(request)
-        path = folder / f"{cell.name}-seed0.mp4"
+        path = _video_path(folder, cell)
         if not path.exists():
             frames, _ = record(models, cell.planner, "dynamic", seed=0, max_steps=config.max_steps)
             write_video(path, frames, 1 / models.robot.control_timestep)

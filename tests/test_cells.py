@@ -3,17 +3,26 @@ found again by its key (a renamed cell would run again, and the committed result
 longer be the ones the tables say)."""
 
 import json
+import shutil
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import pytest
 
+from helpers import _no_work
+from safediff import paths
 from safediff.cells import recorded_settings, settings_key
-from safediff.planning import PlannerConfig
-from safediff.reproduce import Cell
+from safediff.checkpoint import Models
+from safediff.cli import main
+from safediff.planning import NEEDS_DYNAMICS, PlannerConfig
+from safediff.reproduce import REPRODUCE_PRESETS, Cell, Reproduction, requests, safety_table, table_iii
 
 ROOT = Path(__file__).parent.parent
-COMMITTED_RUNS = (ROOT / "results" / "runs", ROOT / "examples" / "unicycle" / "results" / "runs")
+RESULTS = ROOT / "results"
+COMMITTED_RUNS = (RESULTS / "runs", ROOT / "examples" / "unicycle" / "results" / "runs")
+# How results/ was made (its reproduce.json; README, "Results"): the full preset, Fig. 1 with 20 episodes a cell.
+RECORDED = ["--sweep-robots", "point_mass", "quadrotor2d", "--sweep-episodes", "20"]  # with --out results
+RECORDED_CONFIG = replace(REPRODUCE_PRESETS["full"], sweep_robots=("point_mass", "quadrotor2d"), sweep_episodes=20)
 
 
 @pytest.mark.parametrize("runs", COMMITTED_RUNS, ids=lambda runs: str(runs.relative_to(ROOT)))
@@ -80,3 +89,68 @@ def test_settings_grouped_in_their_own_dataclass_keep_their_cells_names():
     flat = {"method": "mppi", "batch": 16, "samples": 64, "noise_hold": 5}
     assert settings_key(_Grouped(method="mppi", mppi=_MppiSettings(samples=64))) == flat
     assert settings_key(_Grouped()) == {"method": "projection", "batch": 16}
+
+
+@pytest.fixture
+def committed_copy(tmp_path, monkeypatch) -> Path:
+    """A copy of results/ (nothing committed is touched), in which no cell may run and no video be recorded."""
+    _no_work(monkeypatch, "safediff.reproduce", "_evaluate_cell")
+    _no_work(monkeypatch, "safediff.reproduce", "record")
+    return Path(shutil.copytree(RESULTS, tmp_path / "results"))
+
+
+def _command(out: Path, *more: str) -> list[str]:
+    return ["reproduce", "--out", str(out), *RECORDED, *more]
+
+
+def test_every_cell_of_the_recorded_reproduction_is_found_by_its_key_and_gives_the_committed_tables(committed_copy):
+    """The shipped models, the recorded settings: every request resolves to a committed cell file whose
+    stored key is the one computed now, and the tables rendered from those cells are the committed ones."""
+    config, root = RECORDED_CONFIG, paths.checkpoint_root()
+    models = {
+        (robot, kind): Models.load(root / robot, robot, kind, dynamics=kind == "states")
+        for robot in config.robots
+        for kind in config.trajectories
+    }
+    reproduction = Reproduction(committed_copy, PlannerConfig(), models, progress=False)
+    wanted = requests(config)
+    assert len(wanted) == 2 * 8 + 2 * 4 + 2 * 2 * 7 + 2 * 25  # Table IIIs, Fig. 2, safety, Fig. 1
+    methods = set()
+    for request in wanted:
+        cell, _ = reproduction.resolve(request)
+        path = committed_copy / "runs" / f"{cell.name}.json"
+        assert path.is_file(), f"{request} has no committed cell ({path.name})"
+        assert json.loads(path.read_text())["key"] == cell.key()
+        methods.add(request.method)
+    assert methods >= set(NEEDS_DYNAMICS) | {"projection", "diffuser", "cbf", "oracle"}
+    for name, text in (
+        ("table_iii.md", table_iii(reproduction, config)),
+        ("table_iii_unmoved.md", table_iii(reproduction, config, "unmoved")),
+        ("safety.md", safety_table(reproduction, config)),
+    ):
+        assert text == (RESULTS / name).read_text(), f"{name} rendered from the committed cells differs"
+
+
+def test_the_recorded_command_reruns_no_cell_and_rewrites_every_table_byte_for_byte(committed_copy):
+    runs = {path.name: path.read_bytes() for path in (committed_copy / "runs").iterdir()}
+    assert main(_command(committed_copy)) == 0
+    for name in ("table_iii.md", "table_iii_unmoved.md", "safety.md", "reproduce.json", "index.html"):
+        assert (committed_copy / name).read_bytes() == (RESULTS / name).read_bytes(), f"{name} was rewritten otherwise"
+    assert {path.name: path.read_bytes() for path in (committed_copy / "runs").iterdir()} == runs
+
+
+def test_reproduce_check_says_the_committed_results_are_complete_and_lists_what_is_not(committed_copy, capsys):
+    assert main(_command(committed_copy, "--check")) == 0
+    assert "would run no cell" in capsys.readouterr().out
+    gone = next((committed_copy / "runs").glob("quadrotor2d-empty-projection-states-B4-s1000-n20-*.json"))
+    gone.unlink()
+    assert main(_command(committed_copy, "--check")) == 1
+    out = capsys.readouterr().out
+    assert f"cell {gone.stem} would run: no file" in out and "the tables were not compared" in out
+    shutil.copy(RESULTS / "runs" / gone.name, gone)
+    (committed_copy / "safety.md").write_text("edited\n")
+    assert main(_command(committed_copy, "--check")) == 1
+    assert f"{committed_copy / 'safety.md'} would be written other than it is" in capsys.readouterr().out
+    assert (committed_copy / "safety.md").read_text() == "edited\n"  # --check writes nothing
+    assert main(_command(committed_copy, "--check", "--overwrite")) == 2
+    assert "--check runs and writes nothing: leave out --overwrite and --ray" in capsys.readouterr().err
