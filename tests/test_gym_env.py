@@ -1,4 +1,5 @@
-"""The Gymnasium environment (`envs.gym_env`): a finished episode stays finished, and none steps before reset."""
+"""The Gymnasium environment (`envs.gym_env`): a seed reproduces its episode, a finished episode stays finished,
+and none steps before reset."""
 
 import gymnasium
 import numpy as np
@@ -26,3 +27,11 @@ def test_gymnasium_refuses_to_step_before_reset():
     env = envs.gym_env.NavigationEnv("point_mass", "empty")
     with pytest.raises(ResetNeeded, match="no episode has started"):
         env.step(np.zeros(2))
+
+
+def test_gymnasium_reset_seed_reproduces():
+    env = gymnasium.make("safediff/Quadrotor2D-Dynamic-v0")
+    a, _ = env.reset(seed=4)
+    env.reset(seed=5)
+    b, _ = env.reset(seed=4)
+    assert np.array_equal(a, b)

@@ -1,6 +1,5 @@
-"""Same seed, same episode, bit for bit; bad input gives clear errors."""
+"""The navigation task (`envs.navigation`): same seed, same episode, bit for bit; bad input gives clear errors."""
 
-import gymnasium
 import numpy as np
 import pytest
 
@@ -29,14 +28,6 @@ def test_same_seed_same_episode_bit_for_bit(robot_name):
             assert np.array_equal(a[key], b[key]), key
     other, _ = _rollout(robot_name, 12)
     assert not np.array_equal(first[0]["obstacle_position"], other[0]["obstacle_position"])
-
-
-def test_gymnasium_reset_seed_reproduces():
-    env = gymnasium.make("safediff/Quadrotor2D-Dynamic-v0")
-    a, _ = env.reset(seed=4)
-    env.reset(seed=5)
-    b, _ = env.reset(seed=4)
-    assert np.array_equal(a, b)
 
 
 def test_unknown_names_list_the_valid_ones():
