@@ -4,7 +4,7 @@ headless rendering and videos. It knows nothing about planners and does not impo
     import envs
     env = envs.load("point_mass", "dynamic", task_kwargs={"random": 0})
 
-A robot of your own: `envs.register(envs.RobotSpec(...))` (see `envs.robot` and the README).
+A robot of your own: `envs.register(envs.RobotSpec(...))` (see `envs.robot` and docs/robots.md).
 Importing `envs` registers the robots of installed `safediff.robots` plugins too, so every robot's
 Gymnasium id works in a fresh interpreter: `gymnasium.make("envs:safediff/PointMass-Dynamic-v0")`.
 `envs.unflatten_observation(robot, flat)` turns a flat Gymnasium observation back into the task's

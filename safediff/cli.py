@@ -291,7 +291,7 @@ def _add_planner_options(parser: argparse.ArgumentParser) -> None:
         choices=SELECTIONS,
         default=defaults.selection,
         help="which plan runs: value, the safe plan of highest value (the paper's, default); unmoved, of the safe "
-        "plans those the safety stages left in place (ours: fewer collisions, README 'Results')",
+        "plans those the safety stages left in place (ours: fewer collisions, docs/results.md)",
     )
 
 

@@ -20,7 +20,7 @@ from safediff.reproduce import REPRODUCE_PRESETS, Cell, Reproduction, requests, 
 ROOT = Path(__file__).parent.parent
 RESULTS = ROOT / "results"
 COMMITTED_RUNS = (RESULTS / "runs", ROOT / "examples" / "unicycle" / "results" / "runs")
-# How results/ was made (its reproduce.json; README, "Results"): the full preset, Fig. 1 with 20 episodes a cell.
+# How results/ was made (its reproduce.json; docs/results.md): the full preset, Fig. 1 with 20 episodes a cell.
 RECORDED = ["--sweep-robots", "point_mass", "quadrotor2d", "--sweep-episodes", "20"]  # with --out results
 RECORDED_CONFIG = replace(REPRODUCE_PRESETS["full"], sweep_robots=("point_mass", "quadrotor2d"), sweep_episodes=20)
 
