@@ -21,8 +21,7 @@ import torch
 import envs
 from safediff.paths import checkpoint_root
 from safediff.checkpoint import Models
-from safediff.planning import METHODS, Planner, PlannerConfig, make_planner
-from safediff.planning.config import MPC_METHODS, NEEDS_DYNAMICS
+from safediff.planning import METHODS, MPC_METHODS, NEEDS_DYNAMICS, Planner, PlannerConfig, make_planner
 
 
 def control_step_parts(models: Models, config: PlannerConfig, steps: int) -> dict[str, float]:
@@ -98,7 +97,7 @@ def main() -> None:
     parser.add_argument("--warm-start", type=int, default=defaults.warm_start)
     parser.add_argument("--guide-steps", type=int, default=defaults.guide_steps)
     parser.add_argument("--eager", action="store_true", help="plain PyTorch modules instead of traced TorchScript")
-    parser.add_argument("--method", choices=METHODS, default=METHODS[0])
+    parser.add_argument("--method", choices=METHODS, default=PlannerConfig.method)
     args = parser.parse_args()
     config = PlannerConfig(
         method=args.method,

@@ -18,8 +18,7 @@ from envs.video import write_video
 from safediff.checkpoint import Models
 from safediff.evaluate import EpisodeResult, method_config, run_episodes, summarise
 from safediff.paths import check_output_folder, check_replaceable
-from safediff.planning import NEEDS_DYNAMICS, PlannerConfig
-from safediff.planning.config import METHOD_SUMMARIES
+from safediff.planning import METHOD_SUMMARIES, NEEDS_DYNAMICS, PlannerConfig
 from safediff.reproduce import PAPER_ROBOTS
 from safediff.videos import side_by_side, trace_frames
 

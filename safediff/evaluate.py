@@ -17,7 +17,7 @@ from tqdm import tqdm
 import envs
 from safediff.cells import recorded_settings
 from safediff.checkpoint import Models
-from safediff.planning import METHODS, PlannerConfig, make_planner
+from safediff.planning import PlannerConfig, get_method, make_planner
 
 
 @dataclass
@@ -58,8 +58,8 @@ class EpisodeResult:
 
 
 def method_config(config: PlannerConfig, method: str) -> PlannerConfig:
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; valid methods: {list(METHODS)}")
+    """`config` for `method`; an unknown method is refused with the registered ones."""
+    get_method(method)
     return replace(config, method=method)
 
 

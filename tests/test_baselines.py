@@ -46,16 +46,7 @@ def _plans(positions: np.ndarray) -> torch.Tensor:
 def _barrier_step(before: torch.Tensor, rate: float) -> tuple[BarrierUpdate, ControlStep]:
     config = PlannerConfig(method="cbf", barrier_rate=rate)
     stage = BarrierUpdate(config, ProjectPositions(ROBOT, config, NORMALISER, None))
-    step = ControlStep(
-        [0],
-        before.shape[0],
-        before[:, 0],
-        torch.zeros(before.shape[0], 2),
-        _regions(),
-        torch.zeros(1, before.shape[0], dtype=torch.bool),
-    )
-    step.before_update = before
-    return stage, step
+    return stage, ControlStep([0], before.shape[0], before[:, 0], torch.zeros(before.shape[0], 2), _regions())
 
 
 def test_the_distance_gradient_is_the_gradient_of_the_signed_distance():
@@ -78,14 +69,15 @@ def test_the_barrier_condition_holds_after_every_update(seed, rate):
     random = np.random.RandomState(seed)
     before, after = (_plans(random.uniform(-2.0, 2.0, (8, HORIZON, 2))) for _ in range(2))
     stage, step = _barrier_step(before, rate)
-    x = stage(after.clone(), step)
+    found = stage(after.clone(), before, step)
+    x = found.plans
     regions = step.regions.ahead()
     b_before = signed_distance(stage.positions.metres(before)[None, :, 1:], regions)
     b_after = signed_distance(stage.positions.metres(x)[None, :, 1:], regions)
     valid = torch.isfinite(b_before)
     assert bool((b_after[valid] >= (1 - rate) * b_before[valid] - 1e-4).all())
     if rate == 1.0:
-        assert bool((b_after >= -1e-4).all()) and not step.unsafe.any()
+        assert bool((b_after >= -1e-4).all()) and not found.unsafe.any()
     torch.testing.assert_close(x[:, 0], after[:, 0])  # the current state is not the barrier's to move
 
 
@@ -95,18 +87,18 @@ def test_where_overlapping_regions_push_a_position_both_ways_its_plan_is_flagged
     stage = BarrierUpdate(config, ProjectPositions(ROBOT, config, NORMALISER, None))
     regions = _regions([Obstacle.circle((-0.3, 0.0), 0.4), Obstacle.circle((0.3, 0.0), 0.4)])
     before = _plans(np.zeros((1, HORIZON, 2)))
-    step = ControlStep([0], 1, before[:, 0], torch.zeros(1, 2), regions, torch.zeros(1, 1, dtype=torch.bool))
-    step.before_update = before
-    x = stage(before.clone(), step)
-    assert bool(step.unsafe.all()) and bool(torch.isfinite(x).all()) and int(step.safe_steps) == 0
+    step = ControlStep([0], 1, before[:, 0], torch.zeros(1, 2), regions)
+    found = stage(before.clone(), before, step)
+    assert bool(found.unsafe.all()) and bool(torch.isfinite(found.plans).all()) and int(found.safe_steps) == 0
 
 
 def test_an_update_that_keeps_its_distance_is_left_as_it_is():
     before = _plans(np.full((2, HORIZON, 2), [2.5, 2.5]))
     after = _plans(np.full((2, HORIZON, 2), [3.0, 2.0]))
     stage, step = _barrier_step(before, 0.5)
-    torch.testing.assert_close(stage(after.clone(), step), after)
-    assert not step.unsafe.any()
+    found = stage(after.clone(), before, step)
+    torch.testing.assert_close(found.plans, after)
+    assert not found.unsafe.any()
 
 
 def test_when_no_plan_is_safe_the_longest_safe_is_chosen_not_the_best_valued():

@@ -65,7 +65,7 @@ def _step(start: np.ndarray, batch: int, obstacles: list[Obstacle]) -> ControlSt
         else None
     )
     states = torch.as_tensor(NORMALISER.normalise(start, "state"), dtype=torch.float32)[None].repeat(batch, 1)
-    return ControlStep([0], batch, states, torch.zeros(batch, 2), regions, torch.zeros(1, batch, dtype=torch.bool))
+    return ControlStep([0], batch, states, torch.zeros(batch, 2), regions)
 
 
 def _physical(x: torch.Tensor) -> np.ndarray:
@@ -96,13 +96,14 @@ def test_unflagged_plans_start_here_follow_the_model_stay_in_the_action_set_and_
     step = _step(start, 8, obstacles)
     x = step.fix_first_state(torch.rand(8, HORIZON, ROBOT.state_dim, generator=generator) * 1.2 - 0.6)
     stage = _stage()
-    x = stage(x, step)
+    found = stage(x, x, step)
+    x = found.plans
     states = _physical(x)
     np.testing.assert_allclose(states[:, 0], np.broadcast_to(start, (8, 4)), atol=1e-5)
     assert np.all(np.abs(_accelerations(states)) <= 5.0 + 1e-3)
     rollout = stage.rollout(x[:, 0], stage.actions(x))
     torch.testing.assert_close(rollout, x, atol=2e-5, rtol=0)
-    safe = ~step.unsafe[0]
+    safe = ~found.unsafe[0]
     metres = torch.as_tensor(states[safe][..., [0, 2]][None])
     if safe.any():
         assert (signed_distance(metres[:, :, 1:], step.regions.ahead()) >= 0).all()
@@ -113,9 +114,9 @@ def test_a_safe_feasible_plan_is_left_as_it_is():
     stage, step = _stage(), _step(np.array([0.0, 1.0, 0.0, 0.5]), 4, [Obstacle.circle((3.0, -3.0), 0.3)])
     actions = torch.rand(4, HORIZON - 1, 2, generator=torch.Generator().manual_seed(0)) * 0.6 - 0.3
     plan = stage.rollout(step.states, actions)
-    result = stage(plan.clone(), step)
-    torch.testing.assert_close(result, plan, atol=1e-5, rtol=0)
-    assert not step.unsafe.any()
+    found = stage(plan.clone(), plan, step)
+    torch.testing.assert_close(found.plans, plan, atol=1e-5, rtol=0)
+    assert not found.unsafe.any()
 
 
 def test_where_projection_asks_the_impossible_the_feasible_plan_is_reachable_and_says_it_hits():
@@ -126,11 +127,11 @@ def test_where_projection_asks_the_impossible_the_feasible_plan_is_reachable_and
     step = _step(start, 1, [Obstacle.circle((0.9, 0.02), 0.3)])
     straight = np.stack([start + t * np.array([3.3 * DT, 0.0, 0.0, 0.0]) for t in range(HORIZON)])
     x = torch.as_tensor(NORMALISER.normalise(straight, "state"), dtype=torch.float32)[None]
-    projected = _physical(ProjectPositions(ROBOT, CONFIG, NORMALISER, None)(x, step))
-    assert np.abs(_accelerations(projected)).max() > 10.0 and not step.unsafe.any()
-    feasible = _physical(_stage()(x, step))
-    assert np.abs(_accelerations(feasible)).max() <= 5.0 + 1e-3
-    assert step.unsafe.all() and int(step.safe_steps) < 5
+    projection = ProjectPositions(ROBOT, CONFIG, NORMALISER, None)(x, x, step)
+    assert np.abs(_accelerations(_physical(projection.plans))).max() > 10.0 and not projection.unsafe.any()
+    feasible = _stage()(x, x, step)
+    assert np.abs(_accelerations(_physical(feasible.plans))).max() <= 5.0 + 1e-3
+    assert feasible.unsafe.all() and int(feasible.safe_steps) < 5
 
 
 def test_the_feasible_method_runs_end_to_end_and_batches_like_one_at_a_time(smoke_models):
@@ -171,13 +172,13 @@ def test_when_every_plan_is_hit_an_evasive_manoeuvre_takes_the_worst_ones_place(
     stage = _stage()
     unchanged = stage.rollout(still[:, 0], stage.actions(still))
     assert stage._safe_steps(unchanged, step).max() < HORIZON - 1
-    x = stage(still.clone(), step)
-    assert int(step.safe_steps.max()) == HORIZON - 1 and int((~step.unsafe).sum()) == 1
-    escaped = int(torch.nonzero(~step.unsafe[0])[0])
-    states = _physical(x[escaped])
+    found = stage(still.clone(), still, step)
+    assert int(found.safe_steps.max()) == HORIZON - 1 and int((~found.unsafe).sum()) == 1
+    escaped = int(torch.nonzero(~found.unsafe[0])[0])
+    states = _physical(found.plans[escaped])
     assert abs(states[-1, 2]) > 0.45 and np.all(np.abs(_accelerations(states)) <= 5.0 + 1e-3)
     torch.testing.assert_close(
-        step.first_actions[escaped], stage.actions(x[escaped : escaped + 1])[0, 0], atol=1e-6, rtol=0
+        found.first_actions[escaped], stage.actions(found.plans[escaped : escaped + 1])[0, 0], atol=1e-6, rtol=0
     )
 
 

@@ -1,20 +1,35 @@
 """The planner: Algorithm 2 as a pipeline of stages, one module each, the safety methods, and
-the sampling-based MPC baselines.
+the sampling-based MPC baselines; which method runs what is the registry's (`methods`).
 
     from safediff.planning import Policy, PlannerConfig, make_planner
 """
 
-from safediff.planning.config import METHODS, MPC_METHODS, NEEDS_DYNAMICS, PlannerConfig
-from safediff.planning.planner import Planner, PlanRecord
+from safediff.planning.base import BatchPlanner, PlanRecord
+from safediff.planning.config import PlannerConfig
+from safediff.planning.methods import (
+    METHOD_SUMMARIES,
+    METHODS,
+    MPC_METHODS,
+    NEEDS_DYNAMICS,
+    Method,
+    get_method,
+    register_method,
+)
+from safediff.planning.planner import Planner
 from safediff.planning.policy import Policy, make_planner
 
 __all__ = [
+    "BatchPlanner",
     "METHODS",
+    "METHOD_SUMMARIES",
     "MPC_METHODS",
+    "Method",
     "NEEDS_DYNAMICS",
     "PlanRecord",
     "Planner",
     "PlannerConfig",
     "Policy",
+    "get_method",
     "make_planner",
+    "register_method",
 ]

@@ -21,7 +21,7 @@ import torch
 from safediff.planning.config import PlannerConfig
 from safediff.planning.projection import ProjectPositions
 from safediff.planning.regions import OUTSIDE, distance_gradient, signed_distance
-from safediff.planning.step import ControlStep, steps_before
+from safediff.planning.step import ControlStep, StageResult, steps_before
 
 
 TOLERANCE = 1e-6  # m by which a candidate update may miss a barrier condition (rounding)
@@ -36,26 +36,24 @@ class BarrierUpdate:
     def active(self, level: int) -> bool:
         return True
 
-    def __call__(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
-        """Plans (E*B, H, C) whose position updates since `step.before_update` satisfy the barrier condition."""
-        step.unsafe = torch.zeros(step.count, step.batch, dtype=torch.bool)
+    def __call__(self, x: torch.Tensor, before: torch.Tensor, step: ControlStep) -> StageResult:
+        """Plans (E*B, H, C) whose position updates since `before` satisfy the barrier condition."""
         if step.regions is None:
-            return x
+            return StageResult(x, torch.zeros(step.count, step.batch, dtype=torch.bool))
         horizon, regions = x.shape[1], step.regions.ahead()
         shape = (step.count, step.batch, horizon, 2)
-        before = self.positions.metres(step.before_update).reshape(shape)[:, :, 1:]
+        start = self.positions.metres(before).reshape(shape)[:, :, 1:]
         metres = self.positions.metres(x).reshape(shape)
-        update = metres[:, :, 1:] - before
-        barrier = signed_distance(before, regions)  # (E, B, H-1, M)
-        normals = distance_gradient(before, regions)  # unit vectors: |grad b| = 1
+        update = metres[:, :, 1:] - start
+        barrier = signed_distance(start, regions)  # (E, B, H-1, M)
+        normals = distance_gradient(start, regions)  # unit vectors: |grad b| = 1
         update = self._nearest_admissible(update, normals, OUTSIDE - self.config.barrier_rate * barrier)
-        after = before + update
+        after = start + update
         inside = signed_distance(after, regions).min(dim=-1).values < 0
-        step.unsafe, step.safe_steps = inside.any(dim=-1), steps_before(inside)
         metres[:, :, 1:] = after
         x = x.clone()
         x[..., self.positions.position] = (metres / self.positions.position_bound).reshape(-1, horizon, 2)
-        return x
+        return StageResult(x, inside.any(dim=-1), steps_before(inside))
 
     @staticmethod
     def _nearest_admissible(update: torch.Tensor, normals: torch.Tensor, floor: torch.Tensor) -> torch.Tensor:

@@ -1,39 +1,11 @@
-"""The planner's settings, and the safety methods it can run.
-
-A method is a choice of the stages that follow every denoising step (`safediff.planning.planner`),
-or a planner of its own that needs no diffusion model (`safediff.planning.mppi`):
-- `diffuser`: none, the Diffuser baseline;
-- `projection`: the paper's projection of the plan's positions out of the unsafe regions, with
-  the velocities moved along and a state-action plan's actions projected onto the action set;
-- `cbf`: SafeDiffuser's robust-safe control-barrier-function diffuser, every denoising update
-  kept inside the barrier condition of every region (`safediff.planning.barrier`);
-- `feasible`: the projection, then the plan made one the robot can follow (feasible actions
-  rolled out through the learned forward model), checked at and between its steps
-  (`safediff.planning.feasibility`);
-- `mppi`: sampling-based MPC (MPPI) on the forward model learned from the offline data, no
-  diffusion model: the model-based answer to the same offline problem;
-- `oracle`: the same MPC on the robot's true equations of motion, a ceiling: a collision it
-  avoids on a seed was avoidable.
-"""
+"""The planner's settings. Which methods there are, and what each runs, is the registry's
+(`safediff.planning.methods`)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-
-METHODS = ("projection", "diffuser", "cbf", "feasible", "mppi", "oracle")  # the paper's method first: the default
-NEEDS_DYNAMICS = ("feasible", "mppi")  # methods that roll plans out through the learned forward model
-MPC_METHODS = ("mppi", "oracle")  # methods that plan by sampling actions, without the diffusion model
-METHOD_SUMMARIES = {  # one line each, for tables and help
-    "projection": "the paper's: every denoised plan projected out of the obstacles",
-    "diffuser": "the Diffuser baseline: the same planner with no safety stage",
-    "cbf": "SafeDiffuser's barrier: every denoising update kept inside a barrier condition",
-    "feasible": "ours: the projection, then a plan the robot can follow (learned forward model), checked between steps",
-    "mppi": "sampling MPC on the forward model learned from the data, no diffusion model",
-    "oracle": "the same MPC on the true equations of motion, a ceiling",
-}
-
 
 SELECTIONS = ("value", "unmoved")
 UNMOVED_TOLERANCE = 0.02  # m: a plan the safety stages moved less than this is the model's own (README)
@@ -79,8 +51,7 @@ class PlannerConfig:
             object.__setattr__(self, name, float(getattr(self, name)))
 
     def check(self, diffusion_steps: int) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"unknown method {self.method!r}; valid methods: {list(METHODS)}")
+        """Refuse settings out of their range; the method is the registry's to check (`methods.get_method`)."""
         if self.selection not in SELECTIONS:
             raise ValueError(f"unknown selection {self.selection!r}; valid selections: {list(SELECTIONS)}")
         limits = {

@@ -31,7 +31,7 @@ from safediff.normaliser import Normaliser
 from safediff.planning.config import PlannerConfig
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
 from safediff.planning.regions import safe_steps
-from safediff.planning.step import ControlStep
+from safediff.planning.step import ControlStep, StageResult
 
 
 class RescaledActions(torch.nn.Module):
@@ -101,34 +101,33 @@ class MakeFeasible:
                 states.append(self.dynamics(states[-1], actions[:, t]))
         return torch.stack(states, dim=1)
 
-    def _followed(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
-        """The plan replaced by the rollout of its own feasible actions; the first of them is what
+    def _followed(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The plan replaced by the rollout of its own feasible actions, and the first of them: what
         the robot executes."""
         actions = self.actions(x)
-        step.first_actions = actions[:, 0]
         followed = x.clone()
         followed[..., : self.state_dim] = self.rollout(x[:, 0, : self.state_dim], actions)
         if self.inverse is None:
             followed[:, :-1, self.state_dim :] = actions
             followed[:, -1, self.state_dim :] = self.action_set(x[:, -1, self.state_dim :])
-        return followed
+        return followed, actions[:, 0]
 
-    def __call__(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
-        step.warm_start_from = x
+    def __call__(self, x: torch.Tensor, before: torch.Tensor, step: ControlStep) -> StageResult:
+        projected = x
         for _ in range(self.config.feasible_passes - 1):
-            x = self.positions(self._followed(x, step), step)
-        x = self._followed(x, step)
-        step.safe_steps = self._safe_steps(x, step)
-        x = self._evade(x, step)
-        step.unsafe = step.safe_steps < x.shape[1] - 1
-        return x
+            x = self.positions(self._followed(x)[0], before, step).plans
+        x, first_actions = self._followed(x)
+        x, first_actions, lasting = self._evade(x, first_actions, self._safe_steps(x, step), step)
+        return StageResult(x, lasting < x.shape[1] - 1, lasting, first_actions, warm_start_from=projected)
 
-    def _evade(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
+    def _evade(
+        self, x: torch.Tensor, first_actions: torch.Tensor, lasting: torch.Tensor, step: ControlStep
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Where every plan is flagged, the evasive manoeuvre that stays safe longest replaces the
-        worst plan if it outlasts every plan."""
+        worst plan if it outlasts every plan: the plans, their first actions and how long each stays safe."""
         horizon = x.shape[1]
-        if step.regions is None or not bool((step.safe_steps < horizon - 1).all(dim=1).any()):
-            return x
+        if step.regions is None or not bool((lasting < horizon - 1).all(dim=1).any()):
+            return x, first_actions, lasting
         count, manoeuvres = step.count, len(self.manoeuvres)
         held = torch.arange(horizon - 1)[:, None] < self.config.evade_steps
         actions = torch.where(held, self.manoeuvres[:, None], self.centre).repeat(count, 1, 1)  # (E*M, H-1, A)
@@ -137,21 +136,17 @@ class MakeFeasible:
         candidates[..., : self.state_dim] = self.rollout(first, actions)
         if self.inverse is None:
             candidates[:, :-1, self.state_dim :], candidates[:, -1, self.state_dim :] = actions, self.centre
-        lasting = self._safe_steps(candidates, step)  # (E, M)
-        best = lasting.argmax(dim=1)
-        replace = (step.safe_steps < horizon - 1).all(dim=1) & (
-            lasting.max(dim=1).values > step.safe_steps.max(dim=1).values
-        )
+        evading = self._safe_steps(candidates, step)  # (E, M)
+        best = evading.argmax(dim=1)
+        replace = (lasting < horizon - 1).all(dim=1) & (evading.max(dim=1).values > lasting.max(dim=1).values)
         episodes = torch.nonzero(replace).flatten()
-        rows = episodes * step.batch + step.safe_steps[episodes].argmin(dim=1)
+        rows = episodes * step.batch + lasting[episodes].argmin(dim=1)
         chosen = episodes * manoeuvres + best[episodes]
-        x = x.clone()
+        x, first_actions, lasting = x.clone(), first_actions.clone(), lasting.clone()
         x[rows] = candidates[chosen]
-        step.first_actions = step.first_actions.clone()
-        step.first_actions[rows] = actions[chosen, 0]
-        step.safe_steps = step.safe_steps.clone()
-        step.safe_steps.view(-1)[rows] = lasting.view(-1)[chosen]
-        return x
+        first_actions[rows] = actions[chosen, 0]
+        lasting.view(-1)[rows] = evading.view(-1)[chosen]
+        return x, first_actions, lasting
 
     def _safe_steps(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
         return safe_steps(

@@ -27,8 +27,8 @@ from envs import RobotSpec
 from safediff.checkpoint import Models
 from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import EpisodeNoise
-from safediff.planning.planner import PlanRecord, episode_observations, prepare
-from safediff.planning.regions import Regions, plan_clearance, regions_over_plan, safe_steps
+from safediff.planning.base import PlanRecord, clearance, episode_observations, forward_model, unsafe_regions
+from safediff.planning.regions import Regions, safe_steps
 from safediff.planning.timing import StageTimer
 
 Dynamics = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # physical states (N, S), actions (N, A) -> next states
@@ -43,14 +43,7 @@ FIRST_STEP_ITERATIONS = (
 
 def learned_dynamics(models: Models, trace: bool) -> Dynamics:
     """The forward dynamics model, in physical units."""
-    if models.dynamics is None:
-        raise ValueError(
-            "method 'mppi' needs a forward dynamics model: train one with `safediff train dynamics` and load the "
-            "models with dynamics=True"
-        )
-    robot, normaliser = models.robot, models.dynamics.normaliser
-    example = (torch.zeros(2, robot.state_dim), torch.zeros(2, robot.action_dim))
-    network = prepare(models.dynamics.network(), example, trace, freeze=True)
+    network, normaliser = forward_model(models, 2, trace), models.dynamics.normaliser
 
     def step(states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
@@ -73,7 +66,8 @@ def true_dynamics(robot: RobotSpec) -> Dynamics:
 
 
 class SampledMPC:
-    """Plans for E episodes at once; `act(observations, episodes)` gives one action each, like `Planner`."""
+    """Plans for E episodes at once; `act(observations, episodes)` gives one action each, like
+    `Planner` (both are a `BatchPlanner`)."""
 
     def __init__(self, robot: RobotSpec, config: PlannerConfig, horizon: int, dynamics: Dynamics, seeds: list[int]):
         self.robot, self.config, self.horizon, self.dynamics = robot, config, horizon, dynamics
@@ -96,13 +90,7 @@ class SampledMPC:
         with timer("initialise"):
             states = torch.as_tensor(np.stack([o["state"] for o in observations]), dtype=torch.float32)
             goals = torch.as_tensor(np.stack([o["goal"] for o in observations]), dtype=torch.float32)
-            regions = regions_over_plan(
-                observations,
-                self.robot.arena,
-                self.robot.control_timestep,
-                self.horizon,
-                self.robot.radius + self.config.margin,
-            )
+            regions = unsafe_regions(self.robot, observations, self.horizon, self.config.margin)
             centre = (self.low + self.high) / 2
             warm = [self.means[e] for e in episodes]
             mean = torch.stack(
@@ -195,7 +183,7 @@ class SampledMPC:
         states the MPC rolls out are not kept)."""
         states = np.zeros((plan.shape[0], 1, self.horizon, self.robot.state_dim))
         states[..., self.position] = plan[:, None].double().numpy()
-        clearance = plan_clearance(plan[:, None], regions, self.robot.radius, self.robot.radius + self.config.margin)
+        after = clearance(self.robot, plan[:, None], regions)
         flags = unsafe[:, None].numpy()
         return PlanRecord(
             states,
@@ -203,13 +191,7 @@ class SampledMPC:
             np.zeros(plan.shape[0], dtype=int),
             flags,
             flags[:, 0],
-            clearance,
-            clearance,
+            after,
+            after,
             timings,
         )
-
-
-def make_mpc(models: Models, config: PlannerConfig, seeds: list[int]) -> SampledMPC:
-    """The `mppi` (learned forward model) or `oracle` (true equations) planner over the diffusion model's horizon."""
-    dynamics = true_dynamics(models.robot) if config.method == "oracle" else learned_dynamics(models, config.trace)
-    return SampledMPC(models.robot, config, models.horizon, dynamics, seeds)

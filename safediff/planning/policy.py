@@ -5,14 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 from safediff.checkpoint import Models
-from safediff.planning.config import MPC_METHODS, PlannerConfig
-from safediff.planning.mppi import SampledMPC, make_mpc
-from safediff.planning.planner import Planner, PlanRecord
+from safediff.planning.base import BatchPlanner, PlanRecord
+from safediff.planning.config import PlannerConfig
+from safediff.planning.methods import method_for
+from safediff.planning.planner import Planner
 
 
-def make_planner(models: Models, config: PlannerConfig, seeds: list[int]) -> Planner | SampledMPC:
-    """The diffusion planner, or for `mppi` and `oracle` the sampling-based MPC; both plan many episodes at once."""
-    return make_mpc(models, config, seeds) if config.method in MPC_METHODS else Planner(models, config, seeds)
+def make_planner(models: Models, config: PlannerConfig, seeds: list[int]) -> BatchPlanner:
+    """The planner of the method (`safediff.planning.methods`): the diffusion planner with the
+    method's safety stages, or a planner of its own; each plans many episodes at once."""
+    method = method_for(config.method, models)
+    return Planner(models, config, seeds) if method.planner is None else method.planner(models, config, seeds)
 
 
 class Policy:

@@ -13,7 +13,7 @@ from envs import RobotSpec
 from safediff.normaliser import Normaliser
 from safediff.planning.config import PlannerConfig
 from safediff.planning.regions import project
-from safediff.planning.step import ControlStep, steps_before
+from safediff.planning.step import ControlStep, StageResult, steps_before
 
 
 class ActionSetProjection:
@@ -67,18 +67,17 @@ class ProjectPositions:
             )
         return x
 
-    def __call__(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
-        """Plans (E*B, H, C) with positions outside every region; marks the plans it could not fix in `step.unsafe`."""
-        step.unsafe = torch.zeros(step.count, step.batch, dtype=torch.bool)
+    def __call__(self, x: torch.Tensor, before: torch.Tensor, step: ControlStep) -> StageResult:
+        """Plans (E*B, H, C) with positions outside every region, and those it could not fix."""
+        unsafe = torch.zeros(step.count, step.batch, dtype=torch.bool)
         if self.actions is not None:
             x = x.clone()
             x[..., self.state_dim :] = self.actions(x[..., self.state_dim :])
         if step.regions is None:
-            return x
+            return StageResult(x, unsafe)
         horizon = x.shape[1]
         metres = self.metres(x).reshape(step.count, step.batch, horizon, 2)
         moved, inside = project(metres[:, :, 1:], step.regions.ahead(), self.config.iterations)
         shift = torch.cat([torch.zeros_like(moved[:, :, :1]), moved - metres[:, :, 1:]], dim=2)
         x = self.shifted(x, shift, self.config.consistent_velocities)
-        step.unsafe, step.safe_steps = inside.any(dim=-1), steps_before(inside)
-        return x
+        return StageResult(x, inside.any(dim=-1), steps_before(inside))

@@ -36,6 +36,7 @@ class Regions:
     half_sizes: torch.Tensor  # (E, M, 2) m; a circle's radius twice
     is_box: torch.Tensor  # (E, M) bool
     valid: torch.Tensor  # (E, M) bool, False for padding
+    inflation: float = 0.0  # m by which the regions enlarge the obstacles
 
     @classmethod
     def from_schedules(
@@ -55,15 +56,17 @@ class Regions:
             is_box[e, :n] = schedule.is_box
             valid[e, :n] = True
         as_tensor = lambda a: torch.as_tensor(a, dtype=dtype)  # noqa: E731
-        return cls(as_tensor(centers), as_tensor(half_sizes), torch.as_tensor(is_box), torch.as_tensor(valid))
+        return cls(
+            as_tensor(centers), as_tensor(half_sizes), torch.as_tensor(is_box), torch.as_tensor(valid), inflation
+        )
 
     def ahead(self) -> Regions:
         """The regions from the second plan step on (the first is now, where the robot is)."""
-        return Regions(self.centers[:, 1:], self.half_sizes, self.is_box, self.valid)
+        return Regions(self.centers[:, 1:], self.half_sizes, self.is_box, self.valid, self.inflation)
 
-    def shrunk(self, by: float) -> Regions:
-        """The same regions less `by` on every side (the bare obstacles, when `by` is the inflation)."""
-        return Regions(self.centers, self.half_sizes - by, self.is_box, self.valid)
+    def bare(self) -> Regions:
+        """The obstacles themselves: the regions less their inflation on every side."""
+        return Regions(self.centers, self.half_sizes - self.inflation, self.is_box, self.valid)
 
 
 def schedule_from_observation(observation, arena: float) -> ObstacleSchedule:
@@ -96,12 +99,12 @@ def signed_distance(points: torch.Tensor, regions: Regions) -> torch.Tensor:
     return distance.masked_fill(~regions.valid[:, None, None], float("inf"))
 
 
-def plan_clearance(positions: torch.Tensor, regions: Regions | None, radius: float, inflation: float) -> np.ndarray:
+def plan_clearance(positions: torch.Tensor, regions: Regions | None, radius: float) -> np.ndarray:
     """(E, N): the smallest distance from the robot's body (`radius`) at plan steps 1.. of the
-    paths `positions` (E, N, H, 2) to a bare obstacle (the regions less their `inflation`); inf without obstacles."""
+    paths `positions` (E, N, H, 2) to a bare obstacle; inf without obstacles."""
     if regions is None:
         return np.full(positions.shape[:2], np.inf)
-    bare = regions.ahead().shrunk(inflation)
+    bare = regions.ahead().bare()
     return (signed_distance(positions[:, :, 1:], bare).amin(dim=(-1, -2)) - radius).numpy()
 
 
@@ -134,7 +137,7 @@ def segment_distance(
     centers = (
         regions.centers[:, :-1, None] * (1 - f[:, None, None]) + regions.centers[:, 1:, None] * f[:, None, None]
     )  # (E, H-1, F, M, 2)
-    moving = Regions(centers.flatten(1, 2), regions.half_sizes, regions.is_box, regions.valid)
+    moving = Regions(centers.flatten(1, 2), regions.half_sizes, regions.is_box, regions.valid, regions.inflation)
     distance = signed_distance(between.flatten(2, 3), moving).min(dim=-1).values
     return distance.reshape(episodes, batch, horizon - 1, len(fractions)).min(dim=-1).values
 

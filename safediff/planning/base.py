@@ -1,0 +1,113 @@
+"""What every planner shares: the protocol evaluation drives, the observations it takes, the
+regions it keeps out of, the record of what it planned, and its networks made ready to run.
+
+The diffusion planner (`safediff.planning.planner`) and the sampling MPC
+(`safediff.planning.mppi`) both stand on this floor; a method registered from outside the
+package (`safediff.planning.register_method`) can too.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from typing import Mapping, Protocol, Sequence
+
+import numpy as np
+import torch
+
+import envs
+from safediff.checkpoint import Models
+from safediff.planning.regions import Regions, plan_clearance, regions_over_plan
+
+
+@dataclass
+class PlanRecord:
+    """What the last control step planned, per active episode, in physical units."""
+
+    plans: np.ndarray  # (E, B, H, channels): states, then actions for the states-actions kind
+    values: np.ndarray  # (E, B) predicted value of each plan
+    chosen: np.ndarray  # (E,) index of the executed plan
+    unsafe: np.ndarray  # (E, B) plans that the safety stages could not make safe
+    fallback: np.ndarray  # (E,) no plan was safe: the executed one came from the fallback (selection.select)
+    clearance_before: (
+        np.ndarray
+    )  # (E, B) min distance of planned positions to obstacles before the last safety stages, m
+    clearance_after: np.ndarray  # (E, B) the same after them
+    timings: dict[str, float] = field(default_factory=dict)  # seconds per stage of the control step
+
+
+class BatchPlanner(Protocol):
+    """Plans for E episodes at once: what `safediff.evaluate` drives and `Policy` wraps."""
+
+    last: PlanRecord | None  # what the last `act` planned
+
+    def act(self, observations, episodes: list[int] | None = None) -> np.ndarray:
+        """Actions (E, action_dim) for the observations of `episodes` (default: all, in order),
+        as `episode_observations` reads them."""
+
+    def reset(self, episodes: list[int] | None = None) -> None:
+        """Forget what the episodes planned before (a new episode)."""
+
+
+def episode_observations(
+    robot: envs.RobotSpec, observations, episodes: Sequence[int] | None, count: int
+) -> tuple[list[Mapping[str, np.ndarray]], list[int]]:
+    """What the planners' `act` takes, as one observation dictionary per episode, and the episodes
+    (default: all `count`, in order). `observations` is a list of the task's dictionaries or of
+    flat Gymnasium observations, or an array of flat ones: (size,) for one episode, (E, size) for E."""
+    if isinstance(observations, np.ndarray):
+        flat = envs.unflatten_observation(robot, observations)
+        observations = (
+            [flat] if observations.ndim == 1 else [{k: v[i] for k, v in flat.items()} for i in range(len(observations))]
+        )
+    else:
+        observations = [o if isinstance(o, Mapping) else _one(robot, o) for o in observations]
+    episodes = list(range(count)) if episodes is None else list(episodes)
+    if len(observations) != len(episodes):
+        raise ValueError(f"{len(observations)} observations for {len(episodes)} episodes {episodes}: give one each")
+    return observations, episodes
+
+
+def _one(robot: envs.RobotSpec, flat) -> dict[str, np.ndarray]:
+    if np.ndim(flat) != 1:
+        raise ValueError(
+            f"each item of a list of observations is one observation, a dictionary or a flat array (size,); got shape "
+            f"{np.shape(flat)}: pass a batch (E, size) as one array instead of in a list"
+        )
+    return envs.unflatten_observation(robot, flat)
+
+
+def unsafe_regions(robot: envs.RobotSpec, observations: list, horizon: int, margin: float) -> Regions | None:
+    """The obstacles at plan steps 0..H-1 of every episode, enlarged by the robot's radius and the
+    safety `margin`; None without obstacles. The regions remember their enlargement, so what is
+    measured against them later (`clearance`) needs no second sum."""
+    return regions_over_plan(observations, robot.arena, robot.control_timestep, horizon, robot.radius + margin)
+
+
+def clearance(robot: envs.RobotSpec, positions: torch.Tensor, regions: Regions | None) -> np.ndarray:
+    """(E, N): the smallest distance of the robot's body at plan steps 1.. of `positions` (E, N, H, 2)
+    to a bare obstacle; inf without obstacles."""
+    return plan_clearance(positions, regions, robot.radius)
+
+
+def prepare(network: torch.nn.Module, example: tuple, trace: bool, freeze: bool) -> torch.nn.Module:
+    """Evaluation mode, no parameter gradients, and traced TorchScript when `trace`."""
+    network = network.eval().requires_grad_(False)
+    if not trace:
+        return network
+    with torch.no_grad(), warnings.catch_warnings():
+        # TorchScript is deprecated for torch.compile, which was measured slower here (docs/speed.md).
+        warnings.filterwarnings("ignore", ".*torch.jit.*deprecated", DeprecationWarning)
+        warnings.filterwarnings(
+            "ignore", category=torch.jit.TracerWarning
+        )  # GroupNorm's batch-size check, constant here
+        traced = torch.jit.trace(network, example)
+        return torch.jit.freeze(traced) if freeze else traced
+
+
+def forward_model(models: Models, rows: int, trace: bool) -> torch.nn.Module:
+    """The forward dynamics network, ready to run on normalised (states, actions) of `rows` rows
+    (the example it is traced with); `safediff.planning.methods` has checked that it is loaded."""
+    robot = models.robot
+    example = (torch.zeros(rows, robot.state_dim), torch.zeros(rows, robot.action_dim))
+    return prepare(models.dynamics.network(), example, trace, freeze=True)

@@ -1,0 +1,233 @@
+"""The planner's methods, each declared once: its name, its one-line help, the models it reads,
+and how it is built. Everything that lists methods (the command line's choices and help, the
+checks of a configuration, reproduce's tables, `make_planner`) reads this registry.
+
+A method is one of two kinds:
+- a choice of the safety stages that follow every denoising step of the diffusion planner
+  (`Method.stages`, `safediff.planning.planner`):
+  - `diffuser`: none, the Diffuser baseline;
+  - `projection`: the paper's projection of the plan's positions out of the unsafe regions,
+    with the velocities moved along and a state-action plan's actions projected onto the
+    action set (`safediff.planning.projection`);
+  - `cbf`: SafeDiffuser's robust-safe control-barrier-function diffuser, every denoising
+    update kept inside the barrier condition of every region (`safediff.planning.barrier`);
+  - `feasible`: the projection, then the plan made one the robot can follow (feasible actions
+    rolled out through the learned forward model), checked at and between its steps
+    (`safediff.planning.feasibility`);
+- a planner of its own (`Method.planner`), which needs no diffusion model (`safediff.planning.mppi`):
+  - `mppi`: sampling-based MPC (MPPI) on the forward model learned from the offline data: the
+    model-based answer to the same offline problem;
+  - `oracle`: the same MPC on the robot's true equations of motion, a ceiling: a collision it
+    avoids on a seed was avoidable.
+
+A method of your own is added the same way, from any module (`register_method`); from then on
+`safediff evaluate --method`, `reproduce`'s `safety_methods` and `make_planner` know it.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Callable, Iterator
+
+from safediff.checkpoint import Models
+from safediff.planning.barrier import BarrierUpdate
+from safediff.planning.base import BatchPlanner
+from safediff.planning.config import PlannerConfig
+from safediff.planning.feasibility import MakeFeasible
+from safediff.planning.mppi import SampledMPC, learned_dynamics, true_dynamics
+from safediff.planning.step import SafetyStage, StageParts
+
+# The models a method may read (`Models` fields), each with what it is and the command that trains it.
+MODELS = {
+    "diffusion": ("the trajectory diffusion model", "safediff train diffusion --robot {robot}{actions}"),
+    "value": ("the value model", "safediff train value --robot {robot}"),
+    "inverse_dynamics": ("the inverse dynamics model", "safediff train inverse-dynamics --robot {robot}"),
+    "dynamics": ("a forward dynamics model", "safediff train dynamics --robot {robot}"),
+}
+DIFFUSION_PLANNER = ("diffusion", "value", "inverse_dynamics")  # what the diffusion planner reads
+NAME = re.compile(r"[a-z][a-z0-9_]*")  # a method's name is part of file names split at "-"
+
+
+@dataclass(frozen=True)
+class Method:
+    """A planning method. Give `stages` (the diffusion planner with these safety stages) or
+    `planner` (a planner of its own), not both."""
+
+    name: str
+    summary: str  # one line, for the command line's help and the tables
+    needs: tuple[str, ...]  # the models it reads, of `MODELS`; the inverse dynamics only for plans of states
+    stages: Callable[[StageParts], list[SafetyStage]] | None = None
+    planner: Callable[[Models, PlannerConfig, list[int]], BatchPlanner] | None = None
+
+    def __post_init__(self) -> None:
+        if not NAME.fullmatch(self.name):
+            raise ValueError(
+                f"a method's name is lower-case letters, digits and underscores, starting with a letter (it names "
+                f"results files), got {self.name!r}"
+            )
+        if (self.stages is None) == (self.planner is None):
+            raise ValueError(
+                f"method {self.name!r}: give stages (the diffusion planner's safety stages) or planner (a planner of "
+                "its own), one of them"
+            )
+        unknown = [n for n in self.needs if n not in MODELS]
+        if unknown:
+            raise ValueError(f"method {self.name!r} needs unknown models {unknown}; the models are {list(MODELS)}")
+        if self.stages is not None and not {"diffusion", "value"} <= set(self.needs):
+            raise ValueError(
+                f"method {self.name!r} runs the diffusion planner, which reads the diffusion and value models: list "
+                f"them in its needs, e.g. needs={DIFFUSION_PLANNER}"
+            )
+
+    def check_models(self, models: Models) -> None:
+        """Refuse models that lack one this method reads, naming the command that trains it."""
+        for name in self.needs:
+            if getattr(models, name) is None and not (name == "inverse_dynamics" and models.trajectory != "states"):
+                what, command = MODELS[name]
+                actions = " --actions" if models.trajectory == "states-actions" else ""
+                loaded = " and load the models with dynamics=True" if name == "dynamics" else ""
+                raise ValueError(
+                    f"method {self.name!r} needs {what}: train one with "
+                    f"`{command.format(robot=models.robot.name, actions=actions)}`{loaded}"
+                )
+
+
+_REGISTRY: dict[str, Method] = {}
+
+
+def register_method(method: Method) -> Method:
+    """Add a method: from then on every list of methods holds it. A name is registered once."""
+    if method.name in _REGISTRY:
+        raise ValueError(f"a method named {method.name!r} is registered already; give yours another name")
+    _REGISTRY[method.name] = method
+    return method
+
+
+def get_method(name: str) -> Method:
+    """The registered method of this name; an unknown one says which there are."""
+    if name not in _REGISTRY:
+        raise ValueError(
+            f"unknown method {name!r}; valid methods: {list(_REGISTRY)} (a method of your own is added with "
+            "safediff.planning.register_method)"
+        )
+    return _REGISTRY[name]
+
+
+def method_for(name: str, models: Models) -> Method:
+    """The method, after checking that `models` hold every model it reads."""
+    method = get_method(name)
+    method.check_models(models)
+    return method
+
+
+def diffusion_method(name: str, models: Models) -> Method:
+    """The method, checked to be one of the diffusion planner's, with its models."""
+    method = method_for(name, models)
+    if method.stages is None:
+        raise ValueError(
+            f"method {name!r} is a planner of its own, not the diffusion planner with safety stages: build it with "
+            "safediff.planning.make_planner(models, config, seeds)"
+        )
+    return method
+
+
+class _Names(Sequence):
+    """The names of the registered methods that `keep`, in the order they were registered, read
+    when used: a method registered after this module was imported is in it."""
+
+    def __init__(self, keep: Callable[[Method], bool]):
+        self.keep = keep
+
+    def _names(self) -> tuple[str, ...]:
+        return tuple(name for name, method in _REGISTRY.items() if self.keep(method))
+
+    def __getitem__(self, index):
+        return self._names()[index]
+
+    def __len__(self) -> int:
+        return len(self._names())
+
+    def __repr__(self) -> str:
+        return repr(self._names())
+
+
+class _Summaries(Mapping):
+    """Every registered method's one-line help, by name."""
+
+    def __getitem__(self, name: str) -> str:
+        return get_method(name).summary
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(tuple(_REGISTRY))
+
+    def __len__(self) -> int:
+        return len(_REGISTRY)
+
+
+METHODS = _Names(lambda method: True)
+NEEDS_DYNAMICS = _Names(lambda method: "dynamics" in method.needs)  # plans rolled out through the forward model
+MPC_METHODS = _Names(lambda method: "diffusion" not in method.needs)  # planners that read no diffusion model
+METHOD_SUMMARIES = _Summaries()
+
+
+def methods_help() -> str:
+    """Every method with its one-line help, for the command line."""
+    return "; ".join(
+        f"{m.name}: {m.summary}" + (" (needs dynamics.pt)" if "dynamics" in m.needs else "") for m in _REGISTRY.values()
+    )
+
+
+def _feasible(parts: StageParts) -> list[SafetyStage]:
+    feasible = MakeFeasible(
+        parts.robot, parts.config, parts.dynamics, parts.inverse, parts.action_set, parts.projection
+    )
+    return [parts.projection, feasible]
+
+
+def _mppi(models: Models, config: PlannerConfig, seeds: list[int]) -> SampledMPC:
+    return SampledMPC(models.robot, config, models.horizon, learned_dynamics(models, config.trace), seeds)
+
+
+def _oracle(models: Models, config: PlannerConfig, seeds: list[int]) -> SampledMPC:
+    return SampledMPC(models.robot, config, models.horizon, true_dynamics(models.robot), seeds)
+
+
+# In the order of the safety table's columns: the Diffuser baseline, the paper's projection, the
+# other safety stages, then the planners of their own.
+BUILT_IN = (
+    Method(
+        "diffuser",
+        "the Diffuser baseline: the same planner with no safety stage",
+        DIFFUSION_PLANNER,
+        stages=lambda parts: [],
+    ),
+    Method(
+        "projection",
+        "the paper's: every denoised plan projected out of the obstacles",
+        DIFFUSION_PLANNER,
+        stages=lambda parts: [parts.projection],
+    ),
+    Method(
+        "cbf",
+        "SafeDiffuser's barrier: every denoising update kept inside a barrier condition",
+        DIFFUSION_PLANNER,
+        stages=lambda parts: [BarrierUpdate(parts.config, parts.projection)],
+    ),
+    Method(
+        "feasible",
+        "ours: the projection, then a plan the robot can follow (learned forward model), checked between steps",
+        (*DIFFUSION_PLANNER, "dynamics"),
+        stages=_feasible,
+    ),
+    Method(
+        "mppi",
+        "sampling MPC on the forward model learned from the data, no diffusion model",
+        ("dynamics",),
+        planner=_mppi,
+    ),
+    Method("oracle", "the same MPC on the true equations of motion, a ceiling", (), planner=_oracle),
+)
+for method in BUILT_IN:
+    register_method(method)
