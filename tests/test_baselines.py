@@ -14,7 +14,8 @@ from envs import Obstacle, ObstacleSchedule
 from safediff.evaluate import run_episodes
 from safediff.normaliser import Normaliser
 from safediff.planning import PlannerConfig, make_planner
-from safediff.planning.barrier import BarrierUpdate
+from safediff.planning.barrier import BarrierSettings, BarrierUpdate
+from safediff.planning.mppi import MPCSettings
 from safediff.planning.projection import ProjectPositions
 from safediff.planning.regions import Regions, distance_gradient, signed_distance
 from safediff.planning.selection import select
@@ -44,8 +45,7 @@ def _plans(positions: np.ndarray) -> torch.Tensor:
 
 
 def _barrier_step(before: torch.Tensor, rate: float) -> tuple[BarrierUpdate, ControlStep]:
-    config = PlannerConfig(method="cbf", barrier_rate=rate)
-    stage = BarrierUpdate(config, ProjectPositions(ROBOT, config, NORMALISER, None))
+    stage = BarrierUpdate(BarrierSettings(barrier_rate=rate), ProjectPositions(ROBOT, NORMALISER, None))
     return stage, ControlStep([0], before.shape[0], before[:, 0], torch.zeros(before.shape[0], 2), _regions())
 
 
@@ -83,8 +83,7 @@ def test_the_barrier_condition_holds_after_every_update(seed, rate):
 
 def test_where_overlapping_regions_push_a_position_both_ways_its_plan_is_flagged():
     """Between two overlapping regions no update satisfies both barriers: flagged, finite."""
-    config = PlannerConfig(method="cbf")
-    stage = BarrierUpdate(config, ProjectPositions(ROBOT, config, NORMALISER, None))
+    stage = BarrierUpdate(BarrierSettings(), ProjectPositions(ROBOT, NORMALISER, None))
     regions = _regions([Obstacle.circle((-0.3, 0.0), 0.4), Obstacle.circle((0.3, 0.0), 0.4)])
     before = _plans(np.zeros((1, HORIZON, 2)))
     step = ControlStep([0], 1, before[:, 0], torch.zeros(1, 2), regions)
@@ -141,7 +140,7 @@ def test_the_cbf_method_runs_end_to_end_and_batches_like_one_at_a_time(smoke_mod
 @pytest.mark.parametrize("method", ["mppi", "oracle"])
 def test_the_mpc_methods_run_end_to_end_and_batch_like_one_at_a_time(smoke_models, method):
     models = smoke_models["states"]
-    config = PlannerConfig(method=method, samples=32, mpc_iterations=1)
+    config = PlannerConfig(method=method, mpc=MPCSettings(samples=32, mpc_iterations=1))
     together = run_episodes(models, "dynamic", config, episodes=2, seed=7, max_steps=6, progress=False)
     alone = [
         run_episodes(models, "dynamic", config, episodes=1, seed=7 + e, max_steps=6, progress=False)[0]
@@ -185,7 +184,9 @@ def test_an_obstacle_too_fast_to_escape_ends_in_a_clear_outcome_for_every_method
         },
     )
     planner = make_planner(
-        smoke_models["states"], PlannerConfig(method=method, batch=4, warm_start=2, samples=32, mpc_iterations=1), [0]
+        smoke_models["states"],
+        PlannerConfig(method=method, batch=4, warm_start=2, mpc=MPCSettings(samples=32, mpc_iterations=1)),
+        [0],
     )
     observation, fallbacks, time_step = env.reset().observation, 0, None
     while time_step is None or not time_step.last():

@@ -37,7 +37,7 @@ def test_every_committed_cell_is_found_again_by_its_key(runs):
             key["scenario"],
             key["method"],
             key["kind"],
-            PlannerConfig(**key["settings"]),
+            PlannerConfig().with_settings(**key["settings"]),
             key["episodes"],
             key["episode_limit"],
             key["models"],
@@ -53,9 +53,9 @@ def test_a_methods_own_setting_enters_only_its_own_cells_key():
         ("oracle", {"samples": 64}),
     ):
         own = PlannerConfig(method=method)
-        assert settings_key(replace(own, **setting)) != settings_key(own)
+        assert settings_key(own.with_settings(**setting)) != settings_key(own)
         # the projection's cells keep their names
-        assert settings_key(replace(PlannerConfig(), **setting)) == settings_key(PlannerConfig())
+        assert settings_key(PlannerConfig().with_settings(**setting)) == settings_key(PlannerConfig())
 
 
 def test_a_setting_added_later_is_recorded_and_keyed_only_away_from_its_default():

@@ -7,10 +7,10 @@ import pytest
 from envs.video import caption, replay_episode
 from safediff.demo import DemoConfig, demo, showcase
 from safediff.evaluate import EpisodeResult, episode_environment, run_episodes
-from safediff.planning import PlannerConfig
+from safediff.planning import MPCSettings, PlannerConfig
 from safediff.videos import plan_overlays, record, trace_frames
 
-CONFIG = PlannerConfig(batch=2, warm_start=2, samples=32, mpc_iterations=1)
+CONFIG = PlannerConfig(batch=2, warm_start=2, mpc=MPCSettings(samples=32, mpc_iterations=1))
 SHORT = 8  # control steps
 
 

@@ -20,7 +20,7 @@ from envs import Obstacle, ObstacleSchedule
 from safediff.evaluate import evaluate, run_episodes
 from safediff.normaliser import Normaliser
 from safediff.planning import Planner, PlannerConfig
-from safediff.planning.feasibility import MakeFeasible, RescaledActions
+from safediff.planning.feasibility import FeasibleSettings, MakeFeasible, RescaledActions
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
 from safediff.planning.regions import Regions, segment_distance, signed_distance
 from safediff.planning.step import ControlStep
@@ -28,7 +28,7 @@ from safediff.planning.step import ControlStep
 ROBOT = envs.ROBOTS["point_mass"]
 NORMALISER = Normaliser.for_robot(ROBOT)
 DT = ROBOT.control_timestep
-CONFIG = PlannerConfig(method="feasible", feasible_passes=3)
+CONFIG = PlannerConfig(method="feasible", feasible=FeasibleSettings(feasible_passes=3))
 HORIZON = 12
 
 
@@ -53,8 +53,8 @@ class ExactInverse(torch.nn.Module):
 
 def _stage() -> MakeFeasible:
     action_set = ActionSetProjection(ROBOT, NORMALISER)
-    positions = ProjectPositions(ROBOT, CONFIG, NORMALISER, None)
-    return MakeFeasible(ROBOT, CONFIG, ExactDynamics(), ExactInverse(), action_set, positions)
+    positions = ProjectPositions(ROBOT, NORMALISER, None)
+    return MakeFeasible(ROBOT, CONFIG.feasible, ExactDynamics(), ExactInverse(), action_set, positions)
 
 
 def _step(start: np.ndarray, batch: int, obstacles: list[Obstacle]) -> ControlStep:
@@ -127,7 +127,7 @@ def test_where_projection_asks_the_impossible_the_feasible_plan_is_reachable_and
     step = _step(start, 1, [Obstacle.circle((0.9, 0.02), 0.3)])
     straight = np.stack([start + t * np.array([3.3 * DT, 0.0, 0.0, 0.0]) for t in range(HORIZON)])
     x = torch.as_tensor(NORMALISER.normalise(straight, "state"), dtype=torch.float32)[None]
-    projection = ProjectPositions(ROBOT, CONFIG, NORMALISER, None)(x, x, step)
+    projection = ProjectPositions(ROBOT, NORMALISER, None)(x, x, step)
     assert np.abs(_accelerations(_physical(projection.plans))).max() > 10.0 and not projection.unsafe.any()
     feasible = _stage()(x, x, step)
     assert np.abs(_accelerations(_physical(feasible.plans))).max() <= 5.0 + 1e-3

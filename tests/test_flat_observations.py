@@ -9,9 +9,9 @@ import pytest
 
 import envs
 from envs import Layout, Obstacle, ObstacleSchedule
-from safediff.planning import Planner, PlannerConfig, Policy, make_planner
+from safediff.planning import MPCSettings, Planner, PlannerConfig, Policy, make_planner
 
-CONFIG = PlannerConfig(batch=4, warm_start=2, samples=32, mpc_iterations=1)
+CONFIG = PlannerConfig(batch=4, warm_start=2, mpc=MPCSettings(samples=32, mpc_iterations=1))
 
 
 def _task_observation(env: gymnasium.Env) -> dict:

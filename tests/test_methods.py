@@ -170,6 +170,7 @@ def test_plans_of_states_and_actions_need_no_inverse_dynamics(smoke_models):
         ({"planner": None}, "give stages .* or planner"),
         ({"stages": lambda parts: []}, "give stages .* or planner"),
         ({"needs": ("weights",)}, "unknown models \\['weights'\\]"),
+        ({"settings": "own"}, "its settings are one of PlannerConfig's"),
     ],
 )
 def test_a_method_declared_wrongly_says_what_is_wrong(fields, error):

@@ -4,8 +4,10 @@ the sampling-based MPC baselines; which method runs what is the registry's (`met
     from safediff.planning import Policy, PlannerConfig, make_planner
 """
 
+from safediff.planning.barrier import BarrierSettings
 from safediff.planning.base import BatchPlanner, PlanRecord
 from safediff.planning.config import PlannerConfig
+from safediff.planning.feasibility import FeasibleSettings
 from safediff.planning.methods import (
     METHOD_SUMMARIES,
     METHODS,
@@ -15,11 +17,15 @@ from safediff.planning.methods import (
     get_method,
     register_method,
 )
+from safediff.planning.mppi import MPCSettings
 from safediff.planning.planner import Planner
 from safediff.planning.policy import Policy, make_planner
 
 __all__ = [
+    "BarrierSettings",
     "BatchPlanner",
+    "FeasibleSettings",
+    "MPCSettings",
     "METHODS",
     "METHOD_SUMMARIES",
     "MPC_METHODS",

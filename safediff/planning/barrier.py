@@ -16,22 +16,37 @@ README, "What was tried"). The positions it could not make safe flag their plans
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
-from safediff.planning.config import PlannerConfig
 from safediff.planning.projection import ProjectPositions
 from safediff.planning.regions import OUTSIDE, distance_gradient, signed_distance
+from safediff.planning.settings import as_floats, check_numbers
 from safediff.planning.step import ControlStep, StageResult, steps_before
 
 
 TOLERANCE = 1e-6  # m by which a candidate update may miss a barrier condition (rounding)
 
 
+@dataclass(frozen=True)
+class BarrierSettings:
+    """The `cbf` method's own settings."""
+
+    barrier_rate: float = 1.0  # gamma of the barrier condition h(x') >= (1 - gamma) h(x) at each denoising update
+
+    def __post_init__(self) -> None:
+        as_floats(self, "barrier_rate")
+
+    def check(self) -> None:
+        check_numbers({"barrier_rate": (self.barrier_rate, 0 < self.barrier_rate <= 1, "in (0, 1]")})
+
+
 class BarrierUpdate:
     name = "barrier"
 
-    def __init__(self, config: PlannerConfig, positions: ProjectPositions):
-        self.config, self.positions = config, positions
+    def __init__(self, settings: BarrierSettings, positions: ProjectPositions):
+        self.settings, self.positions = settings, positions
 
     def active(self, level: int) -> bool:
         return True
@@ -47,7 +62,7 @@ class BarrierUpdate:
         update = metres[:, :, 1:] - start
         barrier = signed_distance(start, regions)  # (E, B, H-1, M)
         normals = distance_gradient(start, regions)  # unit vectors: |grad b| = 1
-        update = self._nearest_admissible(update, normals, OUTSIDE - self.config.barrier_rate * barrier)
+        update = self._nearest_admissible(update, normals, OUTSIDE - self.settings.barrier_rate * barrier)
         after = start + update
         inside = signed_distance(after, regions).min(dim=-1).values < 0
         metres[:, :, 1:] = after

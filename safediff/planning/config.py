@@ -3,9 +3,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, is_dataclass, replace
 
-import numpy as np
+from safediff.planning.barrier import BarrierSettings
+from safediff.planning.feasibility import FeasibleSettings
+from safediff.planning.mppi import MPCSettings
+from safediff.planning.settings import as_floats, check_limits, check_numbers
 
 SELECTIONS = ("value", "unmoved")
 UNMOVED_TOLERANCE = 0.02  # m: a plan the safety stages moved less than this is the model's own (README)
@@ -13,6 +16,9 @@ UNMOVED_TOLERANCE = 0.02  # m: a plan the safety stages moved less than this is 
 
 @dataclass(frozen=True)
 class PlannerConfig:
+    """The settings every method shares, and each method's own in a dataclass of its module (in
+    the order records list them)."""
+
     method: str = "projection"
     batch: int = 16  # B, plans per episode
     scale: float = 100.0  # s, guidance scale
@@ -26,57 +32,47 @@ class PlannerConfig:
     margin: float = 0.2  # m, safety distance added to the robot's radius
     iterations: int = 10  # projection passes where enlarged regions overlap
     consistent_velocities: bool = True  # move velocities with the projected positions
-    feasible_levels: int = 1  # make plans feasible in the last this many denoising levels
-    evade_steps: int = 5  # steps of an evasive manoeuvre before it returns to the action set's centre
-    feasible_passes: int = 1  # rollouts per level (more alternate with the projection; measured worse, README)
-    barrier_rate: float = 1.0  # gamma of the barrier condition h(x') >= (1 - gamma) h(x) at each denoising update
-    samples: int = 256  # action sequences sampled per episode and MPC iteration
-    mpc_iterations: int = 1  # MPPI updates per control step (the first step of an episode: 4 times as many)
-    temperature: float = 0.05  # MPPI's lambda, relative to the spread of the costs of a step's samples
-    exploration: float = 0.5  # std of the sampled action noise, as a fraction of the action set's half-width
-    noise_hold: int = 5  # control steps each sampled noise value is held
+    feasible: FeasibleSettings = FeasibleSettings()  # the `feasible` method's
+    cbf: BarrierSettings = BarrierSettings()  # the `cbf` method's
+    mpc: MPCSettings = MPCSettings()  # the `mppi` and `oracle` methods'
     trace: bool = True  # run the networks as traced TorchScript: the same numbers, less per-call overhead on CPU
     # value: the safe plan of highest value (the paper); unmoved: of the safe plans, those the
     # last safety stages moved by at most UNMOVED_TOLERANCE, else the least moved (README, "Results")
     selection: str = "value"
 
     def __post_init__(self) -> None:
-        for name in (
-            "scale",
-            "margin",
-            "barrier_rate",
-            "temperature",
-            "exploration",
-        ):  # s = 100 and s = 100.0 are one setting, in results files too
-            object.__setattr__(self, name, float(getattr(self, name)))
+        as_floats(self, "scale", "margin")
+
+    def with_settings(self, **settings) -> PlannerConfig:
+        """This configuration with settings replaced by the names records and the command line give
+        them, a method's own too (`samples=64` sets `mpc.samples`)."""
+        groups = {f.name: getattr(self, f.name) for f in fields(self) if is_dataclass(getattr(self, f.name))}
+        owner = {setting.name: group for group, value in groups.items() for setting in fields(value)}
+        shared = {f.name for f in fields(self)} - set(groups)
+        unknown = sorted(set(settings) - shared - set(owner))
+        if unknown:
+            raise ValueError(f"unknown planner settings {unknown}; the settings are {sorted(shared | set(owner))}")
+        own: dict[str, dict] = {}
+        for name in set(settings) & set(owner):
+            own.setdefault(owner[name], {})[name] = settings.pop(name)
+        return replace(self, **settings, **{group: replace(groups[group], **values) for group, values in own.items()})
 
     def check(self, diffusion_steps: int) -> None:
         """Refuse settings out of their range; the method is the registry's to check (`methods.get_method`)."""
         if self.selection not in SELECTIONS:
             raise ValueError(f"unknown selection {self.selection!r}; valid selections: {list(SELECTIONS)}")
-        limits = {
-            "batch": (self.batch, 1, 4096),
-            "guide_steps": (self.guide_steps, 0, 100),
-            "warm_start": (self.warm_start, 0, diffusion_steps),
-            "unguided_last": (self.unguided_last, 0, diffusion_steps),
-            "iterations": (self.iterations, 1, 1000),
-            "feasible_levels": (self.feasible_levels, 1, diffusion_steps),
-            "feasible_passes": (self.feasible_passes, 1, 100),
-            "evade_steps": (self.evade_steps, 0, 1000),
-            "samples": (self.samples, 2, 65536),
-            "mpc_iterations": (self.mpc_iterations, 1, 100),
-            "noise_hold": (self.noise_hold, 1, 1000),
-        }
-        for name, (value, low, high) in limits.items():
-            if not (low <= value <= high):
-                raise ValueError(f"{name} must be in [{low}, {high}], got {value}")
-        numbers = {
-            "scale": (self.scale >= 0, ">= 0"),
-            "margin": (self.margin >= 0, ">= 0"),
-            "barrier_rate": (0 < self.barrier_rate <= 1, "in (0, 1]"),
-            "temperature": (self.temperature > 0, "> 0"),
-            "exploration": (self.exploration > 0, "> 0"),
-        }
-        for name, (holds, rule) in numbers.items():
-            if not (np.isfinite(getattr(self, name)) and holds):
-                raise ValueError(f"{name} must be a finite number {rule}, got {getattr(self, name)}")
+        check_limits(
+            {
+                "batch": (self.batch, 1, 4096),
+                "guide_steps": (self.guide_steps, 0, 100),
+                "warm_start": (self.warm_start, 0, diffusion_steps),
+                "unguided_last": (self.unguided_last, 0, diffusion_steps),
+                "iterations": (self.iterations, 1, 1000),
+            }
+        )
+        check_numbers(
+            {"scale": (self.scale, self.scale >= 0, ">= 0"), "margin": (self.margin, self.margin >= 0, ">= 0")}
+        )
+        self.feasible.check(diffusion_steps)
+        self.cbf.check()
+        self.mpc.check()

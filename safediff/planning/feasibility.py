@@ -22,15 +22,16 @@ MuJoCo model here: only the learned models and the obstacles it observes.
 from __future__ import annotations
 
 import itertools
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from envs import RobotSpec
 from safediff.normaliser import Normaliser
-from safediff.planning.config import PlannerConfig
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
 from safediff.planning.regions import safe_steps
+from safediff.planning.settings import check_limits
 from safediff.planning.step import ControlStep, StageResult
 
 
@@ -52,21 +53,39 @@ class RescaledActions(torch.nn.Module):
         return self.dynamics(state, action @ self.weight + self.offset)
 
 
+@dataclass(frozen=True)
+class FeasibleSettings:
+    """The `feasible` method's own settings."""
+
+    feasible_levels: int = 1  # make plans feasible in the last this many denoising levels
+    evade_steps: int = 5  # steps of an evasive manoeuvre before it returns to the action set's centre
+    feasible_passes: int = 1  # rollouts per level (more alternate with the projection; measured worse, README)
+
+    def check(self, diffusion_steps: int) -> None:
+        check_limits(
+            {
+                "feasible_levels": (self.feasible_levels, 1, diffusion_steps),
+                "feasible_passes": (self.feasible_passes, 1, 100),
+                "evade_steps": (self.evade_steps, 0, 1000),
+            }
+        )
+
+
 class MakeFeasible:
     name = "feasible"
 
     def __init__(
         self,
         robot: RobotSpec,
-        config: PlannerConfig,
+        settings: FeasibleSettings,
         dynamics: torch.nn.Module,
         inverse: torch.nn.Module | None,
         action_set: ActionSetProjection,
         positions: ProjectPositions,
     ):
-        self.robot, self.config, self.dynamics, self.inverse, self.action_set, self.positions = (
+        self.robot, self.settings, self.dynamics, self.inverse, self.action_set, self.positions = (
             robot,
-            config,
+            settings,
             dynamics,
             inverse,
             action_set,
@@ -82,7 +101,7 @@ class MakeFeasible:
         self.centre = action_set.normaliser.normalise(torch.as_tensor(actions.centre), "action").float()
 
     def active(self, level: int) -> bool:
-        return level < self.config.feasible_levels
+        return level < self.settings.feasible_levels
 
     def actions(self, x: torch.Tensor) -> torch.Tensor:
         """The normalised actions between consecutive states (N, H-1, A), inside the action set."""
@@ -114,7 +133,7 @@ class MakeFeasible:
 
     def __call__(self, x: torch.Tensor, before: torch.Tensor, step: ControlStep) -> StageResult:
         projected = x
-        for _ in range(self.config.feasible_passes - 1):
+        for _ in range(self.settings.feasible_passes - 1):
             x = self.positions(self._followed(x)[0], before, step).plans
         x, first_actions = self._followed(x)
         x, first_actions, lasting = self._evade(x, first_actions, self._safe_steps(x, step), step)
@@ -129,7 +148,7 @@ class MakeFeasible:
         if step.regions is None or not bool((lasting < horizon - 1).all(dim=1).any()):
             return x, first_actions, lasting
         count, manoeuvres = step.count, len(self.manoeuvres)
-        held = torch.arange(horizon - 1)[:, None] < self.config.evade_steps
+        held = torch.arange(horizon - 1)[:, None] < self.settings.evade_steps
         actions = torch.where(held, self.manoeuvres[:, None], self.centre).repeat(count, 1, 1)  # (E*M, H-1, A)
         first = step.states.reshape(count, step.batch, -1)[:, 0].repeat_interleave(manoeuvres, 0)
         candidates = x.new_zeros(count * manoeuvres, horizon, x.shape[2])

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, is_dataclass
 from typing import Callable, Iterator
 
 from safediff.checkpoint import Models
@@ -60,6 +60,7 @@ class Method:
     needs: tuple[str, ...]  # the models it reads, of `MODELS`; the inverse dynamics only for plans of states
     stages: Callable[[StageParts], list[SafetyStage]] | None = None
     planner: Callable[[Models, PlannerConfig, list[int]], BatchPlanner] | None = None
+    settings: str | None = None  # the field of `PlannerConfig` that holds its own settings, where it has any
 
     def __post_init__(self) -> None:
         if not NAME.fullmatch(self.name):
@@ -71,6 +72,11 @@ class Method:
             raise ValueError(
                 f"method {self.name!r}: give stages (the diffusion planner's safety stages) or planner (a planner of "
                 "its own), one of them"
+            )
+        own = [f.name for f in fields(PlannerConfig) if is_dataclass(getattr(PlannerConfig(), f.name))]
+        if self.settings is not None and self.settings not in own:
+            raise ValueError(
+                f"method {self.name!r}: its settings are one of PlannerConfig's {own}, got {self.settings!r}"
             )
         unknown = [n for n in self.needs if n not in MODELS]
         if unknown:
@@ -181,7 +187,7 @@ def methods_help() -> str:
 
 def _feasible(parts: StageParts) -> list[SafetyStage]:
     feasible = MakeFeasible(
-        parts.robot, parts.config, parts.dynamics, parts.inverse, parts.action_set, parts.projection
+        parts.robot, parts.config.feasible, parts.dynamics, parts.inverse, parts.action_set, parts.projection
     )
     return [parts.projection, feasible]
 
@@ -213,21 +219,24 @@ BUILT_IN = (
         "cbf",
         "SafeDiffuser's barrier: every denoising update kept inside a barrier condition",
         DIFFUSION_PLANNER,
-        stages=lambda parts: [BarrierUpdate(parts.config, parts.projection)],
+        stages=lambda parts: [BarrierUpdate(parts.config.cbf, parts.projection)],
+        settings="cbf",
     ),
     Method(
         "feasible",
         "ours: the projection, then a plan the robot can follow (learned forward model), checked between steps",
         (*DIFFUSION_PLANNER, "dynamics"),
         stages=_feasible,
+        settings="feasible",
     ),
     Method(
         "mppi",
         "sampling MPC on the forward model learned from the data, no diffusion model",
         ("dynamics",),
         planner=_mppi,
+        settings="mpc",
     ),
-    Method("oracle", "the same MPC on the true equations of motion, a ceiling", (), planner=_oracle),
+    Method("oracle", "the same MPC on the true equations of motion, a ceiling", (), planner=_oracle, settings="mpc"),
 )
 for method in BUILT_IN:
     register_method(method)

@@ -18,18 +18,22 @@ planner of the offline setting may use.
 
 from __future__ import annotations
 
-from typing import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import torch
 
 from envs import RobotSpec
 from safediff.checkpoint import Models
-from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import EpisodeNoise
 from safediff.planning.base import PlanRecord, clearance, episode_observations, forward_model, unsafe_regions
 from safediff.planning.regions import Regions, safe_steps
+from safediff.planning.settings import as_floats, check_limits, check_numbers
 from safediff.planning.timing import StageTimer
+
+if TYPE_CHECKING:
+    from safediff.planning.config import PlannerConfig
 
 Dynamics = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # physical states (N, S), actions (N, A) -> next states
 UNSAFE_STEP_COST = 100.0  # m of goal distance one unsafe step costs: more than any path's distance to the goal
@@ -39,6 +43,35 @@ ORACLE_SUBSTEPS = 2
 FIRST_STEP_ITERATIONS = (
     4  # times more MPPI updates at an episode's first step, which starts from the action set's centre
 )
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """The `mppi` and `oracle` methods' own settings."""
+
+    samples: int = 256  # action sequences sampled per episode and MPC iteration
+    mpc_iterations: int = 1  # MPPI updates per control step (the first step of an episode: 4 times as many)
+    temperature: float = 0.05  # MPPI's lambda, relative to the spread of the costs of a step's samples
+    exploration: float = 0.5  # std of the sampled action noise, as a fraction of the action set's half-width
+    noise_hold: int = 5  # control steps each sampled noise value is held
+
+    def __post_init__(self) -> None:
+        as_floats(self, "temperature", "exploration")
+
+    def check(self) -> None:
+        check_limits(
+            {
+                "samples": (self.samples, 2, 65536),
+                "mpc_iterations": (self.mpc_iterations, 1, 100),
+                "noise_hold": (self.noise_hold, 1, 1000),
+            }
+        )
+        check_numbers(
+            {
+                "temperature": (self.temperature, self.temperature > 0, "> 0"),
+                "exploration": (self.exploration, self.exploration > 0, "> 0"),
+            }
+        )
 
 
 def learned_dynamics(models: Models, trace: bool) -> Dynamics:
@@ -76,7 +109,7 @@ class SampledMPC:
         # Sampled in the action set's own coordinates, where the set is a box and projecting is a clip.
         self.inverse = as_tensor(np.linalg.inv(actions.matrix))
         self.low, self.high = as_tensor(actions.low), as_tensor(actions.high)
-        self.spread = config.exploration * (self.high - self.low) / 2
+        self.spread = config.mpc.exploration * (self.high - self.low) / 2
         self.position = list(robot.position_indices)
         self.noise = EpisodeNoise(seeds)
         self.means: list[torch.Tensor | None] = [None] * len(seeds)
@@ -98,7 +131,7 @@ class SampledMPC:
             )
             # All of a call's episodes get the first step's updates if one of them starts: in an
             # evaluation they all start together, so an episode's result does not depend on the others.
-            iterations = self.config.mpc_iterations * (FIRST_STEP_ITERATIONS if any(w is None for w in warm) else 1)
+            iterations = self.config.mpc.mpc_iterations * (FIRST_STEP_ITERATIONS if any(w is None for w in warm) else 1)
         for _ in range(iterations):
             with timer("sample"):
                 sequences = self._sample(mean, episodes)  # (E, K, H-1, A), rotated coordinates
@@ -133,8 +166,8 @@ class SampledMPC:
         """K sequences per episode around `mean` (E, H-1, A), clipped to the action set; the first is the mean.
         Each noise value is held for `noise_hold` steps: a tilt or a push held that long explores
         further than white noise, which averages out over the horizon."""
-        count, samples, (steps, dim) = mean.shape[0], self.config.samples, mean.shape[1:]
-        hold = self.config.noise_hold
+        count, samples, (steps, dim) = mean.shape[0], self.config.mpc.samples, mean.shape[1:]
+        hold = self.config.mpc.noise_hold
         knots = -(-steps // hold)
         noise = (
             self.noise.draw(episodes, (samples, knots, dim))
@@ -167,7 +200,7 @@ class SampledMPC:
     def _update(self, sequences: torch.Tensor, cost: torch.Tensor) -> torch.Tensor:
         """The weighted mean of the sequences, lambda relative to each episode's median excess cost."""
         excess = cost - cost.min(dim=1, keepdim=True).values
-        scale = self.config.temperature * excess.median(dim=1, keepdim=True).values.clamp(min=1e-6)
+        scale = self.config.mpc.temperature * excess.median(dim=1, keepdim=True).values.clamp(min=1e-6)
         weights = torch.softmax(-excess / scale, dim=1)
         return (weights[..., None, None] * sequences).sum(dim=1)
 

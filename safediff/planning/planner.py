@@ -66,7 +66,11 @@ class Planner:
         self.guidance = ValueGuidance(self.value, self.state_dim, config)
         action_set = ActionSetProjection(self.robot, action_normaliser)
         projection = ProjectPositions(
-            self.robot, config, self.normaliser, action_set if models.trajectory == "states-actions" else None
+            self.robot,
+            self.normaliser,
+            action_set if models.trajectory == "states-actions" else None,
+            config.iterations,
+            config.consistent_velocities,
         )
         dynamics = self._forward_model(models) if "dynamics" in method.needs else None
         self.safety = method.stages(

@@ -11,7 +11,6 @@ import torch
 
 from envs import RobotSpec
 from safediff.normaliser import Normaliser
-from safediff.planning.config import PlannerConfig
 from safediff.planning.regions import project
 from safediff.planning.step import ControlStep, StageResult, steps_before
 
@@ -32,9 +31,18 @@ class ProjectPositions:
     name = "project"
 
     def __init__(
-        self, robot: RobotSpec, config: PlannerConfig, normaliser: Normaliser, actions: ActionSetProjection | None
+        self,
+        robot: RobotSpec,
+        normaliser: Normaliser,
+        actions: ActionSetProjection | None,
+        iterations: int = 10,
+        consistent_velocities: bool = True,
     ):
-        self.robot, self.config, self.actions = robot, config, actions
+        """`actions`: where plans hold actions, their projection onto the action set; `iterations`:
+        projection passes where enlarged regions overlap; `consistent_velocities`: move the
+        velocities with the positions."""
+        self.robot, self.actions = robot, actions
+        self.iterations, self.consistent_velocities = iterations, consistent_velocities
         self.state_dim = robot.state_dim
         self.position = list(robot.position_indices)
         joints = [robot.state[i].joint for i in self.position]
@@ -77,7 +85,7 @@ class ProjectPositions:
             return StageResult(x, unsafe)
         horizon = x.shape[1]
         metres = self.metres(x).reshape(step.count, step.batch, horizon, 2)
-        moved, inside = project(metres[:, :, 1:], step.regions.ahead(), self.config.iterations)
+        moved, inside = project(metres[:, :, 1:], step.regions.ahead(), self.iterations)
         shift = torch.cat([torch.zeros_like(moved[:, :, :1]), moved - metres[:, :, 1:]], dim=2)
-        x = self.shifted(x, shift, self.config.consistent_velocities)
+        x = self.shifted(x, shift, self.consistent_velocities)
         return StageResult(x, inside.any(dim=-1), steps_before(inside))
