@@ -126,7 +126,8 @@ class Planner:
             with timer("sample"):
                 noise = self.noise.draw(episodes, self.shape) if level else None
                 sampled = step.fix_first_state(self.schedule.sample(mean, log_variance, noise))
-            found = StageResult(sampled)  # each stage judges the plans the one before it returned
+            # Each stage judges the plans the one before it returned; what the last level's stages found is the step's.
+            found = StageResult(sampled)
             for stage in self.safety:
                 if stage.active(level):
                     with timer(stage.name):
