@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import replace
+from dataclasses import Field, fields, is_dataclass, replace
 from pathlib import Path
+from typing import get_type_hints
 
 import envs
 from envs.policies import POLICIES, make_policy
@@ -14,7 +15,7 @@ from envs.render import RenderingUnavailable
 from envs.video import caption_episode, record_episode, write_video
 from safediff import __version__, minari_data, paths
 from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
-from safediff.planning.config import SELECTIONS, PlannerConfig
+from safediff.planning.config import PlannerConfig
 from safediff.planning.methods import METHODS, NEEDS_DYNAMICS, methods_help
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
@@ -125,16 +126,10 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _planner_config(args: argparse.Namespace):
-    from safediff.planning import PlannerConfig
-
-    return PlannerConfig(
-        batch=args.batch,
-        scale=args.scale,
-        warm_start=args.warm_start,
-        guide_steps=args.guide_steps,
-        selection=args.selection,
-    )
+def _planner_config(args: argparse.Namespace) -> PlannerConfig:
+    """The planner's configuration from the options `_add_planner_options` gave (the method where there is one)."""
+    names = [setting.name for _, settings in _setting_groups().values() for setting in settings]
+    return PlannerConfig().with_settings(**{name: getattr(args, name) for name in names if hasattr(args, name)})
 
 
 def _evaluate(args: argparse.Namespace) -> int:
@@ -264,35 +259,53 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_planner_options(parser: argparse.ArgumentParser) -> None:
-    from safediff.planning import PlannerConfig
+PLANNER_GROUP = "planner"  # the settings every method shares; each method's own are grouped by their field
 
+
+def _setting_groups() -> dict[str, tuple[type, list[Field]]]:
+    """Every planner setting, by the flat name `PlannerConfig.with_settings` takes, in its group:
+    PlannerConfig's own, then each method's settings dataclass by its field's name."""
     defaults = PlannerConfig()
-    parser.add_argument(
-        "--scale", type=float, default=defaults.scale, help=f"guidance scale s (default {defaults.scale:g})"
-    )
-    parser.add_argument(
-        "--batch", type=int, default=defaults.batch, help=f"plans per episode B (default {defaults.batch})"
-    )
-    parser.add_argument(
-        "--warm-start",
-        type=int,
-        default=defaults.warm_start,
-        help=f"denoising steps after the first control step, K~ (default {defaults.warm_start})",
-    )
-    parser.add_argument(
-        "--guide-steps",
-        type=int,
-        default=defaults.guide_steps,
-        help=f"value-gradient steps per denoising step (default {defaults.guide_steps})",
-    )
-    parser.add_argument(
-        "--selection",
-        choices=SELECTIONS,
-        default=defaults.selection,
-        help="which plan runs: value, the safe plan of highest value (the paper's, default); unmoved, of the safe "
-        "plans those the safety stages left in place (ours: fewer collisions, docs/results.md)",
-    )
+    groups: dict[str, tuple[type, list[Field]]] = {PLANNER_GROUP: (PlannerConfig, [])}
+    for setting in fields(PlannerConfig):
+        value = getattr(defaults, setting.name)
+        if is_dataclass(value):
+            groups[setting.name] = (type(value), list(fields(value)))
+        else:
+            groups[PLANNER_GROUP][1].append(setting)
+    return groups
+
+
+def _add_planner_options(parser: argparse.ArgumentParser, method: bool = False) -> None:
+    """One option per planner setting, its type, default, help and choices those of its dataclass
+    field, grouped as the settings are. `method`: the method's option too (evaluate's; reproduce
+    and demo run several methods, chosen by their own options)."""
+    for group, (owner, settings) in _setting_groups().items():
+        description = "settings every method shares" if owner is PlannerConfig else owner.__doc__
+        options = parser.add_argument_group(group, description)
+        types = get_type_hints(owner)
+        for setting in settings:
+            if setting.name == "method":
+                if method:
+                    options.add_argument(
+                        "--method",
+                        choices=METHODS,
+                        default=setting.default,
+                        help=f"{methods_help()} (default: %(default)s)",
+                    )
+                continue
+            option = "--" + setting.name.replace("_", "-")
+            help = setting.metadata["help"].replace("%", "%%") + " (default: %(default)s)"
+            if types[setting.name] is bool:
+                options.add_argument(option, action=argparse.BooleanOptionalAction, default=setting.default, help=help)
+            else:
+                options.add_argument(
+                    option,
+                    type=types[setting.name],
+                    choices=setting.metadata.get("choices"),
+                    default=setting.default,
+                    help=help,
+                )
 
 
 ROBOT_HELP = (
@@ -422,12 +435,6 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--robot", required=True, help=ROBOT_HELP)
     evaluate.add_argument("--scenario", choices=sorted(envs.SCENARIOS), default="dynamic")
     evaluate.add_argument(
-        "--method",
-        choices=METHODS,
-        default=PlannerConfig.method,
-        help=f"{methods_help()} (default: {PlannerConfig.method})",
-    )
-    evaluate.add_argument(
         "--trajectory",
         choices=TRAJECTORY_KINDS,
         default="states",
@@ -435,7 +442,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     evaluate.add_argument("--episodes", type=int, default=100)
     evaluate.add_argument("--seed", type=int, default=0, help="episode e uses seed + e")
-    _add_planner_options(evaluate)
+    _add_planner_options(evaluate, method=True)
     evaluate.add_argument(
         "--max-steps",
         type=int,

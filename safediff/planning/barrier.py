@@ -16,7 +16,7 @@ README, "What was tried"). The positions it could not make safe flag their plans
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
@@ -33,7 +33,10 @@ TOLERANCE = 1e-6  # m by which a candidate update may miss a barrier condition (
 class BarrierSettings:
     """The `cbf` method's own settings."""
 
-    barrier_rate: float = 1.0  # gamma of the barrier condition h(x') >= (1 - gamma) h(x) at each denoising update
+    barrier_rate: float = field(
+        default=1.0,
+        metadata={"help": "gamma of the barrier condition h(x') >= (1 - gamma) h(x) at each denoising update"},
+    )
 
     def __post_init__(self) -> None:
         as_floats(self, "barrier_rate")

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, is_dataclass, replace
+from dataclasses import dataclass, field, fields, is_dataclass, replace
 
 from safediff.planning.barrier import BarrierSettings
 from safediff.planning.feasibility import FeasibleSettings
@@ -11,7 +11,7 @@ from safediff.planning.mppi import MPCSettings
 from safediff.planning.settings import as_floats, check_limits, check_numbers
 
 SELECTIONS = ("value", "unmoved")
-UNMOVED_TOLERANCE = 0.02  # m: a plan the safety stages moved less than this is the model's own (README)
+UNMOVED_TOLERANCE = 0.02  # m: a plan the safety stages moved less than this is the model's own
 
 
 @dataclass(frozen=True)
@@ -19,26 +19,42 @@ class PlannerConfig:
     """The settings every method shares, and each method's own in a dataclass of its module (in
     the order records list them)."""
 
-    method: str = "projection"
-    batch: int = 16  # B, plans per episode
-    scale: float = 100.0  # s, guidance scale
-    guide_steps: int = 1  # the reference: 2; 1 was measured as good and costs half (README, "Speed")
-    unguided_last: int = 2  # no guidance in the last denoising steps
-    scale_by_variance: bool = True
-    # K~, denoising steps after the first control step (the reference: 10; measured, README);
-    # 0 plans from noise every step
-    warm_start: int = 3
-    guidance: bool = True
-    margin: float = 0.2  # m, safety distance added to the robot's radius
-    iterations: int = 10  # projection passes where enlarged regions overlap
-    consistent_velocities: bool = True  # move velocities with the projected positions
+    method: str = "projection"  # the registry's (`safediff.planning.methods`)
+    batch: int = field(default=16, metadata={"help": "plans per episode, B"})
+    scale: float = field(default=100.0, metadata={"help": "guidance scale, s"})
+    # the reference takes 2; 1 costs half and plans as well (docs, "Speed")
+    guide_steps: int = field(default=1, metadata={"help": "value-gradient steps per denoising step"})
+    unguided_last: int = field(default=2, metadata={"help": "denoising steps at the end that run without guidance"})
+    scale_by_variance: bool = field(
+        default=True, metadata={"help": "multiply the value gradient by the denoising step's variance, Sigma_k"}
+    )
+    # the reference takes 10; fewer plan as well, faster (docs)
+    warm_start: int = field(
+        default=3,
+        metadata={"help": "denoising steps after the first control step, K~; 0 plans from noise every step"},
+    )
+    guidance: bool = field(default=True, metadata={"help": "guide the denoising by the value model's gradient"})
+    margin: float = field(default=0.2, metadata={"help": "safety distance added to the robot's radius, in m"})
+    iterations: int = field(default=10, metadata={"help": "projection passes where enlarged regions overlap"})
+    consistent_velocities: bool = field(
+        default=True, metadata={"help": "move the planned velocities with the projected positions"}
+    )
     feasible: FeasibleSettings = FeasibleSettings()  # the `feasible` method's
     cbf: BarrierSettings = BarrierSettings()  # the `cbf` method's
     mpc: MPCSettings = MPCSettings()  # the `mppi` and `oracle` methods'
-    trace: bool = True  # run the networks as traced TorchScript: the same numbers, less per-call overhead on CPU
-    # value: the safe plan of highest value (the paper); unmoved: of the safe plans, those the
-    # last safety stages moved by at most UNMOVED_TOLERANCE, else the least moved (README, "Results")
-    selection: str = "value"
+    trace: bool = field(
+        default=True,
+        metadata={"help": "run the networks as traced TorchScript: the same numbers, less per-call overhead on CPU"},
+    )
+    selection: str = field(
+        default="value",
+        metadata={
+            "help": "which plan runs: value, the safe plan of highest value (the paper's); unmoved, of the safe "
+            f"plans those the last safety stages moved by at most {UNMOVED_TOLERANCE * 100:g} cm, else the least "
+            "moved (ours: fewer collisions, docs/results.md)",
+            "choices": SELECTIONS,
+        },
+    )
 
     def __post_init__(self) -> None:
         as_floats(self, "scale", "margin")

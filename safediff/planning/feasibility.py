@@ -22,7 +22,7 @@ MuJoCo model here: only the learned models and the obstacles it observes.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -57,9 +57,14 @@ class RescaledActions(torch.nn.Module):
 class FeasibleSettings:
     """The `feasible` method's own settings."""
 
-    feasible_levels: int = 1  # make plans feasible in the last this many denoising levels
-    evade_steps: int = 5  # steps of an evasive manoeuvre before it returns to the action set's centre
-    feasible_passes: int = 1  # rollouts per level (more alternate with the projection; measured worse, README)
+    feasible_levels: int = field(
+        default=1, metadata={"help": "make the plans feasible in the last this many denoising levels"}
+    )
+    evade_steps: int = field(
+        default=5, metadata={"help": "steps of an evasive manoeuvre before it returns to the action set's centre"}
+    )
+    # more alternate with the projection, and plan worse (docs/lab-notes.md)
+    feasible_passes: int = field(default=1, metadata={"help": "rollouts per denoising level"})
 
     def check(self, diffusion_steps: int) -> None:
         check_limits(

@@ -18,7 +18,7 @@ planner of the offline setting may use.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
@@ -49,11 +49,18 @@ FIRST_STEP_ITERATIONS = (
 class MPCSettings:
     """The `mppi` and `oracle` methods' own settings."""
 
-    samples: int = 256  # action sequences sampled per episode and MPC iteration
-    mpc_iterations: int = 1  # MPPI updates per control step (the first step of an episode: 4 times as many)
-    temperature: float = 0.05  # MPPI's lambda, relative to the spread of the costs of a step's samples
-    exploration: float = 0.5  # std of the sampled action noise, as a fraction of the action set's half-width
-    noise_hold: int = 5  # control steps each sampled noise value is held
+    samples: int = field(default=256, metadata={"help": "action sequences sampled per episode and MPC iteration"})
+    mpc_iterations: int = field(
+        default=1, metadata={"help": "MPPI updates per control step (the first step of an episode: 4 times as many)"}
+    )
+    temperature: float = field(
+        default=0.05, metadata={"help": "MPPI's lambda, relative to the spread of the costs of a step's samples"}
+    )
+    exploration: float = field(
+        default=0.5,
+        metadata={"help": "std of the sampled action noise, as a fraction of the action set's half-width"},
+    )
+    noise_hold: int = field(default=5, metadata={"help": "control steps each sampled noise value is held"})
 
     def __post_init__(self) -> None:
         as_floats(self, "temperature", "exploration")
