@@ -135,7 +135,7 @@ def _planner_config(args: argparse.Namespace) -> PlannerConfig:
 def _evaluate(args: argparse.Namespace) -> int:
     import json
 
-    from safediff.evaluate import evaluate, method_config
+    from safediff.evaluate import evaluate
     from safediff.checkpoint import Models
     from safediff.reproduce import success_with_interval
     from safediff.videos import record
@@ -151,13 +151,13 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise ValueError(
             f"--video-episodes must be in [0, {args.episodes}] (the episodes evaluated), got {args.video_episodes}"
         )
+    config = _planner_config(args)
     models = Models.load(
         paths.robot_checkpoints(robot.name, args.models, args.checkpoints),
         robot.name,
         args.trajectory,
-        dynamics=args.method in NEEDS_DYNAMICS,
+        dynamics=config.method in NEEDS_DYNAMICS,
     )
-    config = _planner_config(args)
     config.check(models.diffusion.diffusion.steps)
     if args.json:
         paths.check_output_file(args.json, "results file", args.overwrite)
@@ -172,9 +172,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         from safediff.cluster import episode_runner
 
         runner = {"runner": episode_runner(args.ray)}
-    summary = evaluate(
-        models, args.scenario, args.method, config, args.episodes, seed=args.seed, max_steps=args.max_steps, **runner
-    )
+    summary = evaluate(models, args.scenario, config, args.episodes, seed=args.seed, max_steps=args.max_steps, **runner)
     counts = ", ".join(f"{k} {summary[k]}" for k in ("collisions", "out_of_bounds", "timeouts"))
     print(  # rounded as the tables round them (the JSON keeps every digit)
         f"{robot.name} {args.scenario} {args.method} {args.trajectory}: success_rate "
@@ -184,9 +182,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         write_atomically(args.json, lambda partial: partial.write_text(json.dumps(summary, indent=2) + "\n"))
         print(f"wrote {args.json}")
     for row, name in zip(summary["per_episode"], video_names):
-        frames, outcome = record(
-            models, method_config(config, args.method), args.scenario, row["seed"], max_steps=args.max_steps
-        )
+        frames, outcome = record(models, config, args.scenario, row["seed"], max_steps=args.max_steps)
         path = write_video(args.video / name, frames, 1 / robot.control_timestep)
         print(f"wrote {path} (episode ended: {outcome.value})")
     return 0

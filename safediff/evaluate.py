@@ -188,7 +188,6 @@ def summarise(results: list[EpisodeResult], limit: int) -> dict:
 def evaluate(
     models: Models,
     scenario: str,
-    method: str,
     config: PlannerConfig,
     episodes: int,
     seed: int = 0,
@@ -197,14 +196,15 @@ def evaluate(
     runner: Callable[..., list[EpisodeResult]] = run_episodes,
 ) -> dict:
     """Run `episodes` closed-loop episodes and return the summary with everything that produced it.
-    `runner` runs them (`run_episodes`, or `safediff.cluster.episode_runner` for chunks on Ray)."""
-    config = method_config(config, method)
+    The method is `config.method`; `runner` runs them (`run_episodes`, or
+    `safediff.cluster.episode_runner` for chunks on Ray)."""
+    get_method(config.method)  # refused here, before any episode (on Ray, before any task)
     limit = models.robot.episode_steps if max_steps is None else max_steps
     results = runner(models, scenario, config, episodes, seed=seed, max_steps=limit, progress=progress)
     return {
         "robot": models.robot.name,
         "scenario": scenario,
-        "method": method,
+        "method": config.method,
         "kind": models.trajectory,
         "seed": seed,
         "episode_limit": limit,

@@ -303,7 +303,7 @@ class Reproduction:
         return done
 
     def _job(self, cell: Cell, models: Models) -> tuple:
-        return models, cell.scenario, cell.method, cell.planner, cell.episodes, self.max_steps
+        return models, cell.scenario, cell.planner, cell.episodes, self.max_steps
 
     @staticmethod
     def _write(path: Path, cell: Cell, summary: dict) -> dict:
@@ -339,14 +339,13 @@ class Reproduction:
 def _evaluate_cell(
     models: Models,
     scenario: str,
-    method: str,
     planner: PlannerConfig,
     episodes: int,
     max_steps: int | None,
     progress: bool = False,
 ) -> dict:
-    """One cell, run here or as a Ray task: the same call either way."""
-    return evaluate(models, scenario, method, planner, episodes, max_steps=max_steps, progress=progress)
+    """One cell (its method is the planner's), run here or as a Ray task: the same call either way."""
+    return evaluate(models, scenario, planner, episodes, max_steps=max_steps, progress=progress)
 
 
 def table_iii_requests(config: ReproduceConfig, selection: str = "value") -> list[Request]:

@@ -62,11 +62,10 @@ def test_reproduce_on_ray_writes_the_same_cells_as_a_local_run(smoke_models, tmp
 @pytest.mark.slow
 def test_evaluation_in_chunks_on_ray_equals_one_process(smoke_models, local_ray):
     models = smoke_models["states"]
-    alone = evaluate(models, "dynamic", "projection", CONFIG, 5, seed=3, max_steps=SHORT, progress=False)
+    alone = evaluate(models, "dynamic", CONFIG, 5, seed=3, max_steps=SHORT, progress=False)
     chunked = evaluate(
         models,
         "dynamic",
-        "projection",
         CONFIG,
         5,
         seed=3,

@@ -70,10 +70,10 @@ def _reproduce_logging_cells(out: Path, checkpoints: Path, threads: int, log: Pa
     torch.set_num_threads(threads)
     evaluate_cell = safediff.reproduce._evaluate_cell
 
-    def logged(models, scenario, method, planner, *rest, **options):
+    def logged(models, scenario, planner, *rest, **options):
         with open(log, "a") as file:
-            file.write(f"{scenario} {method} B{planner.batch} s{planner.scale:g}\n")
-        return evaluate_cell(models, scenario, method, planner, *rest, **options)
+            file.write(f"{scenario} {planner.method} B{planner.batch} s{planner.scale:g}\n")
+        return evaluate_cell(models, scenario, planner, *rest, **options)
 
     safediff.reproduce._evaluate_cell = logged
     (ready / str(index)).touch()
@@ -184,11 +184,11 @@ def test_on_ray_a_killed_worker_runs_again_and_a_held_cell_is_left_to_its_holder
     killed = tmp_path / "killed"
     evaluate_cell = safediff.reproduce._evaluate_cell
 
-    def dies_once(models, scenario, method, *rest):
+    def dies_once(models, scenario, planner, *rest):
         """In a Ray worker: the first cell to get here is evaluated, then its worker dies before returning it."""
         with open(log, "a") as file:
-            file.write(f"{scenario} {method}\n")
-        summary = evaluate_cell(models, scenario, method, *rest)
+            file.write(f"{scenario} {planner.method}\n")
+        summary = evaluate_cell(models, scenario, planner, *rest)
         try:
             os.close(os.open(killed, os.O_CREAT | os.O_EXCL))
         except FileExistsError:

@@ -33,7 +33,12 @@ def test_batched_evaluation_equals_episodes_run_one_at_a_time(smoke_models):
 
 def test_summary_has_the_protocol_metrics(smoke_models):
     summary = evaluate(
-        smoke_models["states"], "static", "diffuser", CONFIG, episodes=2, max_steps=SHORT, progress=False
+        smoke_models["states"],
+        "static",
+        replace(CONFIG, method="diffuser"),
+        episodes=2,
+        max_steps=SHORT,
+        progress=False,
     )
     assert (
         summary["method"] == "diffuser" and summary["settings"]["method"] == "diffuser" and summary["kind"] == "states"

@@ -148,8 +148,7 @@ def test_the_feasible_method_runs_end_to_end_and_batches_like_one_at_a_time(smok
     summary = evaluate(
         smoke_models["states-actions"],
         "static",
-        "feasible",
-        PlannerConfig(batch=2, warm_start=2),
+        PlannerConfig(method="feasible", batch=2, warm_start=2),
         episodes=1,
         max_steps=5,
         progress=False,

@@ -46,5 +46,5 @@ def test_the_users_choice_wins():
 def test_a_summary_records_the_thread_count_it_was_computed_with(smoke_models):
     import torch
 
-    summary = evaluate(smoke_models["states"], "empty", "diffuser", PlannerConfig(batch=2), 1, max_steps=2)
+    summary = evaluate(smoke_models["states"], "empty", PlannerConfig(method="diffuser", batch=2), 1, max_steps=2)
     assert summary["torch_threads"] == torch.get_num_threads()
