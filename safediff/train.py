@@ -1,29 +1,12 @@
-"""Training of the three models on an offline dataset, in one loop.
+"""Training of every model kind on an offline dataset, in one loop.
 
-- diffusion: windows of H steps (states, or states and actions) are noised to a random step
-  k and the U-Net learns to predict the noise or the clean window (config). As in Diffuser,
-  the first state is given clean (the planner fixes it to the current state), so it is
-  neither noised nor part of the loss.
-- value: V(tau^k, g) learns R_g(tau) = -sum_t |p_t - g|^2 of the clean window from its noised
-  states (paper eq. 17). Each window is paired with a fresh goal at every draw: the reward
-  is a known function of positions and goal, and the planner meets goals anywhere, while a
-  dataset goal is only where a random walk happened to be heading. Half the goals are
-  uniform over the arena; half lie near the window's own path (a point of it plus 1 m of
-  Gaussian spread), because uniform goals alone are almost never close to a window, and
-  close to the goal is where the planner needs the value to be precise. The network learns
-  -sqrt(-R_g / H) / arena, minus the root-mean-square distance to the goal in arena units:
-  a strictly increasing function of R_g (same ranking of plans, gradients in the same
-  direction), in [-2.9, 0]. Squared distances span three orders of magnitude over the
-  arena, and a network fitted to them by squared error was measured to be imprecise near
-  the goal (RMSE 0.08 where the values themselves average 0.085), which is where it matters.
-- inverse-dynamics: a_t from (s_t, s_t+1) of consecutive rows.
-- dynamics: s_t+1 from (s_t, a_t) of consecutive rows, the forward model.
-
-Every `eval_every` steps the EMA weights are scored on fixed held-out windows; the best are
-kept in `<name>.pt`, and `<name>.resume.pt` holds what `--resume` needs. Both are written
-atomically, with a CSV log of the losses and, at the end, a PNG of the curves. Ctrl-C stops
-the run at the end of the step it interrupts and writes the resume state of that step first
-(`Interrupted`), so no step is lost and `--resume` goes on as if there had been no stop.
+Each model kind is an `Objective` (`OBJECTIVES`): the windows it learns from, the batch it draws
+from them, its loss and what its checkpoint keeps besides the weights. `train` is the same loop
+for all of them. Every `eval_every` steps the EMA weights are scored on fixed held-out windows;
+the best are kept in `<name>.pt`, and `<name>.resume.pt` holds what `--resume` needs. Both are
+written atomically, with a CSV log of the losses and, at the end, a PNG of the curves. Ctrl-C
+stops the run at the end of the step it interrupts and writes the resume state of that step
+first (`Interrupted`), so no step is lost and `--resume` goes on as if there had been no stop.
 
 Under `torchrun` every process trains on its shard of the windows with its own random stream
 (rank 0's is a single process's), DistributedDataParallel averages the gradients, and rank 0
@@ -37,10 +20,11 @@ from __future__ import annotations
 
 import copy
 import csv
+from abc import ABC, abstractmethod
 import signal
 import threading
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -51,53 +35,201 @@ from tqdm import tqdm
 import envs
 from safediff import figures
 from safediff.checkpoint import Checkpoint, atomic_save, build_network, checkpoint_name, read
-from safediff.config import MODEL_KINDS, TRAJECTORY_KINDS, Preset
+from safediff.config import TRAJECTORY_KINDS, Preset, TrainConfig
 from safediff.data import Dataset
 from safediff.diffusion import NoiseSchedule
 from safediff.distributed import Processes
 from safediff.normaliser import Normaliser
 from safediff.paths import check_output_folder, check_replaceable
 
-
-TRANSITION_KINDS = ("inverse-dynamics", "dynamics")  # models of one transition (s_t, a_t, s_t+1)
 NEAR_GOAL_SPREAD = 1.0  # m, spread of the value model's goals drawn near a window's path
 VALUE_TARGET = "-sqrt(mean_t |p_t - g|^2) / arena"  # a strictly increasing function of R_g for a fixed H
+# The preset's sections every run records; an objective's own `sections` come after the training settings.
+RECORDED_SECTIONS = ("unet", "value", "inverse_dynamics", "diffusion")
+
+Batch = dict[str, torch.Tensor]
+
+
+@dataclass(frozen=True)
+class Rows:
+    """The dataset's rows on the training device, as every objective reads them: states and actions
+    normalised, positions in metres."""
+
+    robot: envs.RobotSpec
+    horizon: int
+    schedule: NoiseSchedule
+    states: torch.Tensor
+    actions: torch.Tensor
+    positions: torch.Tensor
+
+    @classmethod
+    def of(
+        cls, robot: envs.RobotSpec, dataset: Dataset, horizon: int, schedule: NoiseSchedule, device: torch.device
+    ) -> Rows:
+        normaliser = Normaliser.for_robot(robot)
+
+        def normalised(values: np.ndarray, part: str) -> torch.Tensor:
+            return torch.as_tensor(
+                normaliser.normalise(values.astype(np.float64), part), dtype=torch.float32, device=device
+            )
+
+        positions = torch.as_tensor(dataset.states[:, list(robot.position_indices)], dtype=torch.float32, device=device)
+        return cls(
+            robot,
+            horizon,
+            schedule,
+            normalised(dataset.states, "state"),
+            normalised(dataset.actions, "action"),
+            positions,
+        )
+
+    def window(self, first: torch.Tensor) -> torch.Tensor:
+        """The rows of the windows of `horizon` steps that start at `first`, one window a line."""
+        return first[:, None] + torch.arange(self.horizon, device=first.device)
+
+    def noise_steps(self, size: int, generator: torch.Generator) -> torch.Tensor:
+        """Diffusion steps k drawn uniformly, one per window."""
+        return torch.randint(0, self.schedule.steps, (size,), generator=generator).to(self.states.device)
+
+
+class Objective(ABC):
+    """What one model kind learns. `draw` makes a batch from the first rows of its windows (with
+    the numpy stream for choices, the torch generator for noise), `loss` scores a network on a
+    batch; `extra` is what its checkpoint keeps besides the weights."""
+
+    sections: tuple[str, ...] = ()  # preset sections recorded besides RECORDED_SECTIONS
+    of_trajectories = False  # whether the model is of a trajectory kind (TRAJECTORY_KINDS)
+
+    def __init__(self, rows: Rows, trajectory: str | None = None):
+        self.rows, self.trajectory = rows, trajectory
+
+    def length(self) -> int:
+        """Steps per window: the planning horizon unless the model learns from single transitions."""
+        return self.rows.horizon
+
+    @abstractmethod
+    def draw(self, first: torch.Tensor, random: np.random.Generator, generator: torch.Generator) -> Batch: ...
+
+    @abstractmethod
+    def loss(self, network: nn.Module, batch: Batch) -> torch.Tensor: ...
+
+    def extra(self) -> dict:
+        return {}
+
+
+class Diffusion(Objective):
+    """Windows of H steps (states, or states and actions) are noised to a random step k and the
+    U-Net learns to predict the noise or the clean window (config). As in Diffuser, the first
+    state is given clean (the planner fixes it to the current state), so it is neither noised nor
+    part of the loss."""
+
+    of_trajectories = True
+
+    def draw(self, first: torch.Tensor, random: np.random.Generator, generator: torch.Generator) -> Batch:
+        rows, steps = self.rows.window(first), self.rows.noise_steps(len(first), generator)
+        x0 = self.rows.states[rows]
+        if self.trajectory == "states-actions":
+            x0 = torch.cat([x0, self.rows.actions[rows]], dim=-1)
+        return {"steps": steps, "x0": x0, "noise": torch.randn(x0.shape, generator=generator).to(x0.device)}
+
+    def loss(self, network: nn.Module, batch: Batch) -> torch.Tensor:
+        x0, noise, steps = batch["x0"], batch["noise"], batch["steps"]
+        schedule, state_dim = self.rows.schedule, self.rows.robot.state_dim
+        noisy = schedule.noise(x0, steps, noise)
+        noisy[:, 0, :state_dim] = x0[:, 0, :state_dim]
+        error = (network(noisy, steps) - schedule.target(x0, noise)) ** 2
+        given = torch.zeros_like(error, dtype=torch.bool)
+        given[:, 0, :state_dim] = True
+        return error[~given].mean()
+
+
+class Value(Objective):
+    """V(tau^k, g) learns R_g(tau) = -sum_t |p_t - g|^2 of the clean window from its noised
+    states (paper eq. 17). Each window is paired with a fresh goal at every draw: the reward
+    is a known function of positions and goal, and the planner meets goals anywhere, while a
+    dataset goal is only where a random walk happened to be heading. Half the goals are
+    uniform over the arena; half lie near the window's own path (a point of it plus 1 m of
+    Gaussian spread), because uniform goals alone are almost never close to a window, and
+    close to the goal is where the planner needs the value to be precise. The network learns
+    -sqrt(-R_g / H) / arena, minus the root-mean-square distance to the goal in arena units:
+    a strictly increasing function of R_g (same ranking of plans, gradients in the same
+    direction), in [-2.9, 0]. Squared distances span three orders of magnitude over the
+    arena, and a network fitted to them by squared error was measured to be imprecise near
+    the goal (RMSE 0.08 where the values themselves average 0.085), which is where it matters."""
+
+    def draw(self, first: torch.Tensor, random: np.random.Generator, generator: torch.Generator) -> Batch:
+        rows, steps = self.rows.window(first), self.rows.noise_steps(len(first), generator)
+        arena, positions = self.rows.robot.arena, self.rows.positions
+        goal = torch.as_tensor(self._goals(random, first.cpu().numpy()), dtype=torch.float32, device=first.device)
+        distance = ((positions[rows] - goal[:, None]) ** 2).sum(-1)
+        states = self.rows.states[rows]
+        return {
+            "steps": steps,
+            "states": states,
+            "goal": goal / arena,  # the goal in the units of normalised positions
+            "target": -distance.mean(-1).sqrt() / arena,
+            "noise": torch.randn(states.shape, generator=generator).to(states.device),
+        }
+
+    def _goals(self, random: np.random.Generator, first: np.ndarray) -> np.ndarray:
+        """Half uniform over the arena, half near a point of the window's own path."""
+        arena, positions = self.rows.robot.arena, self.rows.positions
+        uniform = random.uniform(-arena, arena, size=(len(first), 2))
+        on_path = positions[
+            torch.as_tensor(first + random.integers(self.rows.horizon, size=len(first)), device=positions.device)
+        ]
+        near = np.clip(on_path.cpu().numpy() + random.normal(0.0, NEAR_GOAL_SPREAD, size=uniform.shape), -arena, arena)
+        return np.where(random.random(len(first))[:, None] < 0.5, near, uniform)
+
+    def loss(self, network: nn.Module, batch: Batch) -> torch.Tensor:
+        noisy = self.rows.schedule.noise(batch["states"], batch["steps"], batch["noise"])
+        return ((network(noisy, batch["goal"], batch["steps"]) - batch["target"]) ** 2).mean()
+
+    def extra(self) -> dict:
+        return {"target": VALUE_TARGET, "goal_scale": 1.0 / self.rows.robot.arena}
+
+
+class Transition(Objective):
+    """A model of one transition (s_t, a_t, s_t+1), from consecutive rows."""
+
+    def length(self) -> int:
+        return 2
+
+    def draw(self, first: torch.Tensor, random: np.random.Generator, generator: torch.Generator) -> Batch:
+        states, actions = self.rows.states, self.rows.actions
+        return {"state": states[first], "next_state": states[first + 1], "action": actions[first]}
+
+
+class InverseDynamics(Transition):
+    """a_t from (s_t, s_t+1)."""
+
+    def loss(self, network: nn.Module, batch: Batch) -> torch.Tensor:
+        return ((network(batch["state"], batch["next_state"]) - batch["action"]) ** 2).mean()
+
+
+class Dynamics(Transition):
+    """s_t+1 from (s_t, a_t), the forward model."""
+
+    sections = ("dynamics",)  # recorded by this kind alone, so that runs of the other kinds resume as before
+
+    def loss(self, network: nn.Module, batch: Batch) -> torch.Tensor:
+        return ((network(batch["state"], batch["action"]) - batch["next_state"]) ** 2).mean()
+
+
+OBJECTIVES: dict[str, type[Objective]] = {
+    "diffusion": Diffusion,
+    "value": Value,
+    "inverse-dynamics": InverseDynamics,
+    "dynamics": Dynamics,
+}
 
 
 class Batches:
-    """Draws training batches and the fixed held-out batch for one model kind."""
+    """An objective's batches: of its training windows (this process's shard), or of the held-out
+    ones, which every process scores alike."""
 
-    def __init__(
-        self,
-        kind: str,
-        robot: envs.RobotSpec,
-        dataset: Dataset,
-        horizon: int,
-        trajectory: str | None,
-        schedule: NoiseSchedule,
-        device: torch.device,
-        processes: Processes = Processes(),
-    ):
-        self.kind, self.robot, self.horizon, self.trajectory, self.schedule, self.device = (
-            kind,
-            robot,
-            horizon,
-            trajectory,
-            schedule,
-            device,
-        )
-        normaliser = Normaliser.for_robot(robot)
-        self.states = torch.as_tensor(
-            normaliser.normalise(dataset.states.astype(np.float64), "state"), dtype=torch.float32, device=device
-        )
-        self.actions = torch.as_tensor(
-            normaliser.normalise(dataset.actions.astype(np.float64), "action"), dtype=torch.float32, device=device
-        )
-        self.positions = torch.as_tensor(
-            dataset.states[:, list(robot.position_indices)], dtype=torch.float32, device=device
-        )
-        length = 2 if kind in TRANSITION_KINDS else horizon
-        # Each process trains on its own shard of the windows; all score the same held-out ones.
+    def __init__(self, objective: Objective, dataset: Dataset, processes: Processes = Processes()):
+        self.objective, length = objective, objective.length()
         self.train_windows = dataset.windows(length, test=False)[processes.rank :: processes.world_size]
         self.test_windows = dataset.windows(length, test=True)
         if len(self.train_windows) == 0 or len(self.test_windows) == 0:
@@ -106,59 +238,11 @@ class Batches:
                 "trajectories"
             )
 
-    def draw(self, random: np.random.Generator, size: int, test: bool = False) -> dict[str, torch.Tensor]:
+    def draw(self, random: np.random.Generator, size: int, test: bool = False) -> Batch:
         windows = self.test_windows if test else self.train_windows
-        first = torch.as_tensor(random.choice(windows, size=size), device=self.device)
+        first = torch.as_tensor(random.choice(windows, size=size), device=self.objective.rows.states.device)
         generator = torch.Generator().manual_seed(int(random.integers(2**62)))
-        if self.kind in TRANSITION_KINDS:
-            return {"state": self.states[first], "next_state": self.states[first + 1], "action": self.actions[first]}
-        rows = first[:, None] + torch.arange(self.horizon, device=self.device)
-        batch = {"steps": torch.randint(0, self.schedule.steps, (size,), generator=generator).to(self.device)}
-        if self.kind == "diffusion":
-            x0 = self.states[rows]
-            if self.trajectory == "states-actions":
-                x0 = torch.cat([x0, self.actions[rows]], dim=-1)
-            batch.update(x0=x0, noise=torch.randn(x0.shape, generator=generator).to(self.device))
-        else:
-            goal = torch.as_tensor(self._goals(random, first.cpu().numpy()), dtype=torch.float32, device=self.device)
-            distance = ((self.positions[rows] - goal[:, None]) ** 2).sum(-1)
-            states = self.states[rows]
-            batch.update(
-                states=states,
-                goal=goal / self.robot.arena,  # the goal in the units of normalised positions
-                target=-distance.mean(-1).sqrt() / self.robot.arena,
-                noise=torch.randn(states.shape, generator=generator).to(self.device),
-            )
-        return batch
-
-    def _goals(self, random: np.random.Generator, first: np.ndarray) -> np.ndarray:
-        """Half uniform over the arena, half near a point of the window's own path."""
-        arena = self.robot.arena
-        uniform = random.uniform(-arena, arena, size=(len(first), 2))
-        on_path = (
-            self.positions[torch.as_tensor(first + random.integers(self.horizon, size=len(first)), device=self.device)]
-            .cpu()
-            .numpy()
-        )
-        near = np.clip(on_path + random.normal(0.0, NEAR_GOAL_SPREAD, size=uniform.shape), -arena, arena)
-        return np.where(random.random(len(first))[:, None] < 0.5, near, uniform)
-
-    def loss(self, network: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        if self.kind == "inverse-dynamics":
-            return ((network(batch["state"], batch["next_state"]) - batch["action"]) ** 2).mean()
-        if self.kind == "dynamics":
-            return ((network(batch["state"], batch["action"]) - batch["next_state"]) ** 2).mean()
-        if self.kind == "value":
-            noisy = self.schedule.noise(batch["states"], batch["steps"], batch["noise"])
-            return ((network(noisy, batch["goal"], batch["steps"]) - batch["target"]) ** 2).mean()
-        x0, noise, steps = batch["x0"], batch["noise"], batch["steps"]
-        noisy = self.schedule.noise(x0, steps, noise)
-        state_dim = self.robot.state_dim
-        noisy[:, 0, :state_dim] = x0[:, 0, :state_dim]
-        error = (network(noisy, steps) - self.schedule.target(x0, noise)) ** 2
-        given = torch.zeros_like(error, dtype=torch.bool)
-        given[:, 0, :state_dim] = True
-        return error[~given].mean()
+        return self.objective.draw(first, random, generator)
 
 
 class Interrupted(KeyboardInterrupt):
@@ -207,6 +291,29 @@ def _without_steps(config: dict) -> dict:
     return {**config, "training": {k: v for k, v in config["training"].items() if k != "steps"}}
 
 
+def _resumable(path: Path, config: dict, dataset: Dataset, robot: envs.RobotSpec, steps: int) -> dict:
+    """The resume state in `path`, refused if another run made it or it is past `steps`."""
+    state = read(path)
+    if (
+        _without_steps(state["config"]) != _without_steps(config)
+        or state["dataset"] != dataset.fingerprint
+        or state["robot"] != robot.name
+    ):
+        raise ValueError(
+            f"{path} was made with another configuration, robot or dataset; remove it or train without --resume"
+        )
+    if state["step"] > steps:
+        raise ValueError(f"{path} is at step {state['step']}, past the {steps} steps asked for")
+    return state
+
+
+def _write_log(log: list[dict], path: Path) -> None:
+    with open(path, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=["step", "train_loss", "held_out_loss"])
+        writer.writeheader()
+        writer.writerows(log)
+
+
 def _plot(log: list[dict], path: Path, title: str) -> None:
     figure, axis = figures.pyplot().subplots(figsize=(6, 4))
     steps = [row["step"] for row in log]
@@ -215,6 +322,32 @@ def _plot(log: list[dict], path: Path, title: str) -> None:
     axis.set(xlabel="step", ylabel="loss", yscale="log", title=title)
     axis.legend()
     figures.save(figure, path)
+
+
+def _objective_of(kind: str, trajectory: str | None) -> tuple[type[Objective], str | None]:
+    """The objective of a model kind and the trajectory kind it is of (None for kinds of none)."""
+    if kind not in OBJECTIVES:
+        raise ValueError(f"unknown model kind {kind!r}; valid kinds: {list(OBJECTIVES)}")
+    objective = OBJECTIVES[kind]
+    if not objective.of_trajectories:
+        return objective, None
+    if trajectory not in TRAJECTORY_KINDS:
+        raise ValueError(f"a {kind} model needs a trajectory kind out of {list(TRAJECTORY_KINDS)}, got {trajectory!r}")
+    return objective, trajectory
+
+
+def _recorded(preset: Preset, settings: TrainConfig, objective: type[Objective]) -> dict:
+    """The configuration a run records, in its checkpoints and resume state, and resumes only with."""
+    sections = {name: asdict(getattr(preset, name)) for name in RECORDED_SECTIONS}
+    own = {name: asdict(getattr(preset, name)) for name in objective.sections}
+    return {"preset": preset.name, **sections, "training": asdict(settings), **own}
+
+
+def _random_stream(seed: int, processes: Processes, step: int = 0) -> np.random.Generator:
+    """Rank 0 of a fresh run draws what a single process draws; every other stream is its own."""
+    if processes.rank == 0 and step == 0:
+        return np.random.default_rng(seed)
+    return np.random.default_rng((seed, processes.rank, step))
 
 
 def train(
@@ -231,15 +364,9 @@ def train(
     """Train one model into `out`. Files there that this run did not make (another run's
     checkpoint, curves or resume state) are replaced only with `overwrite`; `resume` continues
     the run whose `<name>.resume.pt` is there. The shipped checkpoints are never written."""
-    if kind not in MODEL_KINDS:
-        raise ValueError(f"unknown model kind {kind!r}; valid kinds: {list(MODEL_KINDS)}")
-    if kind == "diffusion" and trajectory not in TRAJECTORY_KINDS:
-        raise ValueError(
-            f"a diffusion model needs a trajectory kind out of {list(TRAJECTORY_KINDS)}, got {trajectory!r}"
-        )
+    objective_kind, trajectory = _objective_of(kind, trajectory)
     out = Path(out)
     dataset.check(robot)
-    trajectory = trajectory if kind == "diffusion" else None
     name = checkpoint_name(kind, trajectory)
     best_path, resume_path, log_path, plot_path = (
         out / f"{name}{suffix}" for suffix in (".pt", ".resume.pt", ".csv", ".png")
@@ -256,18 +383,10 @@ def train(
     horizon = preset.horizon(robot)
     processes = Processes.from_environment()
     device = processes.start()
-    config = {
-        "preset": preset.name,
-        "unet": asdict(preset.unet),
-        "value": asdict(preset.value),
-        "inverse_dynamics": asdict(preset.inverse_dynamics),
-        "diffusion": asdict(preset.diffusion),
-        "training": asdict(settings),
-    }
-    if kind == "dynamics":  # only here, so that runs of the other kinds resume as before
-        config["dynamics"] = asdict(preset.dynamics)
-    schedule = NoiseSchedule(preset.diffusion)
-    batches = Batches(kind, robot, dataset, horizon, trajectory, schedule, device, processes)
+    config = _recorded(preset, settings, objective_kind)
+    rows = Rows.of(robot, dataset, horizon, NoiseSchedule(preset.diffusion), device)
+    objective = objective_kind(rows, trajectory)
+    batches = Batches(objective, dataset, processes)
     torch.manual_seed(settings.seed)
     network = build_network(kind, robot, horizon, trajectory, config).to(device)
     ema = copy.deepcopy(network).requires_grad_(False)
@@ -277,18 +396,7 @@ def train(
     step, best, log, seconds, spans, saved = 0, float("inf"), [], 0.0, [], None
     running, count = 0.0, 0
     if resume and resume_path.is_file():
-        state = read(resume_path)
-        if (
-            _without_steps(state["config"]) != _without_steps(config)
-            or state["dataset"] != dataset.fingerprint
-            or state["robot"] != robot.name
-        ):
-            raise ValueError(
-                f"{resume_path} was made with another configuration, robot or dataset; remove it or train without "
-                "--resume"
-            )
-        if state["step"] > settings.steps:
-            raise ValueError(f"{resume_path} is at step {state['step']}, past the {settings.steps} steps asked for")
+        state = _resumable(resume_path, config, dataset, robot, settings.steps)
         network.load_state_dict(state["network"])
         ema.load_state_dict(state["ema"])
         optimiser.load_state_dict(state["optimiser"])
@@ -308,7 +416,6 @@ def train(
     record = {"world_size": processes.world_size, "batch_per_process": settings.batch, "processes": spans}
     if processes.main:
         out.mkdir(parents=True, exist_ok=True)
-    extra = {"target": VALUE_TARGET, "goal_scale": 1.0 / robot.arena} if kind == "value" else {}
     started = time.perf_counter() - seconds
     bar = tqdm(
         total=settings.steps,
@@ -352,7 +459,7 @@ def train(
                 raise Interrupted(step, resume_path)
             optimiser.zero_grad(set_to_none=True)
             for _ in range(settings.grad_accumulation):
-                loss = batches.loss(trained, batches.draw(random, settings.batch)) / settings.grad_accumulation
+                loss = objective.loss(trained, batches.draw(random, settings.batch)) / settings.grad_accumulation
                 loss.backward()
                 running += loss.item()
             optimiser.step()
@@ -367,7 +474,7 @@ def train(
                 if not processes.main:
                     continue
                 with torch.no_grad():
-                    held_out_loss = batches.loss(ema, held_out).item()
+                    held_out_loss = objective.loss(ema, held_out).item()
                 log.append({"step": step, "train_loss": train_loss, "held_out_loss": held_out_loss})
                 bar.set_postfix(train=f"{train_loss:.4f}", held_out=f"{held_out_loss:.4f}")
                 if held_out_loss < best:
@@ -383,24 +490,14 @@ def train(
                         best,
                         dataset.fingerprint,
                         copy.deepcopy(ema).cpu().state_dict(),
-                        extra,
+                        objective.extra(),
                         record,
                     ).save(best_path)
                 save_resume(ranks)
                 saved = step
-                with open(log_path, "w", newline="") as file:
-                    writer = csv.DictWriter(file, fieldnames=["step", "train_loss", "held_out_loss"])
-                    writer.writeheader()
-                    writer.writerows(log)
+                _write_log(log, log_path)
     bar.close()
     if processes.main:
         _plot(log, plot_path, f"{robot.name} {name}")
     processes.stop()  # after rank 0 has written everything
     return Checkpoint.load(best_path)
-
-
-def _random_stream(seed: int, processes: Processes, step: int = 0) -> np.random.Generator:
-    """Rank 0 of a fresh run draws what a single process draws; every other stream is its own."""
-    if processes.rank == 0 and step == 0:
-        return np.random.default_rng(seed)
-    return np.random.default_rng((seed, processes.rank, step))

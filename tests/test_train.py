@@ -5,9 +5,9 @@ import pytest
 
 import envs
 from safediff.cli import main
-from safediff.config import preset
+from safediff.config import MODEL_KINDS, preset
 from safediff.data import Dataset
-from safediff.train import train
+from safediff.train import OBJECTIVES, train
 
 SMOKE = preset("smoke")
 
@@ -38,3 +38,9 @@ def test_a_dataset_of_another_robot_is_refused_by_training(data_file, tmp_path):
     with pytest.raises(ValueError, match="is for robot 'point_mass', not 'quadrotor2d'"):
         train("value", envs.ROBOTS["quadrotor2d"], SMOKE, Dataset.load(data_file), tmp_path, progress=False)
     assert not any(tmp_path.iterdir())
+
+
+def test_every_model_kind_the_presets_and_cli_offer_has_one_objective():
+    """The presets' training settings and `safediff train`'s choices are by MODEL_KINDS (config.py,
+    below training); training is by OBJECTIVES: a kind added to one alone is caught here."""
+    assert tuple(OBJECTIVES) == MODEL_KINDS
