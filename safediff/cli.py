@@ -31,6 +31,119 @@ def _at_least(value: int | None, low: int, option: str, why: str = "") -> None:
         raise ValueError(f"{option} must be at least {low}{why}, got {value}")
 
 
+ROBOT_HELP = (
+    f"a registered robot ({', '.join(sorted(envs.ROBOTS))}), one from an installed package's "
+    f"'{envs.registry.ENTRY_POINT_GROUP}' entry point, "
+    "or module:ATTRIBUTE naming a RobotSpec in an importable module (the working directory is searched)"
+)
+MINARI_ID_HELP = (
+    "the Minari dataset's id (default: safediff/<robot>/random-v0); it is written where Minari keeps datasets "
+    "($MINARI_DATASETS_PATH, else ~/.minari/datasets)"
+)
+CHECKPOINT_ROOT_HELP = (
+    f"folder with one checkpoint folder per robot (default: ${paths.CHECKPOINTS_VARIABLE}, else the shipped models)"
+)
+
+
+def _add_ray(parser: argparse.ArgumentParser, what: str) -> None:
+    from safediff.cluster import INSTALL, LOCAL
+
+    parser.add_argument(
+        "--ray",
+        nargs="?",
+        const=LOCAL,
+        metavar="ADDRESS",
+        help=f"run {what} as Ray tasks on the cluster at ADDRESS (HOST:PORT of its head node), or alone on a Ray "
+        f"started on this machine; needs {INSTALL}",
+    )
+
+
+def _add_overwrite(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace existing output files (default: refuse, before any work)"
+    )
+
+
+PLANNER_GROUP = "planner"  # the settings every method shares; each method's own are grouped by their field
+
+
+def _setting_groups() -> dict[str, tuple[type, list[Field]]]:
+    """Every planner setting, by the flat name `PlannerConfig.with_settings` takes, in its group:
+    PlannerConfig's own, then each method's settings dataclass by its field's name."""
+    defaults = PlannerConfig()
+    groups: dict[str, tuple[type, list[Field]]] = {PLANNER_GROUP: (PlannerConfig, [])}
+    for setting in fields(PlannerConfig):
+        value = getattr(defaults, setting.name)
+        if is_dataclass(value):
+            groups[setting.name] = (type(value), list(fields(value)))
+        else:
+            groups[PLANNER_GROUP][1].append(setting)
+    return groups
+
+
+def _add_planner_options(parser: argparse.ArgumentParser, method: bool = False) -> None:
+    """One option per planner setting, its type, default, help and choices those of its dataclass
+    field, grouped as the settings are. `method`: the method's option too (evaluate's; reproduce
+    and demo run several methods, chosen by their own options)."""
+    for group, (owner, settings) in _setting_groups().items():
+        description = "settings every method shares" if owner is PlannerConfig else owner.__doc__
+        options = parser.add_argument_group(group, description)
+        types = get_type_hints(owner)
+        for setting in settings:
+            if setting.name == "method":
+                if method:
+                    options.add_argument(
+                        "--method",
+                        choices=METHODS,
+                        default=setting.default,
+                        help=f"{methods_help()} (default: %(default)s)",
+                    )
+                continue
+            option = "--" + setting.name.replace("_", "-")
+            help = setting.metadata["help"].replace("%", "%%") + " (default: %(default)s)"
+            if types[setting.name] is bool:
+                options.add_argument(option, action=argparse.BooleanOptionalAction, default=setting.default, help=help)
+            else:
+                options.add_argument(
+                    option,
+                    type=types[setting.name],
+                    choices=setting.metadata.get("choices"),
+                    default=setting.default,
+                    help=help,
+                )
+
+
+def _planner_config(args: argparse.Namespace) -> PlannerConfig:
+    """The planner's configuration from the options `_add_planner_options` gave (the method where there is one)."""
+    names = [setting.name for _, settings in _setting_groups().values() for setting in settings]
+    return PlannerConfig().with_settings(**{name: getattr(args, name) for name in names if hasattr(args, name)})
+
+
+def _add_video(commands: argparse._SubParsersAction) -> None:
+    video = commands.add_parser("video", help="record one episode of a model-free policy, to see the benchmark")
+    video.add_argument("--robot", default="point_mass", help=ROBOT_HELP)
+    video.add_argument("--scenario", choices=sorted(envs.SCENARIOS), default="dynamic")
+    video.add_argument("--policy", choices=sorted(POLICIES), default="random")
+    video.add_argument("--seed", type=int, default=0)
+    video.add_argument(
+        "--layout",
+        type=Path,
+        help="JSON layout file: its obstacles instead of the scenario's, of kinds the scenario has (moving ones: "
+        "--scenario dynamic), and optionally start and goal",
+    )
+    video.add_argument("--steps", type=int, help="stop after this many control steps (default: the episode limit)")
+    video.add_argument("--width", type=int, default=640)
+    video.add_argument("--height", type=int, default=480)
+    video.add_argument(
+        "--out",
+        type=Path,
+        default=paths.RUNS_FOLDER / "videos" / "random.mp4",
+        help="an .mp4 or .gif file (default: %(default)s)",
+    )
+    _add_overwrite(video)
+    video.set_defaults(run=_video)
+
+
 def _video(args: argparse.Namespace) -> int:
     _at_least(args.steps, 1, "--steps")
     for option, size in (("--width", args.width), ("--height", args.height)):
@@ -50,6 +163,26 @@ def _video(args: argparse.Namespace) -> int:
     path = write_video(args.out, frames, fps=1 / env.task.robot.control_timestep)
     print(f"wrote {path} ({len(frames)} frames, episode ended: {ending})")
     return 0
+
+
+def _add_collect(commands: argparse._SubParsersAction) -> None:
+    collect = commands.add_parser("collect", help="collect offline data from uniformly random actions")
+    collect.add_argument("--robot", required=True, help=ROBOT_HELP)
+    collect.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
+    collect.add_argument(
+        "--trajectories", type=int, help="trajectories to keep, train and test together (default: the preset's)"
+    )
+    collect.add_argument("--seed", type=int, default=0)
+    collect.add_argument("--out", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
+    collect.add_argument(
+        "--format",
+        choices=("npz", "minari"),
+        default="npz",
+        help=f"npz: our file (default); minari: a Minari dataset (needs {minari_data.INSTALL})",
+    )
+    collect.add_argument("--id", help=MINARI_ID_HELP)
+    _add_overwrite(collect)
+    collect.set_defaults(run=_collect)
 
 
 def _collect(args: argparse.Namespace) -> int:
@@ -79,6 +212,14 @@ def _collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_export_minari(commands: argparse._SubParsersAction) -> None:
+    export = commands.add_parser("export-minari", help="write an .npz dataset as a Minari dataset")
+    export.add_argument("dataset", type=Path, help="an .npz file from `safediff collect`")
+    export.add_argument("--id", help=MINARI_ID_HELP)
+    _add_overwrite(export)
+    export.set_defaults(run=_export_minari)
+
+
 def _export_minari(args: argparse.Namespace) -> int:
     from safediff.data import Dataset
 
@@ -89,13 +230,44 @@ def _export_minari(args: argparse.Namespace) -> int:
     return 0
 
 
-def _load_dataset(data: str):
-    """An .npz file, or else the id of a Minari dataset."""
-    from safediff.data import Dataset
-
-    if data.endswith(".npz") or Path(data).exists():
-        return Dataset.load(data)
-    return minari_data.load(data)
+def _add_train(commands: argparse._SubParsersAction) -> None:
+    train = commands.add_parser("train", help="train a diffusion, value, inverse-dynamics or forward dynamics model")
+    train.add_argument("model", choices=MODEL_KINDS)
+    train.add_argument("--robot", required=True, help=ROBOT_HELP)
+    train.add_argument(
+        "--actions",
+        action="store_true",
+        help=f"diffusion over states and actions ({TRAJECTORY_KINDS[1]}, the paper's w/o ID)",
+    )
+    train.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
+    train.add_argument(
+        "--data", help="an .npz dataset file, or a Minari dataset's id (default: data/<robot>-<preset>.npz)"
+    )
+    train.add_argument(
+        "--out",
+        type=Path,
+        help=f"checkpoint folder (default: {paths.RUNS_FOLDER}/<preset>/<robot>; the shipped checkpoints are "
+        "read-only)",
+    )
+    train.add_argument(
+        "--prediction",
+        choices=PREDICTIONS,
+        help="what the diffusion model predicts (default: the preset's); an x0 model has the file name of an epsilon "
+        "one, so give it its own --out",
+    )
+    train.add_argument(
+        "--steps",
+        type=int,
+        help="training steps (default: the preset's); with --resume, more steps extend a finished run",
+    )
+    train.add_argument(
+        "--batch", type=int, help="batch per process (default: the preset's); N torchrun processes train on N x this"
+    )
+    train.add_argument("--resume", action="store_true", help="continue from <out>/<model>.resume.pt")
+    train.add_argument(
+        "--overwrite", action="store_true", help="replace another run's model of this kind in --out (default: refuse)"
+    )
+    train.set_defaults(run=_train)
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -126,10 +298,49 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _planner_config(args: argparse.Namespace) -> PlannerConfig:
-    """The planner's configuration from the options `_add_planner_options` gave (the method where there is one)."""
-    names = [setting.name for _, settings in _setting_groups().values() for setting in settings]
-    return PlannerConfig().with_settings(**{name: getattr(args, name) for name in names if hasattr(args, name)})
+def _load_dataset(data: str):
+    """An .npz file, or else the id of a Minari dataset."""
+    from safediff.data import Dataset
+
+    if data.endswith(".npz") or Path(data).exists():
+        return Dataset.load(data)
+    return minari_data.load(data)
+
+
+def _add_evaluate(commands: argparse._SubParsersAction) -> None:
+    evaluate = commands.add_parser("evaluate", help="closed-loop evaluation of the planner (episodes batched together)")
+    evaluate.add_argument("--robot", required=True, help=ROBOT_HELP)
+    evaluate.add_argument("--scenario", choices=sorted(envs.SCENARIOS), default="dynamic")
+    evaluate.add_argument(
+        "--trajectory",
+        choices=TRAJECTORY_KINDS,
+        default="states",
+        help="what the diffusion model plans: states (w/ ID, default) or states-actions (w/o ID)",
+    )
+    evaluate.add_argument("--episodes", type=int, default=100)
+    evaluate.add_argument("--seed", type=int, default=0, help="episode e uses seed + e")
+    _add_planner_options(evaluate, method=True)
+    evaluate.add_argument(
+        "--max-steps",
+        type=int,
+        help="shorter episodes than the robot's limit, for a quick look (failures count as this limit)",
+    )
+    models = evaluate.add_mutually_exclusive_group()
+    models.add_argument("--checkpoints", type=Path, help=CHECKPOINT_ROOT_HELP)
+    models.add_argument(
+        "--models",
+        type=Path,
+        metavar="FOLDER",
+        help=f"one robot's checkpoint folder, as `safediff train` writes it ({paths.RUNS_FOLDER}/<preset>/<robot>)",
+    )
+    evaluate.add_argument("--json", type=Path, help="write the results here")
+    evaluate.add_argument(
+        "--video", type=Path, help="folder for rollout videos (Fig. 3 style) of the first --video-episodes episodes"
+    )
+    evaluate.add_argument("--video-episodes", type=int, default=1, help="how many episodes --video records (default 1)")
+    _add_ray(evaluate, "chunks of the episodes (as many as the cluster runs at once)")
+    _add_overwrite(evaluate)
+    evaluate.set_defaults(run=_evaluate)
 
 
 def _evaluate(args: argparse.Namespace) -> int:
@@ -192,275 +403,7 @@ def _video_name(robot: str, args: argparse.Namespace, seed: int) -> str:
     return f"{robot}-{args.scenario}-{args.method}-{args.trajectory}-seed{seed}.mp4"
 
 
-def _reproduce(args: argparse.Namespace) -> int:
-    from safediff.reproduce import REPRODUCE_PRESETS, check, reproduce
-
-    config = REPRODUCE_PRESETS["quick" if args.quick else "full"]
-    if args.robots:
-        config = replace(config, robots=_robot_names(args.robots))
-    if args.trajectories:
-        config = replace(config, trajectories=tuple(args.trajectories))
-    if args.sweep_robots is not None:
-        config = replace(config, sweep_robots=_robot_names(args.sweep_robots))
-    if args.safety_methods is not None:
-        config = replace(config, safety_methods=tuple(args.safety_methods))
-    if args.no_videos:
-        config = replace(config, videos=False)
-    _at_least(args.sweep_episodes, 1, "--sweep-episodes")
-    if args.sweep_episodes is not None:
-        config = replace(config, sweep_episodes=args.sweep_episodes)
-    if args.check:
-        if args.overwrite or args.ray is not None:
-            raise ValueError("--check runs and writes nothing: leave out --overwrite and --ray")
-        problems = check(config, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args))
-        for problem in problems:
-            print(problem)
-        print(
-            f"{args.out}: {len(problems)} difference(s) from what this reproduce would write"
-            if problems
-            else f"{args.out} is what this reproduce writes: it would run no cell and rewrite every table and "
-            "reproduce.json byte for byte"
-        )
-        return 1 if problems else 0
-    print(
-        f"reproduce ({config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}) into {args.out}; "
-        f"finished cells are kept in {args.out / 'runs'} and not run again"
-    )
-    for path in reproduce(
-        config,
-        args.out,
-        paths.checkpoint_root(args.checkpoints),
-        _planner_config(args),
-        overwrite=args.overwrite,
-        ray=args.ray,
-    ):
-        print(f"wrote {path}")
-    print((args.out / "table_iii.md").read_text())
-    return 0
-
-
-def _demo(args: argparse.Namespace) -> int:
-    from safediff.demo import DemoConfig, demo
-
-    _at_least(args.episodes, 1, "--episodes")
-    _at_least(args.search, args.episodes, "--search", " (--episodes)")
-    config = DemoConfig(episodes=args.episodes, search=args.search, seed=args.seed, methods=tuple(args.methods))
-    if args.robots:
-        config = replace(config, robots=_robot_names(args.robots))
-    table, videos, _ = demo(
-        config, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args), overwrite=args.overwrite
-    )
-    print(table)
-    print("\n".join(videos))
-    return 0
-
-
-PLANNER_GROUP = "planner"  # the settings every method shares; each method's own are grouped by their field
-
-
-def _setting_groups() -> dict[str, tuple[type, list[Field]]]:
-    """Every planner setting, by the flat name `PlannerConfig.with_settings` takes, in its group:
-    PlannerConfig's own, then each method's settings dataclass by its field's name."""
-    defaults = PlannerConfig()
-    groups: dict[str, tuple[type, list[Field]]] = {PLANNER_GROUP: (PlannerConfig, [])}
-    for setting in fields(PlannerConfig):
-        value = getattr(defaults, setting.name)
-        if is_dataclass(value):
-            groups[setting.name] = (type(value), list(fields(value)))
-        else:
-            groups[PLANNER_GROUP][1].append(setting)
-    return groups
-
-
-def _add_planner_options(parser: argparse.ArgumentParser, method: bool = False) -> None:
-    """One option per planner setting, its type, default, help and choices those of its dataclass
-    field, grouped as the settings are. `method`: the method's option too (evaluate's; reproduce
-    and demo run several methods, chosen by their own options)."""
-    for group, (owner, settings) in _setting_groups().items():
-        description = "settings every method shares" if owner is PlannerConfig else owner.__doc__
-        options = parser.add_argument_group(group, description)
-        types = get_type_hints(owner)
-        for setting in settings:
-            if setting.name == "method":
-                if method:
-                    options.add_argument(
-                        "--method",
-                        choices=METHODS,
-                        default=setting.default,
-                        help=f"{methods_help()} (default: %(default)s)",
-                    )
-                continue
-            option = "--" + setting.name.replace("_", "-")
-            help = setting.metadata["help"].replace("%", "%%") + " (default: %(default)s)"
-            if types[setting.name] is bool:
-                options.add_argument(option, action=argparse.BooleanOptionalAction, default=setting.default, help=help)
-            else:
-                options.add_argument(
-                    option,
-                    type=types[setting.name],
-                    choices=setting.metadata.get("choices"),
-                    default=setting.default,
-                    help=help,
-                )
-
-
-ROBOT_HELP = (
-    f"a registered robot ({', '.join(sorted(envs.ROBOTS))}), one from an installed package's "
-    f"'{envs.registry.ENTRY_POINT_GROUP}' entry point, "
-    "or module:ATTRIBUTE naming a RobotSpec in an importable module (the working directory is searched)"
-)
-MINARI_ID_HELP = (
-    "the Minari dataset's id (default: safediff/<robot>/random-v0); it is written where Minari keeps datasets "
-    "($MINARI_DATASETS_PATH, else ~/.minari/datasets)"
-)
-CHECKPOINT_ROOT_HELP = (
-    f"folder with one checkpoint folder per robot (default: ${paths.CHECKPOINTS_VARIABLE}, else the shipped models)"
-)
-
-
-def _add_ray(parser: argparse.ArgumentParser, what: str) -> None:
-    from safediff.cluster import INSTALL, LOCAL
-
-    parser.add_argument(
-        "--ray",
-        nargs="?",
-        const=LOCAL,
-        metavar="ADDRESS",
-        help=f"run {what} as Ray tasks on the cluster at ADDRESS (HOST:PORT of its head node), or alone on a Ray "
-        f"started on this machine; needs {INSTALL}",
-    )
-
-
-def _add_overwrite(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--overwrite", action="store_true", help="replace existing output files (default: refuse, before any work)"
-    )
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="safediff", description=__doc__)
-    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    commands = parser.add_subparsers(dest="command", required=True)
-
-    video = commands.add_parser("video", help="record one episode of a model-free policy, to see the benchmark")
-    video.add_argument("--robot", default="point_mass", help=ROBOT_HELP)
-    video.add_argument("--scenario", choices=sorted(envs.SCENARIOS), default="dynamic")
-    video.add_argument("--policy", choices=sorted(POLICIES), default="random")
-    video.add_argument("--seed", type=int, default=0)
-    video.add_argument(
-        "--layout",
-        type=Path,
-        help="JSON layout file: its obstacles instead of the scenario's, of kinds the scenario has (moving ones: "
-        "--scenario dynamic), and optionally start and goal",
-    )
-    video.add_argument("--steps", type=int, help="stop after this many control steps (default: the episode limit)")
-    video.add_argument("--width", type=int, default=640)
-    video.add_argument("--height", type=int, default=480)
-    video.add_argument(
-        "--out",
-        type=Path,
-        default=paths.RUNS_FOLDER / "videos" / "random.mp4",
-        help="an .mp4 or .gif file (default: %(default)s)",
-    )
-    _add_overwrite(video)
-    video.set_defaults(run=_video)
-
-    collect = commands.add_parser("collect", help="collect offline data from uniformly random actions")
-    collect.add_argument("--robot", required=True, help=ROBOT_HELP)
-    collect.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
-    collect.add_argument(
-        "--trajectories", type=int, help="trajectories to keep, train and test together (default: the preset's)"
-    )
-    collect.add_argument("--seed", type=int, default=0)
-    collect.add_argument("--out", type=Path, help="dataset file (default: data/<robot>-<preset>.npz)")
-    collect.add_argument(
-        "--format",
-        choices=("npz", "minari"),
-        default="npz",
-        help=f"npz: our file (default); minari: a Minari dataset (needs {minari_data.INSTALL})",
-    )
-    collect.add_argument("--id", help=MINARI_ID_HELP)
-    _add_overwrite(collect)
-    collect.set_defaults(run=_collect)
-
-    export = commands.add_parser("export-minari", help="write an .npz dataset as a Minari dataset")
-    export.add_argument("dataset", type=Path, help="an .npz file from `safediff collect`")
-    export.add_argument("--id", help=MINARI_ID_HELP)
-    _add_overwrite(export)
-    export.set_defaults(run=_export_minari)
-
-    train = commands.add_parser("train", help="train a diffusion, value, inverse-dynamics or forward dynamics model")
-    train.add_argument("model", choices=MODEL_KINDS)
-    train.add_argument("--robot", required=True, help=ROBOT_HELP)
-    train.add_argument(
-        "--actions",
-        action="store_true",
-        help=f"diffusion over states and actions ({TRAJECTORY_KINDS[1]}, the paper's w/o ID)",
-    )
-    train.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
-    train.add_argument(
-        "--data", help="an .npz dataset file, or a Minari dataset's id (default: data/<robot>-<preset>.npz)"
-    )
-    train.add_argument(
-        "--out",
-        type=Path,
-        help=f"checkpoint folder (default: {paths.RUNS_FOLDER}/<preset>/<robot>; the shipped checkpoints are "
-        "read-only)",
-    )
-    train.add_argument(
-        "--prediction",
-        choices=PREDICTIONS,
-        help="what the diffusion model predicts (default: the preset's); an x0 model has the file name of an epsilon "
-        "one, so give it its own --out",
-    )
-    train.add_argument(
-        "--steps",
-        type=int,
-        help="training steps (default: the preset's); with --resume, more steps extend a finished run",
-    )
-    train.add_argument(
-        "--batch", type=int, help="batch per process (default: the preset's); N torchrun processes train on N x this"
-    )
-    train.add_argument("--resume", action="store_true", help="continue from <out>/<model>.resume.pt")
-    train.add_argument(
-        "--overwrite", action="store_true", help="replace another run's model of this kind in --out (default: refuse)"
-    )
-    train.set_defaults(run=_train)
-
-    evaluate = commands.add_parser("evaluate", help="closed-loop evaluation of the planner (episodes batched together)")
-    evaluate.add_argument("--robot", required=True, help=ROBOT_HELP)
-    evaluate.add_argument("--scenario", choices=sorted(envs.SCENARIOS), default="dynamic")
-    evaluate.add_argument(
-        "--trajectory",
-        choices=TRAJECTORY_KINDS,
-        default="states",
-        help="what the diffusion model plans: states (w/ ID, default) or states-actions (w/o ID)",
-    )
-    evaluate.add_argument("--episodes", type=int, default=100)
-    evaluate.add_argument("--seed", type=int, default=0, help="episode e uses seed + e")
-    _add_planner_options(evaluate, method=True)
-    evaluate.add_argument(
-        "--max-steps",
-        type=int,
-        help="shorter episodes than the robot's limit, for a quick look (failures count as this limit)",
-    )
-    models = evaluate.add_mutually_exclusive_group()
-    models.add_argument("--checkpoints", type=Path, help=CHECKPOINT_ROOT_HELP)
-    models.add_argument(
-        "--models",
-        type=Path,
-        metavar="FOLDER",
-        help=f"one robot's checkpoint folder, as `safediff train` writes it ({paths.RUNS_FOLDER}/<preset>/<robot>)",
-    )
-    evaluate.add_argument("--json", type=Path, help="write the results here")
-    evaluate.add_argument(
-        "--video", type=Path, help="folder for rollout videos (Fig. 3 style) of the first --video-episodes episodes"
-    )
-    evaluate.add_argument("--video-episodes", type=int, default=1, help="how many episodes --video records (default 1)")
-    _add_ray(evaluate, "chunks of the episodes (as many as the cluster runs at once)")
-    _add_overwrite(evaluate)
-    evaluate.set_defaults(run=_evaluate)
-
+def _add_reproduce(commands: argparse._SubParsersAction) -> None:
     reproduce = commands.add_parser("reproduce", help="the paper's Table III, Fig. 1 and Fig. 2 into one folder")
     reproduce.add_argument("--quick", action="store_true", help="fewer episodes per cell (said on every figure)")
     reproduce.add_argument(
@@ -514,6 +457,55 @@ def build_parser() -> argparse.ArgumentParser:
     _add_planner_options(reproduce)
     reproduce.set_defaults(run=_reproduce)
 
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from safediff.reproduce import REPRODUCE_PRESETS, check, reproduce
+
+    config = REPRODUCE_PRESETS["quick" if args.quick else "full"]
+    if args.robots:
+        config = replace(config, robots=_robot_names(args.robots))
+    if args.trajectories:
+        config = replace(config, trajectories=tuple(args.trajectories))
+    if args.sweep_robots is not None:
+        config = replace(config, sweep_robots=_robot_names(args.sweep_robots))
+    if args.safety_methods is not None:
+        config = replace(config, safety_methods=tuple(args.safety_methods))
+    if args.no_videos:
+        config = replace(config, videos=False)
+    _at_least(args.sweep_episodes, 1, "--sweep-episodes")
+    if args.sweep_episodes is not None:
+        config = replace(config, sweep_episodes=args.sweep_episodes)
+    if args.check:
+        if args.overwrite or args.ray is not None:
+            raise ValueError("--check runs and writes nothing: leave out --overwrite and --ray")
+        problems = check(config, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args))
+        for problem in problems:
+            print(problem)
+        print(
+            f"{args.out}: {len(problems)} difference(s) from what this reproduce would write"
+            if problems
+            else f"{args.out} is what this reproduce writes: it would run no cell and rewrite every table and "
+            "reproduce.json byte for byte"
+        )
+        return 1 if problems else 0
+    print(
+        f"reproduce ({config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}) into {args.out}; "
+        f"finished cells are kept in {args.out / 'runs'} and not run again"
+    )
+    for path in reproduce(
+        config,
+        args.out,
+        paths.checkpoint_root(args.checkpoints),
+        _planner_config(args),
+        overwrite=args.overwrite,
+        ray=args.ray,
+    ):
+        print(f"wrote {path}")
+    print((args.out / "table_iii.md").read_text())
+    return 0
+
+
+def _add_demo(commands: argparse._SubParsersAction) -> None:
     from safediff.demo import DEMO_METHODS, DemoConfig
 
     demo_defaults = DemoConfig()
@@ -552,6 +544,41 @@ def build_parser() -> argparse.ArgumentParser:
     _add_overwrite(demo)
     _add_planner_options(demo)
     demo.set_defaults(run=_demo)
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from safediff.demo import DemoConfig, demo
+
+    _at_least(args.episodes, 1, "--episodes")
+    _at_least(args.search, args.episodes, "--search", " (--episodes)")
+    config = DemoConfig(episodes=args.episodes, search=args.search, seed=args.seed, methods=tuple(args.methods))
+    if args.robots:
+        config = replace(config, robots=_robot_names(args.robots))
+    table, videos, _ = demo(
+        config, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args), overwrite=args.overwrite
+    )
+    print(table)
+    print("\n".join(videos))
+    return 0
+
+
+COMMANDS = (  # each adds its subcommand, in the order the help lists them
+    _add_video,
+    _add_collect,
+    _add_export_minari,
+    _add_train,
+    _add_evaluate,
+    _add_reproduce,
+    _add_demo,
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="safediff", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True)
+    for add in COMMANDS:
+        add(commands)
     return parser
 
 
