@@ -235,10 +235,13 @@ def _add_train(commands: argparse._SubParsersAction) -> None:
     train.add_argument("model", choices=MODEL_KINDS)
     train.add_argument("--robot", required=True, help=ROBOT_HELP)
     train.add_argument(
-        "--actions",
-        action="store_true",
-        help=f"diffusion over states and actions ({TRAJECTORY_KINDS[1]}, the paper's w/o ID)",
+        "--trajectory",
+        choices=TRAJECTORY_KINDS,
+        default="states",
+        help="what a diffusion model plans: states (w/ ID, default) or states-actions (w/o ID); the other model "
+        "kinds ignore it",
     )
+    train.add_argument("--actions", action="store_true", help=argparse.SUPPRESS)  # the old spelling, refused
     train.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
     train.add_argument(
         "--data", help="an .npz dataset file, or a Minari dataset's id (default: data/<robot>-<preset>.npz)"
@@ -274,6 +277,8 @@ def _train(args: argparse.Namespace) -> int:
     from safediff.distributed import Processes
     from safediff.train import train
 
+    if args.actions:
+        raise ValueError("--actions is spelled --trajectory states-actions now, as in evaluate")
     chosen = preset(args.preset)
     if args.prediction:
         chosen = replace(chosen, diffusion=replace(chosen.diffusion, prediction=args.prediction))
@@ -289,9 +294,15 @@ def _train(args: argparse.Namespace) -> int:
         args.out or paths.default_training_folder(robot.name, chosen.name), "checkpoint folder"
     )
     dataset = _load_dataset(args.data or str(paths.default_data(robot.name, chosen.name)))
-    trajectory = ("states-actions" if args.actions else "states") if args.model == "diffusion" else None
     checkpoint = train(
-        args.model, robot, chosen, dataset, out, trajectory=trajectory, resume=args.resume, overwrite=args.overwrite
+        args.model,
+        robot,
+        chosen,
+        dataset,
+        out,
+        trajectory=args.trajectory,
+        resume=args.resume,
+        overwrite=args.overwrite,
     )
     if Processes.from_environment().main:  # under torchrun, one report
         print(f"best held-out loss {checkpoint.held_out_loss:.5f} at step {checkpoint.step}; checkpoint in {out}")

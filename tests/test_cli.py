@@ -5,6 +5,7 @@ import importlib.metadata
 import json
 import re
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -85,3 +86,20 @@ def test_version_prints_the_packages_version_kept_in_one_place(capsys):
     project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
     assert "version" not in project["project"] and project["project"]["dynamic"] == ["version"]
     assert project["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "safediff.__version__"}
+
+
+def test_train_takes_the_trajectory_kind_as_evaluate_spells_it(tmp_path, monkeypatch, capsys):
+    """`train --trajectory` reaches the training; the old `--actions` is refused, naming the new spelling."""
+    trained = []
+    monkeypatch.setattr("safediff.cli._load_dataset", lambda data: None)
+    checkpoint = SimpleNamespace(held_out_loss=0.0, step=0)
+    monkeypatch.setattr("safediff.train.train", lambda *a, trajectory, **k: trained.append(trajectory) or checkpoint)
+    train = ["train", "diffusion", "--robot", "point_mass", "--out", str(tmp_path / "ck")]
+    assert main([*train, "--trajectory", "states-actions"]) == 0
+    assert main(train) == 0
+    assert trained == ["states-actions", "states"]
+    capsys.readouterr()
+    assert main([*train, "--actions"]) == 2
+    error = capsys.readouterr().err
+    assert "--trajectory states-actions" in error and len(error.splitlines()) == 1
+    assert len(trained) == 2

@@ -41,7 +41,7 @@ from safediff.planning.step import SafetyStage, StageParts
 
 # The models a method may read (`Models` fields), each with what it is and the command that trains it.
 MODELS = {
-    "diffusion": ("the trajectory diffusion model", "safediff train diffusion --robot {robot}{actions}"),
+    "diffusion": ("the trajectory diffusion model", "safediff train diffusion --robot {robot}{trajectory}"),
     "value": ("the value model", "safediff train value --robot {robot}"),
     "inverse_dynamics": ("the inverse dynamics model", "safediff train inverse-dynamics --robot {robot}"),
     "dynamics": ("a forward dynamics model", "safediff train dynamics --robot {robot}"),
@@ -92,11 +92,11 @@ class Method:
         for name in self.needs:
             if getattr(models, name) is None and not (name == "inverse_dynamics" and models.trajectory != "states"):
                 what, command = MODELS[name]
-                actions = " --actions" if models.trajectory == "states-actions" else ""
+                trajectory = " --trajectory states-actions" if models.trajectory == "states-actions" else ""
                 loaded = " and load the models with dynamics=True" if name == "dynamics" else ""
                 raise ValueError(
                     f"method {self.name!r} needs {what}: train one with "
-                    f"`{command.format(robot=models.robot.name, actions=actions)}`{loaded}"
+                    f"`{command.format(robot=models.robot.name, trajectory=trajectory)}`{loaded}"
                 )
 
 
