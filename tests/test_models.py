@@ -192,7 +192,13 @@ def test_collect_and_train_from_the_command_line(tmp_path, capsys):
         == 0
     )
     assert Dataset.load(data).trajectories == 80
-    for model in (["diffusion"], ["diffusion", "--trajectory", "states-actions"], ["value"], ["inverse-dynamics"], ["dynamics"]):
+    for model in (
+        ["diffusion"],
+        ["diffusion", "--trajectory", "states-actions"],
+        ["value"],
+        ["inverse-dynamics"],
+        ["dynamics"],
+    ):
         assert (
             main(
                 [
