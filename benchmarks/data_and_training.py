@@ -21,10 +21,10 @@ import torch
 import envs
 from envs import ObstaclePool
 from envs.scene import build_model
-from safediff.checkpoint import build_network
+from safediff.models.checkpoint import build_network
 from safediff.config import preset
-from safediff.data import collect
-from safediff.diffusion import NoiseSchedule
+from safediff.data.dataset import collect
+from safediff.models.schedule import NoiseSchedule
 from safediff.train import Batches
 
 

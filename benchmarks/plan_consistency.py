@@ -4,7 +4,7 @@ does their first action, which the robot executes, lead where the plan goes?
 First control step (K denoising levels from noise, no safety stage, 8 episodes x B plans): the
 median length of the plans' first position step against their later steps, and how far the
 plan's second position is from where its first action takes its first state under the robot's
-equations (`model_errors.first_step_gaps`). Then whole episodes with the default planner: their
+equations (`safediff.models.errors.first_step_gaps`). Then whole episodes with the default planner: their
 outcomes and the share of executed actions within 2 % of a limit of the action set, per action
 coordinate. `--swap` runs the episodes again executing the action the learned inverse dynamics
 reads off the chosen plan's first two states (an instrument: whether the plan's states are
@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 
 import envs
-from safediff.checkpoint import Checkpoint, Models
-from safediff.evaluate import run_episodes, summarise
-from safediff.model_errors import first_step_gaps
+from safediff.models.checkpoint import Checkpoint, Models
+from safediff.evaluation.episodes import run_episodes, summarise
+from safediff.models.errors import first_step_gaps
 from safediff.paths import robot_checkpoints
 from safediff.planning import Planner, PlannerConfig, selection
 

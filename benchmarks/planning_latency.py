@@ -20,7 +20,7 @@ import torch
 
 import envs
 from safediff.paths import checkpoint_root
-from safediff.checkpoint import Models
+from safediff.models.checkpoint import Models
 from safediff.planning import METHODS, MPC_METHODS, NEEDS_DYNAMICS, Planner, PlannerConfig, make_planner
 
 

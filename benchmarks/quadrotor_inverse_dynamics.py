@@ -20,8 +20,8 @@ import numpy as np
 import torch
 
 from envs import quadrotor2d
-from safediff.checkpoint import Models
-from safediff.evaluate import run_episodes, summarise
+from safediff.models.checkpoint import Models
+from safediff.evaluation.episodes import run_episodes, summarise
 from safediff.paths import robot_checkpoints
 from safediff.planning import PlannerConfig, selection
 

@@ -20,9 +20,10 @@ from pathlib import Path
 
 import torch
 
-from safediff import cluster, paths
+from safediff import paths
+from safediff.reproduce import cluster
 from safediff.planning import PlannerConfig
-from safediff.reproduce import REPRODUCE_PRESETS, reproduce, requests
+from safediff.reproduce.driver import REPRODUCE_PRESETS, reproduce, requests
 
 
 def main() -> None:

@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 
 import envs
-from safediff.checkpoint import Checkpoint
-from safediff.data import Dataset
-from safediff.model_errors import forward_dynamics_errors, inverse_dynamics_errors
+from safediff.models.checkpoint import Checkpoint
+from safediff.data.dataset import Dataset
+from safediff.models.errors import forward_dynamics_errors, inverse_dynamics_errors
 from safediff.paths import checkpoint_root
 
 

@@ -13,7 +13,8 @@ from envs.policies import POLICIES, make_policy
 from envs.files import write_atomically
 from envs.render import RenderingUnavailable
 from envs.video import caption_episode, record_episode, write_video
-from safediff import __version__, minari_data, paths
+from safediff import __version__, paths
+from safediff.data import minari
 from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
 from safediff.planning.config import PlannerConfig
 from safediff.planning.methods import METHODS, NEEDS_DYNAMICS, methods_help
@@ -46,7 +47,7 @@ CHECKPOINT_ROOT_HELP = (
 
 
 def _add_ray(parser: argparse.ArgumentParser, what: str) -> None:
-    from safediff.cluster import INSTALL, LOCAL
+    from safediff.reproduce.cluster import INSTALL, LOCAL
 
     parser.add_argument(
         "--ray",
@@ -178,7 +179,7 @@ def _add_collect(commands: argparse._SubParsersAction) -> None:
         "--format",
         choices=("npz", "minari"),
         default="npz",
-        help=f"npz: our file (default); minari: a Minari dataset (needs {minari_data.INSTALL})",
+        help=f"npz: our file (default); minari: a Minari dataset (needs {minari.INSTALL})",
     )
     collect.add_argument("--id", help=MINARI_ID_HELP)
     _add_overwrite(collect)
@@ -186,7 +187,7 @@ def _add_collect(commands: argparse._SubParsersAction) -> None:
 
 
 def _collect(args: argparse.Namespace) -> int:
-    from safediff.data import collect
+    from safediff.data.dataset import collect
 
     chosen = preset(args.preset)
     _at_least(args.trajectories, 1, "--trajectories")
@@ -195,7 +196,7 @@ def _collect(args: argparse.Namespace) -> int:
     if args.format == "minari":
         if args.out:
             raise ValueError("--out names an .npz file; a Minari dataset is named with --id")
-        dataset_id = minari_data.check_id(args.id, robot.name, args.overwrite)
+        dataset_id = minari.check_id(args.id, robot.name, args.overwrite)
     else:
         out = paths.check_output_file(
             args.out or paths.default_data(robot.name, chosen.name), "dataset", args.overwrite, (".npz",)
@@ -203,7 +204,7 @@ def _collect(args: argparse.Namespace) -> int:
     dataset = collect(robot, config, chosen.horizon(robot), seed=args.seed)
     held_out = int(dataset.test.sum())
     if args.format == "minari":
-        where = f"Minari dataset {minari_data.export(dataset, dataset_id, args.overwrite)}"
+        where = f"Minari dataset {minari.export(dataset, dataset_id, args.overwrite)}"
     else:
         where = dataset.save(out)
     print(
@@ -221,11 +222,11 @@ def _add_export_minari(commands: argparse._SubParsersAction) -> None:
 
 
 def _export_minari(args: argparse.Namespace) -> int:
-    from safediff.data import Dataset
+    from safediff.data.dataset import Dataset
 
-    minari_data.require_minari()
+    minari.require_minari()
     dataset = Dataset.load(args.dataset)
-    dataset_id = minari_data.export(dataset, args.id, args.overwrite)
+    dataset_id = minari.export(dataset, args.id, args.overwrite)
     print(f"wrote Minari dataset {dataset_id} ({dataset.trajectories} episodes) from {args.dataset}")
     return 0
 
@@ -311,11 +312,11 @@ def _train(args: argparse.Namespace) -> int:
 
 def _load_dataset(data: str):
     """An .npz file, or else the id of a Minari dataset."""
-    from safediff.data import Dataset
+    from safediff.data.dataset import Dataset
 
     if data.endswith(".npz") or Path(data).exists():
         return Dataset.load(data)
-    return minari_data.load(data)
+    return minari.load(data)
 
 
 def _add_evaluate(commands: argparse._SubParsersAction) -> None:
@@ -357,10 +358,10 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
 def _evaluate(args: argparse.Namespace) -> int:
     import json
 
-    from safediff.evaluate import evaluate
-    from safediff.checkpoint import Models
-    from safediff.reproduce import success_with_interval
-    from safediff.videos import record
+    from safediff.evaluation.episodes import evaluate
+    from safediff.models.checkpoint import Models
+    from safediff.reproduce.driver import success_with_interval
+    from safediff.evaluation.videos import record
 
     robot = envs.robot_spec(args.robot)
     _at_least(args.episodes, 1, "--episodes")
@@ -391,7 +392,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         paths.check_replaceable([args.video / name for name in video_names], "--video", args.overwrite)
     runner = {}
     if args.ray is not None:
-        from safediff.cluster import episode_runner
+        from safediff.reproduce.cluster import episode_runner
 
         runner = {"runner": episode_runner(args.ray)}
     summary = evaluate(models, args.scenario, config, args.episodes, seed=args.seed, max_steps=args.max_steps, **runner)
@@ -470,7 +471,7 @@ def _add_reproduce(commands: argparse._SubParsersAction) -> None:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from safediff.reproduce import REPRODUCE_PRESETS, check, reproduce
+    from safediff.reproduce.driver import REPRODUCE_PRESETS, check, reproduce
 
     config = REPRODUCE_PRESETS["quick" if args.quick else "full"]
     if args.robots:
@@ -517,7 +518,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _add_demo(commands: argparse._SubParsersAction) -> None:
-    from safediff.demo import DEMO_METHODS, DemoConfig
+    from safediff.evaluation.demo import DEMO_METHODS, DemoConfig
 
     demo_defaults = DemoConfig()
     demo = commands.add_parser(
@@ -558,7 +559,7 @@ def _add_demo(commands: argparse._SubParsersAction) -> None:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from safediff.demo import DemoConfig, demo
+    from safediff.evaluation.demo import DemoConfig, demo
 
     _at_least(args.episodes, 1, "--episodes")
     _at_least(args.search, args.episodes, "--search", " (--episodes)")

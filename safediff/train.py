@@ -33,14 +33,14 @@ from torch import nn
 from tqdm import tqdm
 
 import envs
-from safediff import figures
-from safediff.checkpoint import Checkpoint, atomic_save, build_network, checkpoint_name, read
 from safediff.config import TRAJECTORY_KINDS, Preset, TrainConfig
-from safediff.data import Dataset
-from safediff.diffusion import NoiseSchedule
+from safediff.data.dataset import Dataset
 from safediff.distributed import Processes
-from safediff.normaliser import Normaliser
+from safediff.models.checkpoint import Checkpoint, atomic_save, build_network, checkpoint_name, read
+from safediff.models.normaliser import Normaliser
+from safediff.models.schedule import NoiseSchedule
 from safediff.paths import check_output_folder, check_replaceable
+from safediff.reproduce import figures
 
 NEAR_GOAL_SPREAD = 1.0  # m, spread of the value model's goals drawn near a window's path
 VALUE_TARGET = "-sqrt(mean_t |p_t - g|^2) / arena"  # a strictly increasing function of R_g for a fixed H

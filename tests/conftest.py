@@ -9,8 +9,8 @@ import pytest
 import envs
 from helpers import SHIPPED_ROBOTS
 from safediff.config import preset
-from safediff.data import collect
-from safediff.checkpoint import Models
+from safediff.data.dataset import collect
+from safediff.models.checkpoint import Models
 from safediff.train import train
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples" / "unicycle"))

@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 
 import envs
 from envs import Obstacle, ObstacleSchedule
-from safediff.evaluate import run_episodes
-from safediff.normaliser import Normaliser
+from safediff.evaluation.episodes import run_episodes
+from safediff.models.normaliser import Normaliser
 from safediff.planning import PlannerConfig, make_planner
 from safediff.planning.barrier import BarrierSettings, BarrierUpdate
 from safediff.planning.mppi import MPCSettings

@@ -11,11 +11,11 @@ import pytest
 
 from helpers import _no_work
 from safediff import paths
-from safediff.cells import recorded_settings, settings_key
-from safediff.checkpoint import Models
+from safediff.reproduce.cells import recorded_settings, settings_key
+from safediff.models.checkpoint import Models
 from safediff.cli import main
 from safediff.planning import NEEDS_DYNAMICS, PlannerConfig
-from safediff.reproduce import REPRODUCE_PRESETS, Cell, Reproduction, requests, safety_table, table_iii
+from safediff.reproduce.driver import REPRODUCE_PRESETS, Cell, Reproduction, requests, safety_table, table_iii
 
 ROOT = Path(__file__).parent.parent
 RESULTS = ROOT / "results"
@@ -94,8 +94,8 @@ def test_settings_grouped_in_their_own_dataclass_keep_their_cells_names():
 @pytest.fixture
 def committed_copy(tmp_path, monkeypatch) -> Path:
     """A copy of results/ (nothing committed is touched), in which no cell may run and no video be recorded."""
-    _no_work(monkeypatch, "safediff.reproduce", "_evaluate_cell")
-    _no_work(monkeypatch, "safediff.reproduce", "record")
+    _no_work(monkeypatch, "safediff.reproduce.driver", "_evaluate_cell")
+    _no_work(monkeypatch, "safediff.reproduce.driver", "record")
     return Path(shutil.copytree(RESULTS, tmp_path / "results"))
 
 

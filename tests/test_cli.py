@@ -11,12 +11,12 @@ import pytest
 
 import safediff
 from helpers import _no_work
-from safediff import reproduce
+from safediff.reproduce import driver
 from safediff.cli import main
 
 
 def test_bad_output_paths_are_refused_before_any_evaluation(smoke_models, tmp_path, monkeypatch, capsys):
-    _no_work(monkeypatch, "safediff.evaluate", "evaluate")
+    _no_work(monkeypatch, "safediff.evaluation.episodes", "evaluate")
     folder = str(smoke_models["states"].diffusion_path.parent)
     evaluate = ["evaluate", "--robot", "point_mass", "--episodes", "1", "--models", folder]
     existing = tmp_path / "a_file"
@@ -32,7 +32,7 @@ def test_bad_output_paths_are_refused_before_any_evaluation(smoke_models, tmp_pa
 
 
 def test_collect_refuses_a_folder_or_an_existing_dataset_before_collecting(tmp_path, monkeypatch, capsys):
-    _no_work(monkeypatch, "safediff.data", "collect")
+    _no_work(monkeypatch, "safediff.data.dataset", "collect")
     assert main(["collect", "--robot", "point_mass", "--preset", "smoke", "--out", str(tmp_path)]) == 2
     assert "is a folder" in capsys.readouterr().err
     existing = tmp_path / "kept.npz"
@@ -55,7 +55,7 @@ def test_collect_refuses_a_folder_or_an_existing_dataset_before_collecting(tmp_p
     ],
 )
 def test_out_of_range_settings_say_the_valid_range_before_any_work(arguments, message, monkeypatch, capsys):
-    _no_work(monkeypatch, "safediff.evaluate", "evaluate")
+    _no_work(monkeypatch, "safediff.evaluation.episodes", "evaluate")
     _no_work(monkeypatch, "envs.video", "record_episode")
     assert main(arguments) == 2
     assert re.search(message, capsys.readouterr().err)
@@ -64,11 +64,11 @@ def test_out_of_range_settings_say_the_valid_range_before_any_work(arguments, me
 def test_evaluate_prints_rounded_numbers_and_writes_every_digit(smoke_models, tmp_path, monkeypatch, capsys):
     summary = {"success_rate": 1 / 3, "episodes": 3, "mean_timesteps": 70 / 3, "per_episode": []}
     summary |= {"collisions": 1, "out_of_bounds": 0, "timeouts": 1}
-    monkeypatch.setattr("safediff.evaluate.evaluate", lambda *a, **k: summary)
+    monkeypatch.setattr("safediff.evaluation.episodes.evaluate", lambda *a, **k: summary)
     out = tmp_path / "result.json"
     folder = str(smoke_models["states"].diffusion_path.parent)
     assert main(["evaluate", "--robot", "point_mass", "--models", folder, "--episodes", "3", "--json", str(out)]) == 0
-    low, high = reproduce.wilson(1, 3)
+    low, high = driver.wilson(1, 3)
     assert (
         f"point_mass dynamic projection states: success_rate 0.33 [{low:.2f}, {high:.2f}] (95 % CI), "
         "mean_timesteps 23.3, collisions 1, out_of_bounds 0, timeouts 1\n"

@@ -7,10 +7,11 @@ import sys
 
 import pytest
 
-from safediff import cli, cluster
-from safediff.evaluate import evaluate
+from safediff import cli
+from safediff.reproduce import cluster
+from safediff.evaluation.episodes import evaluate
 from safediff.planning import PlannerConfig
-from safediff.reproduce import ReproduceConfig, reproduce
+from safediff.reproduce.driver import ReproduceConfig, reproduce
 
 pytest.importorskip("ray")
 

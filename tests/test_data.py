@@ -6,7 +6,7 @@ import pytest
 
 import envs
 from safediff.config import preset
-from safediff.data import Dataset, collect
+from safediff.data.dataset import Dataset, collect
 
 SMOKE = preset("smoke")
 

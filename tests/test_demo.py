@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from envs.video import caption, replay_episode
-from safediff.demo import DemoConfig, demo, showcase
-from safediff.evaluate import EpisodeResult, episode_environment, run_episodes
+from safediff.evaluation.demo import DemoConfig, demo, showcase
+from safediff.evaluation.episodes import EpisodeResult, episode_environment, run_episodes
 from safediff.planning import MPCSettings, PlannerConfig
-from safediff.videos import plan_overlays, record, trace_frames
+from safediff.evaluation.videos import plan_overlays, record, trace_frames
 
 CONFIG = PlannerConfig(batch=2, warm_start=2, mpc=MPCSettings(samples=32, mpc_iterations=1))
 SHORT = 8  # control steps
@@ -38,7 +38,7 @@ def test_without_such_a_seed_the_first_where_outcomes_differ_is_shown_and_none_w
 
 
 def test_the_demo_searches_in_rounds_up_to_its_bound_and_says_when_no_seed_differs(smoke_models, tmp_path, monkeypatch):
-    monkeypatch.setattr("safediff.demo.showcase", lambda results, methods: None)
+    monkeypatch.setattr("safediff.evaluation.demo.showcase", lambda results, methods: None)
     checkpoints = smoke_models["states"].diffusion_path.parent.parent
     config = DemoConfig(episodes=2, search=3, robots=("point_mass",), max_steps=SHORT, width=96, height=72, gif=False)
     table, lines, written = demo(config, tmp_path, checkpoints, CONFIG)
@@ -102,6 +102,6 @@ def test_an_episode_run_without_a_trace_has_no_video(smoke_models):
     ],
 )
 def test_bad_demo_settings_are_refused_before_any_episode(changes, message, tmp_path, monkeypatch):
-    monkeypatch.setattr("safediff.demo.run_episodes", lambda *a, **k: pytest.fail("an episode ran"))
+    monkeypatch.setattr("safediff.evaluation.demo.run_episodes", lambda *a, **k: pytest.fail("an episode ran"))
     with pytest.raises(ValueError, match=message):
         demo(DemoConfig(**changes), tmp_path, tmp_path)

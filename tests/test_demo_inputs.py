@@ -9,14 +9,14 @@ CONFIG = PlannerConfig(batch=2, warm_start=2)
 
 
 def test_demo_checks_every_robots_models_before_running_any(smoke_models, tmp_path, monkeypatch):
-    _no_work(monkeypatch, "safediff.demo", "run_episodes")
+    _no_work(monkeypatch, "safediff.evaluation.demo", "run_episodes")
     root = tmp_path / "checkpoints"
     root.mkdir()
     (root / "point_mass").symlink_to(smoke_models["states"].diffusion_path.parent)
     (root / "quadrotor2d").mkdir(parents=True)
     for name in ("diffusion-states.pt", "value.pt", "inverse-dynamics.pt"):
         (root / "quadrotor2d" / name).write_bytes(b"damaged")
-    from safediff.demo import DemoConfig, demo
+    from safediff.evaluation.demo import DemoConfig, demo
 
     with pytest.raises(ValueError, match="quadrotor2d/diffusion-states.pt cannot be read"):
         demo(DemoConfig(episodes=1, robots=("point_mass", "quadrotor2d")), tmp_path / "videos", root, CONFIG)

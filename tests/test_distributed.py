@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import envs
-from safediff.checkpoint import Checkpoint
+from safediff.models.checkpoint import Checkpoint
 from safediff.config import preset
-from safediff.data import collect
+from safediff.data.dataset import collect
 
 FILES = {".pt", ".resume.pt", ".csv", ".png"}
 

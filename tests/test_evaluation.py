@@ -11,9 +11,9 @@ import pytest
 import envs
 from envs import Layout, Obstacle, ObstacleSchedule
 from safediff.cli import main
-from safediff.evaluate import evaluate, run_episodes
+from safediff.evaluation.episodes import evaluate, run_episodes
 from safediff.planning import METHODS, MPCSettings, PlannerConfig, Policy
-from safediff.reproduce import SAFETY_METHODS, ReproduceConfig, reproduce, wilson
+from safediff.reproduce.driver import SAFETY_METHODS, ReproduceConfig, reproduce, wilson
 
 CONFIG = PlannerConfig(batch=2, warm_start=2, mpc=MPCSettings(samples=32, mpc_iterations=1))
 SHORT = 12  # control steps: smoke models rarely reach a goal, and full-length episodes only cost time

@@ -17,8 +17,8 @@ from hypothesis import strategies as st
 
 import envs
 from envs import Obstacle, ObstacleSchedule
-from safediff.evaluate import evaluate, run_episodes
-from safediff.normaliser import Normaliser
+from safediff.evaluation.episodes import evaluate, run_episodes
+from safediff.models.normaliser import Normaliser
 from safediff.planning import Planner, PlannerConfig
 from safediff.planning.feasibility import FeasibleSettings, MakeFeasible, RescaledActions
 from safediff.planning.projection import ActionSetProjection, ProjectPositions

@@ -16,10 +16,10 @@ import pytest
 import torch
 
 import envs
-from safediff.checkpoint import read
+from safediff.models.checkpoint import read
 from safediff.cli import INTERRUPTED, main
 from safediff.config import preset
-from safediff.data import collect
+from safediff.data.dataset import collect
 
 SMOKE = preset("smoke")
 TRAIN = ["train", "inverse-dynamics", "--robot", "point_mass", "--preset", "smoke"]
@@ -103,7 +103,7 @@ def test_ctrl_c_while_collecting_says_nothing_was_half_written(tmp_path, monkeyp
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("safediff.data.collect", interrupted)
+    monkeypatch.setattr("safediff.data.dataset.collect", interrupted)
     out = tmp_path / "data.npz"
     assert main(["collect", "--robot", "point_mass", "--preset", "smoke", "--out", str(out)]) == INTERRUPTED
     assert capsys.readouterr().err.splitlines() == [
@@ -120,7 +120,7 @@ def test_ctrl_c_while_reproducing_counts_the_cells_kept(tmp_path, monkeypatch, c
             (out / "runs" / f"{name}.json").write_text("{}")
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("safediff.reproduce.reproduce", two_cells_then_interrupted)
+    monkeypatch.setattr("safediff.reproduce.driver.reproduce", two_cells_then_interrupted)
     out = tmp_path / "reproduce"
     assert main(["reproduce", "--quick", "--out", str(out)]) == INTERRUPTED
     assert capsys.readouterr().err.splitlines()[-1] == (

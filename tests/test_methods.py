@@ -25,7 +25,7 @@ from safediff.planning import (
 )
 from safediff.planning.base import episode_observations
 from safediff.planning.step import StageParts, StageResult
-from safediff.reproduce import SAFETY_METHODS, ReproduceConfig, reproduce
+from safediff.reproduce.driver import SAFETY_METHODS, ReproduceConfig, reproduce
 
 CONFIG = PlannerConfig(batch=2, warm_start=2)
 SHORT = 4
@@ -207,7 +207,7 @@ def test_the_planner_acts_on_what_its_stages_found(registry, smoke_models):
 
 
 def _observation(robot: str) -> dict:
-    from safediff.evaluate import episode_environment
+    from safediff.evaluation.episodes import episode_environment
 
     return episode_environment(robot, "dynamic", 0).reset().observation
 

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 import envs
-from safediff import cli, minari_data
-from safediff.checkpoint import Checkpoint
+from safediff import cli
+from safediff.data import minari as minari_data
+from safediff.models.checkpoint import Checkpoint
 from safediff.config import preset
-from safediff.data import Dataset, collect, next_states
+from safediff.data.dataset import Dataset, collect, next_states
 
 minari = pytest.importorskip("minari")
 ARRAYS = ("states", "actions", "rewards", "goals", "starts", "lengths", "test")

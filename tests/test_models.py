@@ -7,14 +7,14 @@ import pytest
 import torch
 
 import envs
-from safediff.checkpoint import Checkpoint, Models, channels
+from safediff.models.checkpoint import Checkpoint, Models, channels
 from safediff.cli import main
 from safediff.config import PRESETS, TRAJECTORY_KINDS, DataConfig, TrainConfig, preset
-from safediff.data import Dataset, collect
-from safediff.diffusion import NoiseSchedule
-from safediff.networks import TemporalUNet, ValueNetwork
-from safediff.model_errors import first_step_gaps, inverse_dynamics_errors
-from safediff.normaliser import Normaliser
+from safediff.data.dataset import Dataset, collect
+from safediff.models.schedule import NoiseSchedule
+from safediff.models.networks import TemporalUNet, ValueNetwork
+from safediff.models.errors import first_step_gaps, inverse_dynamics_errors
+from safediff.models.normaliser import Normaliser
 from safediff.paths import robot_checkpoints
 from safediff.planning import Planner, PlannerConfig
 from safediff.train import train

@@ -5,7 +5,7 @@ import numpy as np
 import torch
 
 import envs
-from safediff.normaliser import Normaliser
+from safediff.models.normaliser import Normaliser
 
 
 def test_normaliser_round_trip_and_bounds(robot_name):

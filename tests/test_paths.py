@@ -9,10 +9,10 @@ import pytest
 import envs
 from helpers import SHIPPED_ROBOTS
 from safediff import paths
-from safediff.checkpoint import Models
+from safediff.models.checkpoint import Models
 from safediff.cli import main
 from safediff.config import preset
-from safediff.data import Dataset
+from safediff.data.dataset import Dataset
 from safediff.train import train
 
 SMOKE = preset("smoke")
@@ -89,7 +89,7 @@ def test_evaluate_reads_a_folder_of_robot_folders_from_checkpoints(smoke_models,
 
 
 def test_one_robots_folder_as_checkpoints_is_refused_with_the_new_spelling(smoke_models, monkeypatch, capsys):
-    monkeypatch.setattr("safediff.evaluate.evaluate", lambda *a, **k: pytest.fail("evaluate ran"))
+    monkeypatch.setattr("safediff.evaluation.episodes.evaluate", lambda *a, **k: pytest.fail("evaluate ran"))
     folder = smoke_models["states"].diffusion_path.parent
     assert main(["evaluate", "--robot", "point_mass", "--checkpoints", str(folder)]) == 2
     assert (

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import envs
-from safediff.checkpoint import Models
+from safediff.models.checkpoint import Models
 from safediff.planning import Planner, PlannerConfig, Policy
 from safediff.planning.denoising import shift_plans
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from safediff.planning import PlannerConfig
-from safediff.reproduce import ReproduceConfig, reproduce
+from safediff.reproduce.driver import ReproduceConfig, reproduce
 
 CONFIG = PlannerConfig(batch=2, warm_start=2)
 BROWSER = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from safediff.evaluate import evaluate
+from safediff.evaluation.episodes import evaluate
 from safediff.planning import PlannerConfig
 
 pytestmark = pytest.mark.skipif(

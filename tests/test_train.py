@@ -6,7 +6,7 @@ import pytest
 import envs
 from safediff.cli import main
 from safediff.config import MODEL_KINDS, preset
-from safediff.data import Dataset
+from safediff.data.dataset import Dataset
 from safediff.train import OBJECTIVES, train
 
 SMOKE = preset("smoke")

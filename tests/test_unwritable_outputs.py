@@ -15,7 +15,7 @@ import envs
 from safediff import paths
 from safediff.cli import main
 from safediff.config import preset
-from safediff.data import collect
+from safediff.data.dataset import collect
 
 UNWRITABLE = "/proc/safediff-test"  # /proc takes no new file, even from root
 SMOKE = preset("smoke")
@@ -35,9 +35,9 @@ def no_work(monkeypatch):
     monkeypatch.delenv(paths.CHECKPOINTS_VARIABLE, raising=False)
     for target in (
         "envs.load",  # every episode, evaluated or recorded
-        "safediff.data.collect",
+        "safediff.data.dataset.collect",
         "safediff.train.train",
-        "safediff.minari_data.NavigationEnv",  # the first step of writing a Minari dataset
+        "safediff.data.minari.NavigationEnv",  # the first step of writing a Minari dataset
     ):
         monkeypatch.setattr(target, lambda *a, _target=target, **k: pytest.fail(f"{_target} ran before the check"))
 

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 import envs
-from safediff.checkpoint import Models
+from safediff.models.checkpoint import Models
 from safediff.planning.regions import Regions, plan_clearance, regions_over_plan
 
 
@@ -37,7 +37,7 @@ class PlanRecord:
 
 
 class BatchPlanner(Protocol):
-    """Plans for E episodes at once: what `safediff.evaluate` drives and `Policy` wraps."""
+    """Plans for E episodes at once: what `safediff.evaluation.episodes` drives and `Policy` wraps."""
 
     last: PlanRecord | None  # what the last `act` planned
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import torch
 
-from safediff.diffusion import NoiseSchedule
+from safediff.models.schedule import NoiseSchedule
 
 
 class EpisodeNoise:

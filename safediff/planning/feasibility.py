@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from envs import RobotSpec
-from safediff.normaliser import Normaliser
+from safediff.models.normaliser import Normaliser
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
 from safediff.planning.regions import safe_steps
 from safediff.planning.settings import check_limits

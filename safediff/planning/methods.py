@@ -31,7 +31,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields, is_dataclass
 from typing import Callable, Iterator
 
-from safediff.checkpoint import Models
+from safediff.models.checkpoint import Models
 from safediff.planning.barrier import BarrierUpdate
 from safediff.planning.base import BatchPlanner
 from safediff.planning.config import PlannerConfig

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from envs import RobotSpec
-from safediff.checkpoint import Models
+from safediff.models.checkpoint import Models
 from safediff.planning.denoising import EpisodeNoise
 from safediff.planning.base import PlanRecord, clearance, episode_observations, forward_model, unsafe_regions
 from safediff.planning.regions import Regions, safe_steps

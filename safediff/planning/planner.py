@@ -18,8 +18,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from safediff.checkpoint import Models, channels
-from safediff.diffusion import NoiseSchedule
+from safediff.models.checkpoint import Models, channels
+from safediff.models.schedule import NoiseSchedule
 from safediff.planning.base import PlanRecord, clearance, episode_observations, forward_model, prepare, unsafe_regions
 from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import Denoiser, EpisodeNoise, WarmStart

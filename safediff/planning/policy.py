@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from safediff.checkpoint import Models
+from safediff.models.checkpoint import Models
 from safediff.planning.base import BatchPlanner, PlanRecord
 from safediff.planning.config import PlannerConfig
 from safediff.planning.methods import method_for

@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 
 from envs import RobotSpec
-from safediff.normaliser import Normaliser
+from safediff.models.normaliser import Normaliser
 from safediff.planning.regions import project
 from safediff.planning.step import ControlStep, StageResult, steps_before
 

@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from envs import RobotSpec
-from safediff.normaliser import Normaliser
+from safediff.models.normaliser import Normaliser
 from safediff.planning.config import UNMOVED_TOLERANCE
 
 

@@ -13,7 +13,7 @@ from safediff.planning.regions import Regions
 
 if TYPE_CHECKING:
     from envs import RobotSpec
-    from safediff.normaliser import Normaliser
+    from safediff.models.normaliser import Normaliser
     from safediff.planning.config import PlannerConfig
     from safediff.planning.projection import ActionSetProjection, ProjectPositions
 

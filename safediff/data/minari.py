@@ -7,7 +7,7 @@ Gymnasium environment `safediff/<Title>-Empty-v0` (recorded as the dataset's env
 - observations: the environment's flat observation (`envs.gym_env`): the state, the
   trajectory's goal, and the empty scenario's obstacle slots; one more than actions, as Minari
   asks. Our rows hold the state before each action; the state after the last one is simulated
-  again on the benchmark's model (`safediff.data.next_states`).
+  again on the benchmark's model (`safediff.data.dataset.next_states`).
 - actions: the actions applied; rewards: the environment's, -|p_t+1 - g|^2 after each step;
   infos["reward_at_state"]: our convention, r_t = -|p_t - g|^2 at each observation's state
   (the rewards are its values shifted by one step).
@@ -32,7 +32,7 @@ import numpy as np
 
 import envs
 from envs.gym_env import NavigationEnv
-from safediff.data import Dataset, next_states
+from safediff.data.dataset import Dataset, next_states
 from safediff.paths import check_output_folder
 
 INSTALL = 'pip install "safediff[minari]"'

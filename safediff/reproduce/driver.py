@@ -1,6 +1,6 @@
 """`safediff reproduce`: the paper's Table III, Fig. 1 and Fig. 2, regenerated into one folder.
 
-Every cell is one closed-loop evaluation (`safediff.evaluate.evaluate`), written to
+Every cell is one closed-loop evaluation (`safediff.evaluation.episodes.evaluate`), written to
 `runs/<cell>.json` as soon as it ends. A cell's file name ends in a hash of everything that
 changes its numbers (robot, scenario, method, trajectory kind, episodes, seed, episode limit, every
 planner setting, the models' weights), and the file holds those settings under `key`: a cell
@@ -22,7 +22,7 @@ folder would evaluate and which of its tables it would change.
 - Fig. 1: success and mean timesteps over guidance scale s x batch size B, empty, w/ ID.
 - Fig. 2: collisions and success, Diffuser vs projection, static and dynamic, w/ ID.
 - Rollouts: one video per robot and method (the first episode of its dynamic cell), and
-  `index.html`, the page that shows everything (`safediff.report`).
+  `index.html`, the page that shows everything (`safediff.reproduce.report`).
 - Safety: every method (the Diffuser baseline, the paper's projection, SafeDiffuser's barrier,
   the feasible projection, MPPI on the learned forward model, and the oracle MPC on the true
   dynamics) on both robots, static and dynamic, w/ ID: success, collisions, timesteps,
@@ -49,24 +49,16 @@ from tqdm import tqdm
 import envs
 from envs.files import write_atomically
 from envs.video import write_video
-from safediff import figures, report
-from safediff.cells import recorded_settings, settings_key
-from safediff.claims import Claim
-from safediff.evaluate import evaluate
+from safediff.reproduce import figures, report
+from safediff.reproduce.cells import recorded_settings, settings_key
+from safediff.reproduce.claims import Claim
+from safediff.reproduce.paper import PAPER_ROBOTS, PAPER_TABLE_III
+from safediff.evaluation.episodes import evaluate
 from safediff.paths import check_output_folder
-from safediff.checkpoint import Models
+from safediff.models.checkpoint import Models
 from safediff.planning import METHODS, MPC_METHODS, NEEDS_DYNAMICS, PlannerConfig
-from safediff.videos import record
+from safediff.evaluation.videos import record
 
-# Paper Table III (obstacle-free / dynamic): success rate and mean timesteps, projection, B 16,
-# s 100 (docs/protocol.md).
-PAPER_TABLE_III = {
-    ("point_mass", "states"): {"empty": (0.99, 20.4), "dynamic": (0.89, 31.8)},
-    ("point_mass", "states-actions"): {"empty": (0.99, 18.4), "dynamic": (0.79, 36.6)},
-    ("quadrotor2d", "states"): {"empty": (0.90, 71.5), "dynamic": (0.63, 105.6)},
-    ("quadrotor2d", "states-actions"): {"empty": (0.87, 71.0), "dynamic": (0.61, 114.0)},
-}
-PAPER_ROBOTS = ("point_mass", "quadrotor2d")
 TRAJECTORY_LABELS = {"states": "w/ ID", "states-actions": "w/o ID"}
 SAFETY_METHODS = tuple(METHODS)  # the package's methods, in the registry's order: baselines first
 SELECTION_LABELS = {
@@ -164,11 +156,11 @@ class Reproduction:
     """Runs (or reads back) cells with models loaded once, all before the first cell runs.
 
     Locally a cell runs when a table first asks for it. With `ray` (an address, or
-    `safediff.cluster.LOCAL`) `run_missing` first sends every missing cell out as a Ray task and
+    `safediff.reproduce.cluster.LOCAL`) `run_missing` first sends every missing cell out as a Ray task and
     writes each one's file as it returns; the tables then read them back.
 
     Runs into one folder at the same time share its cells: a process claims a cell
-    (`<cell>.json.claim`, `safediff.claims`) before it evaluates it, and a cell another process
+    (`<cell>.json.claim`, `safediff.reproduce.claims`) before it evaluates it, and a cell another process
     holds is passed over for the next, then waited for; a claim left by a process that ended
     is taken over with a warning. Every cell is evaluated once, and its file is a lone run's."""
 
@@ -238,7 +230,7 @@ class Reproduction:
         """Every cell of `requests` not yet on disk, as Ray tasks on `ray`: each claimed before it
         is sent out (a cell another process holds is left to it: the tables wait for it), its
         claim released when its file is written or the run stops."""
-        from safediff import cluster
+        from safediff.reproduce import cluster
 
         claimed: dict[str, tuple[Claim, Cell, Models]] = {}
         try:
@@ -631,9 +623,9 @@ def reproduce(
     Everything is checked before the first cell runs: the robots, every model, the planner
     settings and the output folder. A table and figures already in `out` from other settings
     (`reproduce.json` says which) are replaced only with `overwrite`. With `ray` (a cluster's
-    address, or `safediff.cluster.LOCAL`) every missing cell first runs as a Ray task."""
+    address, or `safediff.reproduce.cluster.LOCAL`) every missing cell first runs as a Ray task."""
     if ray is not None:
-        from safediff import cluster
+        from safediff.reproduce import cluster
 
         cluster.require_ray()
     out = check_output_folder(out, "reproduce folder")

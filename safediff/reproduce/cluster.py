@@ -6,7 +6,7 @@ every file itself as each task returns, so workers need neither the checkpoints 
 folder, only safediff installed.
 
 Results are those of a local run, number for number. Episode e of an evaluation has seed
-`seed + e` for its layout and for its planner's noise (`safediff.evaluate`), whichever
+`seed + e` for its layout and for its planner's noise (`safediff.evaluation.episodes`), whichever
 process, chunk or batch it is planned in; and every task computes with as many torch threads
 as the driver does (and asks Ray for as many CPUs), because torch's gradients on the CPU
 differ in their last bits between thread counts (measured: the value model's guidance
@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from safediff.checkpoint import Models
+from safediff.models.checkpoint import Models
 
 INSTALL = 'pip install "safediff[ray]"'
 LOCAL = "local"  # the address that starts (or joins) a Ray on this machine
@@ -129,10 +129,10 @@ def _with_threads(function: Callable, threads: int, *arguments: Any) -> Any:
 
 
 def episode_runner(address: str = LOCAL, chunks: int | None = None) -> Callable:
-    """A drop-in for `safediff.evaluate.run_episodes` that splits the episodes into chunks (as
+    """A drop-in for `safediff.evaluation.episodes.run_episodes` that splits the episodes into chunks (as
     many as the cluster runs at once unless `chunks` says), runs each as a Ray task and returns the
     episodes in order."""
-    from safediff.evaluate import run_episodes
+    from safediff.evaluation.episodes import run_episodes
 
     def run(models: Models, scenario: str, config, episodes: int, seed: int = 0, progress: bool = True, **options):
         with session(address) as ray:

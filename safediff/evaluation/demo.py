@@ -15,12 +15,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from envs.video import write_video
-from safediff.checkpoint import Models
-from safediff.evaluate import EpisodeResult, method_config, run_episodes, summarise
+from safediff.models.checkpoint import Models
+from safediff.evaluation.episodes import EpisodeResult, method_config, run_episodes, summarise
 from safediff.paths import check_output_folder, check_replaceable
 from safediff.planning import METHOD_SUMMARIES, NEEDS_DYNAMICS, PlannerConfig
-from safediff.reproduce import PAPER_ROBOTS
-from safediff.videos import side_by_side, trace_frames
+from safediff.reproduce.paper import PAPER_ROBOTS
+from safediff.evaluation.videos import side_by_side, trace_frames
 
 DEMO_SCENARIO = "dynamic"
 DEMO_METHODS = ("feasible", "projection", "diffuser")  # left to right in the video; the first is the safest

@@ -15,8 +15,8 @@ from dm_control.rl import control
 from tqdm import tqdm
 
 import envs
-from safediff.cells import recorded_settings
-from safediff.checkpoint import Models
+from safediff.reproduce.cells import recorded_settings
+from safediff.models.checkpoint import Models
 from safediff.planning import PlannerConfig, get_method, make_planner
 
 
@@ -197,7 +197,7 @@ def evaluate(
 ) -> dict:
     """Run `episodes` closed-loop episodes and return the summary with everything that produced it.
     The method is `config.method`; `runner` runs them (`run_episodes`, or
-    `safediff.cluster.episode_runner` for chunks on Ray)."""
+    `safediff.reproduce.cluster.episode_runner` for chunks on Ray)."""
     get_method(config.method)  # refused here, before any episode (on Ray, before any task)
     limit = models.robot.episode_steps if max_steps is None else max_steps
     results = runner(models, scenario, config, episodes, seed=seed, max_steps=limit, progress=progress)

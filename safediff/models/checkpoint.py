@@ -27,8 +27,8 @@ from safediff.config import (
     UNetConfig,
     ValueConfig,
 )
-from safediff.normaliser import Normaliser
-from safediff.networks import ForwardDynamics, InverseDynamics, TemporalUNet, ValueNetwork
+from safediff.models.normaliser import Normaliser
+from safediff.models.networks import ForwardDynamics, InverseDynamics, TemporalUNet, ValueNetwork
 
 FORMAT = "safediff-checkpoint/1"
 

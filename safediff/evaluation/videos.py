@@ -13,8 +13,8 @@ import numpy as np
 import envs
 from envs.render import Markers, Overlay, Polyline
 from envs.video import caption_episode, record_episode, replay_episode
-from safediff.checkpoint import Models
-from safediff.evaluate import EpisodeResult, episode_environment
+from safediff.models.checkpoint import Models
+from safediff.evaluation.episodes import EpisodeResult, episode_environment
 from safediff.planning import PlannerConfig, Policy
 
 PLAN_RGBA = (0.2, 0.4, 0.9, 0.45)
@@ -46,7 +46,7 @@ def record(
     progress: bool = False,
 ):
     """Frames and outcome of one planned episode (episode seed and planner seed `seed`), the
-    same episode as `safediff.evaluate.run_episodes` runs for that seed, captioned with the method."""
+    same episode as `safediff.evaluation.episodes.run_episodes` runs for that seed, captioned with the method."""
     env = envs.load(models.robot.name, scenario, task_kwargs={"random": seed, "max_steps": max_steps})
     policy = Policy(models, config, seed=seed)
     frames, outcome = record_episode(

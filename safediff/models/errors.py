@@ -10,8 +10,8 @@ import numpy as np
 import torch
 
 import envs
-from safediff.checkpoint import Checkpoint
-from safediff.data import Dataset
+from safediff.models.checkpoint import Checkpoint
+from safediff.data.dataset import Dataset
 
 
 def _normalised(checkpoint: Checkpoint, dataset: Dataset) -> tuple[torch.Tensor, torch.Tensor]:
