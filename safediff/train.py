@@ -324,19 +324,19 @@ def _plot(log: list[dict], path: Path, title: str) -> None:
     figures.save(figure, path)
 
 
-def _objective_of(kind: str, trajectory: str | None) -> tuple[type[Objective], str | None]:
-    """The objective of a model kind and the trajectory kind it is of (None for kinds of none)."""
+def _trajectory_of(kind: str, trajectory: str | None) -> str | None:
+    """The trajectory kind a model of `kind` is of (None for kinds of none), refusing an unknown
+    model kind or a missing trajectory kind."""
     if kind not in OBJECTIVES:
         raise ValueError(f"unknown model kind {kind!r}; valid kinds: {list(OBJECTIVES)}")
-    objective = OBJECTIVES[kind]
-    if not objective.of_trajectories:
-        return objective, None
+    if not OBJECTIVES[kind].of_trajectories:
+        return None
     if trajectory not in TRAJECTORY_KINDS:
         raise ValueError(f"a {kind} model needs a trajectory kind out of {list(TRAJECTORY_KINDS)}, got {trajectory!r}")
-    return objective, trajectory
+    return trajectory
 
 
-def _recorded(preset: Preset, settings: TrainConfig, objective: type[Objective]) -> dict:
+def _recorded(preset: Preset, settings: TrainConfig, objective: Objective) -> dict:
     """The configuration a run records, in its checkpoints and resume state, and resumes only with."""
     sections = {name: asdict(getattr(preset, name)) for name in RECORDED_SECTIONS}
     own = {name: asdict(getattr(preset, name)) for name in objective.sections}
@@ -364,7 +364,7 @@ def train(
     """Train one model into `out`. Files there that this run did not make (another run's
     checkpoint, curves or resume state) are replaced only with `overwrite`; `resume` continues
     the run whose `<name>.resume.pt` is there. The shipped checkpoints are never written."""
-    objective_kind, trajectory = _objective_of(kind, trajectory)
+    trajectory = _trajectory_of(kind, trajectory)
     out = Path(out)
     dataset.check(robot)
     name = checkpoint_name(kind, trajectory)
@@ -383,10 +383,9 @@ def train(
     horizon = preset.horizon(robot)
     processes = Processes.from_environment()
     device = processes.start()
-    config = _recorded(preset, settings, objective_kind)
-    rows = Rows.of(robot, dataset, horizon, NoiseSchedule(preset.diffusion), device)
-    objective = objective_kind(rows, trajectory)
+    objective = OBJECTIVES[kind](Rows.of(robot, dataset, horizon, NoiseSchedule(preset.diffusion), device), trajectory)
     batches = Batches(objective, dataset, processes)
+    config = _recorded(preset, settings, objective)
     torch.manual_seed(settings.seed)
     network = build_network(kind, robot, horizon, trajectory, config).to(device)
     ema = copy.deepcopy(network).requires_grad_(False)
