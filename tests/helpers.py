@@ -1,13 +1,17 @@
-"""Helpers shared by the tests: actions derived from a robot's spec, running an episode out, and
-work that must never start."""
+"""Helpers shared by the tests: actions derived from a robot's spec, running an episode out,
+work that must never start, and the smallest reproduce."""
 
 import functools
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
 
 import envs
 from envs import Layout, ObstacleSchedule
+
+if TYPE_CHECKING:
+    from safediff.reproduce.driver import ReproduceConfig
 
 SHIPPED_ROBOTS = ("point_mass", "quadrotor2d")  # the robots whose models ship inside the package
 
@@ -57,3 +61,22 @@ def run_until_done(env, action, limit: int = 1000):
 def _no_work(monkeypatch, module: str, name: str) -> None:
     """Replace `module.name` with a function that fails the test: the work must never start."""
     monkeypatch.setattr(f"{module}.{name}", lambda *a, **k: pytest.fail(f"{name} ran"))
+
+
+def tiny_reproduction(max_steps: int, **changes) -> "ReproduceConfig":
+    """The smallest reproduce: the point mass's w/ ID Table III and Fig. 2 (5 cells), one short episode
+    each, no Fig. 1, safety table, further Table III or videos, unless `changes` ask for them."""
+    from safediff.reproduce.driver import ReproduceConfig
+
+    settings = dict(
+        episodes=1,
+        sweep_episodes=1,
+        robots=("point_mass",),
+        trajectories=("states",),
+        sweep_robots=(),
+        safety_methods=(),
+        selections=(),
+        videos=False,
+        max_steps=max_steps,
+    )
+    return ReproduceConfig("test", **(settings | changes))

@@ -11,7 +11,8 @@ from safediff import cli
 from safediff.reproduce import cluster
 from safediff.evaluation.episodes import evaluate
 from safediff.planning import PlannerConfig
-from safediff.reproduce.driver import ReproduceConfig, reproduce
+from safediff.reproduce.driver import reproduce
+from helpers import tiny_reproduction
 
 pytest.importorskip("ray")
 
@@ -34,17 +35,7 @@ def local_ray():
 @pytest.mark.slow
 def test_reproduce_on_ray_writes_the_same_cells_as_a_local_run(smoke_models, tmp_path, local_ray):
     checkpoints = smoke_models["states"].diffusion_path.parent.parent
-    config = ReproduceConfig(
-        "test",
-        episodes=2,
-        sweep_episodes=1,
-        robots=("point_mass",),
-        trajectories=("states",),
-        sweep_robots=(),
-        safety_methods=(),
-        selections=(),
-        max_steps=SHORT,
-    )
+    config = tiny_reproduction(SHORT, episodes=2, videos=True)
     local, remote = tmp_path / "local", tmp_path / "ray"
     reproduce(config, local, checkpoints, CONFIG, progress=False)
     reproduce(config, remote, checkpoints, CONFIG, progress=False, ray=cluster.LOCAL)

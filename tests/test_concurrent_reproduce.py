@@ -21,24 +21,14 @@ from envs.files import write_atomically
 from safediff.reproduce import cluster
 from safediff.reproduce.claims import Claim
 from safediff.planning import PlannerConfig
-from safediff.reproduce.driver import ReproduceConfig, Reproduction, Request, reproduce, requests
+from safediff.reproduce.driver import Reproduction, Request, reproduce, requests
+from helpers import tiny_reproduction
 
 CONFIG = PlannerConfig(batch=16, warm_start=2)
 SHORT = 6
 TIMINGS = ("latency_ms",)  # wall time, the one thing that differs between two runs of a cell
 # The smallest reproduce: Table III's 2 cells and Fig. 2's 3 more, of one short episode each.
-TINY = ReproduceConfig(
-    "test",
-    episodes=1,
-    sweep_episodes=1,
-    robots=("point_mass",),
-    trajectories=("states",),
-    sweep_robots=(),
-    safety_methods=(),
-    selections=(),
-    videos=False,
-    max_steps=SHORT,
-)
+TINY = tiny_reproduction(SHORT)
 
 
 def _checkpoints(smoke_models) -> Path:

@@ -25,7 +25,8 @@ from safediff.planning import (
 )
 from safediff.planning.base import episode_observations
 from safediff.planning.step import StageParts, StageResult
-from safediff.reproduce.driver import SAFETY_METHODS, ReproduceConfig, reproduce
+from safediff.reproduce.driver import SAFETY_METHODS, reproduce
+from helpers import tiny_reproduction
 
 CONFIG = PlannerConfig(batch=2, warm_start=2)
 SHORT = 4
@@ -112,18 +113,7 @@ def test_a_registered_method_runs_through_safediff_evaluate(registry, smoke_mode
 
 def test_a_registered_method_is_a_column_of_reproduces_safety_table(registry, smoke_models, tmp_path):
     register_method(CENTRE)
-    config = ReproduceConfig(
-        "test",
-        episodes=1,
-        sweep_episodes=1,
-        robots=("point_mass",),
-        trajectories=("states",),
-        sweep_robots=(),
-        safety_methods=("diffuser", "centre"),
-        selections=(),
-        videos=False,
-        max_steps=SHORT,
-    )
+    config = tiny_reproduction(SHORT, safety_methods=("diffuser", "centre"))
     checkpoints = smoke_models["states"].diffusion_path.parent.parent
     reproduce(config, tmp_path, checkpoints, CONFIG, progress=False)
     rows = [line.split(" | ")[1:3] for line in (tmp_path / "safety.md").read_text().splitlines() if "| point_" in line]
