@@ -25,7 +25,7 @@ from safediff.models.checkpoint import build_network
 from safediff.config import preset
 from safediff.data.dataset import collect
 from safediff.models.schedule import NoiseSchedule
-from safediff.train import Batches
+from safediff.training.trainer import Batches
 
 
 def raw_mj_step_rate(robot: envs.RobotSpec, steps: int = 100_000) -> float:

@@ -275,8 +275,8 @@ def _add_train(commands: argparse._SubParsersAction) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from safediff.distributed import Processes
-    from safediff.train import train
+    from safediff.training.distributed import Processes
+    from safediff.training.trainer import train
 
     if args.actions:
         raise ValueError("--actions is spelled --trajectory states-actions now, as in evaluate")
@@ -618,8 +618,8 @@ INTERRUPTED = 128 + 2  # the shell's status for a command stopped by SIGINT (Ctr
 def _after_interruption(args: argparse.Namespace, interruption: KeyboardInterrupt) -> str:
     """What Ctrl-C kept and how to go on, in one line (none from torchrun's other processes)."""
     if args.command == "train":
-        from safediff.distributed import Processes
-        from safediff.train import Interrupted
+        from safediff.training.distributed import Processes
+        from safediff.training.trainer import Interrupted
 
         if not Processes.from_environment().main:
             return ""

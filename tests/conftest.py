@@ -11,7 +11,7 @@ from helpers import SHIPPED_ROBOTS
 from safediff.config import preset
 from safediff.data.dataset import collect
 from safediff.models.checkpoint import Models
-from safediff.train import train
+from safediff.training.trainer import train
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples" / "unicycle"))
 import safediff_unicycle  # noqa: E402,F401  (registers the robot "unicycle")

@@ -93,7 +93,9 @@ def test_train_takes_the_trajectory_kind_as_evaluate_spells_it(tmp_path, monkeyp
     trained = []
     monkeypatch.setattr("safediff.cli._load_dataset", lambda data: None)
     checkpoint = SimpleNamespace(held_out_loss=0.0, step=0)
-    monkeypatch.setattr("safediff.train.train", lambda *a, trajectory, **k: trained.append(trajectory) or checkpoint)
+    monkeypatch.setattr(
+        "safediff.training.trainer.train", lambda *a, trajectory, **k: trained.append(trajectory) or checkpoint
+    )
     train = ["train", "diffusion", "--robot", "point_mass", "--out", str(tmp_path / "ck")]
     assert main([*train, "--trajectory", "states-actions"]) == 0
     assert main(train) == 0

@@ -17,7 +17,7 @@ from safediff.models.errors import first_step_gaps, inverse_dynamics_errors
 from safediff.models.normaliser import Normaliser
 from safediff.paths import robot_checkpoints
 from safediff.planning import Planner, PlannerConfig
-from safediff.train import train
+from safediff.training.trainer import train
 
 SMOKE = preset("smoke")
 

@@ -13,7 +13,7 @@ from safediff.models.checkpoint import Models
 from safediff.cli import main
 from safediff.config import preset
 from safediff.data.dataset import Dataset
-from safediff.train import train
+from safediff.training.trainer import train
 
 SMOKE = preset("smoke")
 

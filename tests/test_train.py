@@ -7,7 +7,7 @@ import envs
 from safediff.cli import main
 from safediff.config import MODEL_KINDS, preset
 from safediff.data.dataset import Dataset
-from safediff.train import OBJECTIVES, train
+from safediff.training.trainer import OBJECTIVES, train
 
 SMOKE = preset("smoke")
 

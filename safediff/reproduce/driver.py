@@ -49,7 +49,8 @@ from tqdm import tqdm
 import envs
 from envs.files import write_atomically
 from envs.video import write_video
-from safediff.reproduce import figures, report
+from safediff import figures
+from safediff.reproduce import report
 from safediff.reproduce.cells import recorded_settings, settings_key
 from safediff.reproduce.claims import Claim
 from safediff.reproduce.paper import PAPER_ROBOTS, PAPER_TABLE_III

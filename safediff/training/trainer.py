@@ -10,7 +10,7 @@ first (`Interrupted`), so no step is lost and `--resume` goes on as if there had
 
 Under `torchrun` every process trains on its shard of the windows with its own random stream
 (rank 0's is a single process's), DistributedDataParallel averages the gradients, and rank 0
-alone scores, writes and reports (`safediff.distributed`). The checkpoint's `training` record
+alone scores, writes and reports (`safediff.training.distributed`). The checkpoint's `training` record
 says how many processes trained it from which step; a run resumes with any number of them
 (with the same number each process continues its own stream, with another each starts a
 stream of its own from the seed, its rank and the step).
@@ -35,12 +35,12 @@ from tqdm import tqdm
 import envs
 from safediff.config import TRAJECTORY_KINDS, Preset, TrainConfig
 from safediff.data.dataset import Dataset
-from safediff.distributed import Processes
+from safediff.training.distributed import Processes
 from safediff.models.checkpoint import Checkpoint, atomic_save, build_network, checkpoint_name, read
 from safediff.models.normaliser import Normaliser
 from safediff.models.schedule import NoiseSchedule
 from safediff.paths import check_output_folder, check_replaceable
-from safediff.reproduce import figures
+from safediff import figures
 
 NEAR_GOAL_SPREAD = 1.0  # m, spread of the value model's goals drawn near a window's path
 VALUE_TARGET = "-sqrt(mean_t |p_t - g|^2) / arena"  # a strictly increasing function of R_g for a fixed H

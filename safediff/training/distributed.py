@@ -1,4 +1,4 @@
-"""Training with several processes: what `torchrun` sets up, for `safediff.train`.
+"""Training with several processes: what `torchrun` sets up, for `safediff.training.trainer`.
 
 `torchrun --nproc_per_node N -m safediff train ...` starts N processes and tells each its
 rank through the environment (RANK, WORLD_SIZE, LOCAL_RANK, MASTER_ADDR, MASTER_PORT).
