@@ -10,8 +10,8 @@ b(p') >= (1 - gamma) b(p): a safe position stays safe through every level, and w
 one leaving a region is out of it after one update. Unlike the paper's projection, which
 moves the sampled positions, the barrier acts on the update and leaves the diffusion model's
 step where it is already safe. Velocities are not moved, as in SafeDiffuser (moving them along,
-as the projection does, and the barrier in the last 3 levels only were measured no better:
-README, "What was tried"). The positions it could not make safe flag their plans.
+as the projection does, and the barrier in the last 3 levels only did no better:
+docs/lab-notes.md). The positions it could not make safe flag their plans.
 """
 
 from __future__ import annotations

@@ -3,14 +3,14 @@
 The paper's projection makes every planned position safe, but not the plan reachable: a
 projected next position can need far more acceleration than the robot has, the action
 saturates and the robot drives on into the obstacle. This stage makes the plan one the robot
-can execute, by alternating projections (design (a) of the issue): the positions are moved out
+can execute, by alternating projections: the positions are moved out
 of the unsafe regions (the paper's projection), the actions between consecutive states are
 read off the plan (the inverse dynamics, or a state-action plan's own actions) and projected
 onto the action set, and the states are replaced by the rollout of those actions from the
 current state through the forward model learned from the offline data. After the last pass
 the plan is exactly a rollout of feasible actions (the next control step still warm-starts
 from the projected denoised plans: rollouts lie off the diffusion model's distribution, and
-warm-starting from them was measured worse); it is flagged unsafe when a rollout
+warm-starting from them planned worse, docs/lab-notes.md); it is flagged unsafe when a rollout
 position, or a point between two of them, lies inside an enlarged region or outside the arena.
 Where every plan of an episode is flagged (a fast obstacle closing in, and no sampled plan
 escapes it), sixteen evasive manoeuvres are rolled out as well: full and half thrust in each of

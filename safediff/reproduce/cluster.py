@@ -11,7 +11,7 @@ process, chunk or batch it is planned in; and every task computes with as many t
 as the driver does (and asks Ray for as many CPUs), because torch's gradients on the CPU
 differ in their last bits between thread counts (measured: the value model's guidance
 gradient, 1.5e-8 between 1 and 2 threads), which a closed loop can grow into another outcome.
-For more tasks at once, give the driver fewer threads (`OMP_NUM_THREADS=1 safediff ...`).
+With the default of one thread per process (`safediff.threads`), a task runs on each core.
 
 A task whose worker dies (killed, out of memory, its node lost) runs again on another worker, up
 to `RETRIES` times, and gives the same result there, so a sweep still ends complete; a task that

@@ -154,8 +154,8 @@ class Value(Objective):
     -sqrt(-R_g / H) / arena, minus the root-mean-square distance to the goal in arena units:
     a strictly increasing function of R_g (same ranking of plans, gradients in the same
     direction), in [-2.9, 0]. Squared distances span three orders of magnitude over the
-    arena, and a network fitted to them by squared error was measured to be imprecise near
-    the goal (RMSE 0.08 where the values themselves average 0.085), which is where it matters."""
+    arena, and a network fitted to them by squared error is imprecise near the goal
+    (docs/lab-notes.md), which is where it matters."""
 
     def draw(self, first: torch.Tensor, random: np.random.Generator, generator: torch.Generator) -> Batch:
         rows, steps = self.rows.window(first), self.rows.noise_steps(len(first), generator)
