@@ -23,7 +23,8 @@ import torch
 from safediff import paths
 from safediff.reproduce import cluster
 from safediff.planning import PlannerConfig
-from safediff.reproduce.driver import REPRODUCE_PRESETS, reproduce, requests
+from safediff.reproduce.config import REPRODUCE_PRESETS
+from safediff.reproduce.driver import reproduce, requests
 
 
 def main() -> None:

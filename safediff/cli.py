@@ -360,7 +360,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     from safediff.evaluation.episodes import evaluate
     from safediff.models.checkpoint import Models
-    from safediff.reproduce.driver import success_with_interval
+    from safediff.reproduce.tables import success_with_interval
     from safediff.evaluation.videos import record
 
     robot = envs.robot_spec(args.robot)
@@ -471,7 +471,8 @@ def _add_reproduce(commands: argparse._SubParsersAction) -> None:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from safediff.reproduce.driver import REPRODUCE_PRESETS, check, reproduce
+    from safediff.reproduce.config import REPRODUCE_PRESETS
+    from safediff.reproduce.driver import check, reproduce
 
     config = REPRODUCE_PRESETS["quick" if args.quick else "full"]
     if args.robots:

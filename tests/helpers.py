@@ -11,7 +11,7 @@ import envs
 from envs import Layout, ObstacleSchedule
 
 if TYPE_CHECKING:
-    from safediff.reproduce.driver import ReproduceConfig
+    from safediff.reproduce.config import ReproduceConfig
 
 SHIPPED_ROBOTS = ("point_mass", "quadrotor2d")  # the robots whose models ship inside the package
 
@@ -66,7 +66,7 @@ def _no_work(monkeypatch, module: str, name: str) -> None:
 def tiny_reproduction(max_steps: int, **changes) -> "ReproduceConfig":
     """The smallest reproduce: the point mass's w/ ID Table III and Fig. 2 (5 cells), one short episode
     each, no Fig. 1, safety table, further Table III or videos, unless `changes` ask for them."""
-    from safediff.reproduce.driver import ReproduceConfig
+    from safediff.reproduce.config import ReproduceConfig
 
     settings = dict(
         episodes=1,

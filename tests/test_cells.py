@@ -15,7 +15,10 @@ from safediff.reproduce.cells import recorded_settings, settings_key
 from safediff.models.checkpoint import Models
 from safediff.cli import main
 from safediff.planning import NEEDS_DYNAMICS, PlannerConfig
-from safediff.reproduce.driver import REPRODUCE_PRESETS, Cell, Reproduction, requests, safety_table, table_iii
+from safediff.reproduce.config import REPRODUCE_PRESETS
+from safediff.reproduce.cache import Cell, Reproduction
+from safediff.reproduce.driver import requests
+from safediff.reproduce.tables import safety_table, table_iii
 
 ROOT = Path(__file__).parent.parent
 RESULTS = ROOT / "results"
@@ -94,7 +97,7 @@ def test_settings_grouped_in_their_own_dataclass_keep_their_cells_names():
 @pytest.fixture
 def committed_copy(tmp_path, monkeypatch) -> Path:
     """A copy of results/ (nothing committed is touched), in which no cell may run and no video be recorded."""
-    _no_work(monkeypatch, "safediff.reproduce.driver", "_evaluate_cell")
+    _no_work(monkeypatch, "safediff.reproduce.cache", "_evaluate_cell")
     _no_work(monkeypatch, "safediff.reproduce.driver", "record")
     return Path(shutil.copytree(RESULTS, tmp_path / "results"))
 

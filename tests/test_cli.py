@@ -11,7 +11,7 @@ import pytest
 
 import safediff
 from helpers import _no_work
-from safediff.reproduce import driver
+from safediff.reproduce.tables import wilson
 from safediff.cli import main
 
 
@@ -68,7 +68,7 @@ def test_evaluate_prints_rounded_numbers_and_writes_every_digit(smoke_models, tm
     out = tmp_path / "result.json"
     folder = str(smoke_models["states"].diffusion_path.parent)
     assert main(["evaluate", "--robot", "point_mass", "--models", folder, "--episodes", "3", "--json", str(out)]) == 0
-    low, high = driver.wilson(1, 3)
+    low, high = wilson(1, 3)
     assert (
         f"point_mass dynamic projection states: success_rate 0.33 [{low:.2f}, {high:.2f}] (95 % CI), "
         "mean_timesteps 23.3, collisions 1, out_of_bounds 0, timeouts 1\n"

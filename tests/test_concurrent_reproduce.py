@@ -16,12 +16,13 @@ from pathlib import Path
 import pytest
 import torch
 
-import safediff.reproduce.driver
+import safediff.reproduce.cache
 from envs.files import write_atomically
 from safediff.reproduce import cluster
 from safediff.reproduce.claims import Claim
 from safediff.planning import PlannerConfig
-from safediff.reproduce.driver import Reproduction, Request, reproduce, requests
+from safediff.reproduce.cache import Reproduction, Request
+from safediff.reproduce.driver import reproduce, requests
 from helpers import tiny_reproduction
 
 CONFIG = PlannerConfig(batch=16, warm_start=2)
@@ -58,14 +59,14 @@ def _leftovers(folder: Path) -> list[Path]:
 def _reproduce_logging_cells(out: Path, checkpoints: Path, threads: int, log: Path, ready: Path, index: int) -> None:
     """One of the concurrent runs: logs every cell it evaluates, and starts when both are ready."""
     torch.set_num_threads(threads)
-    evaluate_cell = safediff.reproduce.driver._evaluate_cell
+    evaluate_cell = safediff.reproduce.cache._evaluate_cell
 
     def logged(models, scenario, planner, *rest, **options):
         with open(log, "a") as file:
             file.write(f"{scenario} {planner.method} B{planner.batch} s{planner.scale:g}\n")
         return evaluate_cell(models, scenario, planner, *rest, **options)
 
-    safediff.reproduce.driver._evaluate_cell = logged
+    safediff.reproduce.cache._evaluate_cell = logged
     (ready / str(index)).touch()
     while len(list(ready.iterdir())) < 2:
         time.sleep(0.01)
@@ -130,7 +131,7 @@ def test_an_interrupted_cell_leaves_no_claim(smoke_models, tmp_path, monkeypatch
     def interrupted(*arguments, **options):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(safediff.reproduce.driver, "_evaluate_cell", interrupted)
+    monkeypatch.setattr(safediff.reproduce.cache, "_evaluate_cell", interrupted)
     reproduction = Reproduction(tmp_path, CONFIG, {("point_mass", "states"): smoke_models["states"]}, SHORT, False)
     with pytest.raises(KeyboardInterrupt):
         reproduction.cell(Request("point_mass", "empty", episodes=1))
@@ -172,7 +173,7 @@ def test_on_ray_a_killed_worker_runs_again_and_a_held_cell_is_left_to_its_holder
 ):
     checkpoints, out, log = _checkpoints(smoke_models), tmp_path / "ray", tmp_path / "log"
     killed = tmp_path / "killed"
-    evaluate_cell = safediff.reproduce.driver._evaluate_cell
+    evaluate_cell = safediff.reproduce.cache._evaluate_cell
 
     def dies_once(models, scenario, planner, *rest):
         """In a Ray worker: the first cell to get here is evaluated, then its worker dies before returning it."""
@@ -185,7 +186,7 @@ def test_on_ray_a_killed_worker_runs_again_and_a_held_cell_is_left_to_its_holder
             return summary
         os._exit(1)
 
-    monkeypatch.setattr(safediff.reproduce.driver, "_evaluate_cell", dies_once)
+    monkeypatch.setattr(safediff.reproduce.cache, "_evaluate_cell", dies_once)
     reproduction = Reproduction(out, CONFIG, {("point_mass", "states"): smoke_models["states"]}, SHORT, False)
     held_cell, _ = reproduction.resolve(Request("point_mass", "static", method="diffuser", episodes=1))
     (out / "runs").mkdir(parents=True)

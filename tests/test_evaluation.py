@@ -13,7 +13,9 @@ from envs import Layout, Obstacle, ObstacleSchedule
 from safediff.cli import main
 from safediff.evaluation.episodes import evaluate, run_episodes
 from safediff.planning import METHODS, MPCSettings, PlannerConfig, Policy
-from safediff.reproduce.driver import SAFETY_METHODS, ReproduceConfig, reproduce, wilson
+from safediff.reproduce.config import SAFETY_METHODS, ReproduceConfig
+from safediff.reproduce.driver import reproduce
+from safediff.reproduce.tables import wilson
 
 CONFIG = PlannerConfig(batch=2, warm_start=2, mpc=MPCSettings(samples=32, mpc_iterations=1))
 SHORT = 12  # control steps: smoke models rarely reach a goal, and full-length episodes only cost time

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 from matplotlib.container import BarContainer
 
-from safediff.reproduce import driver
+from safediff.reproduce import plots
+from safediff.reproduce.config import ReproduceConfig
+from safediff.reproduce.tables import wilson
 
 
 class _Cells:
@@ -24,19 +26,19 @@ class _Cells:
 def drawn(monkeypatch) -> list:
     """The figures a figure function saves, kept open to read back."""
     figures: list = []
-    monkeypatch.setattr(driver.figures, "save", lambda figure, path: figures.append(figure) or path)
+    monkeypatch.setattr(plots.figures, "save", lambda figure, path: figures.append(figure) or path)
     yield figures
     for figure in figures:
-        driver.figures.pyplot().close(figure)
+        plots.figures.pyplot().close(figure)
 
 
-CONFIG = driver.ReproduceConfig("test", episodes=20, sweep_episodes=20, robots=("point_mass",), scales=(1, 10))
+CONFIG = ReproduceConfig("test", episodes=20, sweep_episodes=20, robots=("point_mass",), scales=(1, 10))
 
 
 def test_figure_2_has_the_wilson_interval_of_each_success_rate_as_error_bars(drawn, tmp_path):
-    driver.figure_2(_Cells(0.85, 20), CONFIG, tmp_path / "fig2.png")
+    plots.figure_2(_Cells(0.85, 20), CONFIG, tmp_path / "fig2.png")
     collisions, success = drawn[0].axes[:2]
-    low, high = driver.wilson(17, 20)
+    low, high = wilson(17, 20)
     bars = [c for c in success.containers if isinstance(c, BarContainer)]
     assert len(bars) == 2  # Diffuser, projection
     for method in bars:
@@ -46,7 +48,7 @@ def test_figure_2_has_the_wilson_interval_of_each_success_rate_as_error_bars(dra
 
 
 def test_figure_1_gives_every_success_rate_its_wilson_interval(drawn, tmp_path):
-    driver.figure_1(_Cells(0.85, 20), replace(CONFIG, sweep_robots=("point_mass",)), tmp_path / "fig1.png")
+    plots.figure_1(_Cells(0.85, 20), replace(CONFIG, sweep_robots=("point_mass",)), tmp_path / "fig1.png")
     texts = [text.get_text() for text in drawn[0].axes[0].texts]
-    low, high = driver.wilson(17, 20)
+    low, high = wilson(17, 20)
     assert texts.count(f"[{low:.2f}, {high:.2f}]") == len(CONFIG.scales) * len(CONFIG.batches)

@@ -25,7 +25,8 @@ from safediff.planning import (
 )
 from safediff.planning.base import episode_observations
 from safediff.planning.step import StageParts, StageResult
-from safediff.reproduce.driver import SAFETY_METHODS, reproduce
+from safediff.reproduce.config import SAFETY_METHODS
+from safediff.reproduce.driver import reproduce
 from helpers import tiny_reproduction
 
 CONFIG = PlannerConfig(batch=2, warm_start=2)

@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from safediff.planning import PlannerConfig
-from safediff.reproduce.driver import ReproduceConfig, reproduce
+from safediff.reproduce.config import ReproduceConfig
+from safediff.reproduce.driver import reproduce
 
 CONFIG = PlannerConfig(batch=2, warm_start=2)
 BROWSER = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")

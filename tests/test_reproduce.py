@@ -8,7 +8,7 @@ import pytest
 
 from helpers import _no_work
 from safediff.planning import PlannerConfig
-from safediff.reproduce.driver import Reproduction, Request
+from safediff.reproduce.cache import Reproduction, Request
 
 CONFIG = PlannerConfig(batch=2, warm_start=2)
 
@@ -42,9 +42,10 @@ def test_a_damaged_cell_file_is_named_moved_aside_and_run_again(smoke_models, tm
 
 
 def test_reproduce_refuses_a_folder_whose_table_has_other_settings(smoke_models, tmp_path, monkeypatch):
-    from safediff.reproduce.driver import ReproduceConfig, reproduce
+    from safediff.reproduce.config import ReproduceConfig
+    from safediff.reproduce.driver import reproduce
 
-    _no_work(monkeypatch, "safediff.reproduce.driver", "evaluate")
+    _no_work(monkeypatch, "safediff.reproduce.cache", "evaluate")
     (tmp_path / "table_iii.md").write_text("a table of other settings")
     config = ReproduceConfig("test", episodes=1, sweep_episodes=1, robots=("point_mass",))
     with pytest.raises(ValueError, match="no reproduce.json says how they were made.*--overwrite"):

@@ -1,6 +1,6 @@
 """Which planner settings name a results cell, and which a record of a run holds.
 
-A results cell (`safediff.reproduce.driver`) is found again by a key of the settings that change its
+A results cell (`safediff.reproduce.cache`) is found again by a key of the settings that change its
 numbers; the committed cells were written under the rules below, so these rules are part of
 their file names: a change here renames (and so reruns) them. The planner's configuration
 (`safediff.planning.PlannerConfig`) knows nothing of this: it is a plain set of settings, and a

@@ -59,7 +59,7 @@ class Video:
 
 
 def markdown_table(text: str) -> str:
-    """Our tables' markdown (`safediff.reproduce.driver`: lines of prose, then one pipe table) as HTML."""
+    """Our tables' markdown (`safediff.reproduce.tables`: lines of prose, then one pipe table) as HTML."""
     parts, rows = [], []
     for line in text.splitlines():
         if line.startswith("|"):

@@ -1,0 +1,43 @@
+"""What a reproduction covers: which robots, trajectory kinds, methods and episodes, and its presets."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+from safediff.reproduce.paper import PAPER_ROBOTS
+from safediff.planning import METHODS
+
+
+TRAJECTORY_LABELS = {"states": "w/ ID", "states-actions": "w/o ID"}
+SAFETY_METHODS = tuple(METHODS)  # the package's methods, in the registry's order: baselines first
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    name: str
+    episodes: int  # per Table III and Fig. 2 cell (the paper: 100)
+    sweep_episodes: int  # per Fig. 1 cell
+    robots: tuple[str, ...] = PAPER_ROBOTS  # any registered robot; one without paper numbers gets rows without them
+    trajectories: tuple[str, ...] = tuple(TRAJECTORY_LABELS)  # trajectory kinds of Table III
+    sweep_robots: tuple[str, ...] | None = (
+        None  # robots of Fig. 1 (None: `robots`; empty: no Fig. 1); its sweep is the longest part
+    )
+    scales: tuple[float, ...] = (1, 10, 100, 1000, 10000)
+    batches: tuple[int, ...] = (1, 2, 4, 8, 16)
+    max_steps: int | None = None  # shorter episodes than the protocol's (tests); None: the robot's limit
+    safety_methods: tuple[str, ...] = SAFETY_METHODS  # columns of the safety table
+    videos: bool = True  # one rollout video per robot and method in the report (index.html)
+    selections: tuple[str, ...] = ("unmoved",)  # a further Table III for each, beside the paper's selection
+
+    def label(self, episodes: int) -> str:
+        """Said on the table and every figure, so a shorter run is never mistaken for the protocol."""
+        return f"{episodes} episodes per cell" + (
+            "" if episodes == 100 else f" ({self.name}: fewer than the protocol's 100)"
+        )
+
+
+REPRODUCE_PRESETS = {
+    "full": ReproduceConfig("full", episodes=100, sweep_episodes=100),
+    "quick": ReproduceConfig("quick", episodes=20, sweep_episodes=10),
+}

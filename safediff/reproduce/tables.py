@@ -1,0 +1,130 @@
+"""The tables of a reproduction, in Markdown: Table III beside the paper's numbers and the safety
+table of every method, each success rate with its 95 % Wilson interval."""
+
+from __future__ import annotations
+
+
+import numpy as np
+
+from safediff.reproduce.paper import PAPER_TABLE_III
+
+from safediff.reproduce.config import ReproduceConfig, TRAJECTORY_LABELS
+from safediff.reproduce.cache import Request, Reproduction
+
+
+SELECTION_LABELS = {
+    "value": "the safe plan of highest value (the paper's selection)",
+    "unmoved": "selection unmoved: of the safe plans, those the projection left in place (ours)",
+}
+
+
+def wilson(successes: int, episodes: int, z: float = 1.96) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a success rate: sound at 0 and 1 and for few episodes."""
+    rate = successes / episodes
+    centre = (rate + z**2 / (2 * episodes)) / (1 + z**2 / episodes)
+    half = z / (1 + z**2 / episodes) * np.sqrt(rate * (1 - rate) / episodes + z**2 / (4 * episodes**2))
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
+def success_interval(result: dict) -> tuple[float, float]:
+    """The Wilson interval of a cell's success rate."""
+    return wilson(round(result["success_rate"] * result["episodes"]), result["episodes"])
+
+
+def success_with_interval(result: dict) -> str:
+    low, high = success_interval(result)
+    return f"{result['success_rate']:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def table_iii_requests(config: ReproduceConfig, selection: str = "value") -> list[Request]:
+    return [
+        Request(robot, scenario, trajectory=kind, episodes=config.episodes, planner=(("selection", selection),))
+        for robot in config.robots
+        for kind in config.trajectories
+        for scenario in ("empty", "dynamic")
+    ]
+
+
+def table_iii(reproduction: Reproduction, config: ReproduceConfig, selection: str = "value") -> str:
+    """One row per robot, trajectory kind and scenario; the paper's numbers beside ours where the
+    paper has the robot. `selection` "value" is the paper's planner; "unmoved" ours (PlannerConfig)."""
+    rows_in_paper = [(robot, kind) in PAPER_TABLE_III for robot in config.robots for kind in config.trajectories]
+    with_paper, all_in_paper = any(rows_in_paper), all(rows_in_paper)
+    paper = " paper |" if with_paper else ""
+    rows = [
+        f"Table III ({config.label(config.episodes)}); projection, B {reproduction.planner.batch}, s "
+        f"{reproduction.planner.scale:g}, "
+        f"warm start {reproduction.planner.warm_start}, {reproduction.planner.guide_steps} guide steps, "
+        + SELECTION_LABELS[selection]
+        + "."
+        + (" Paper numbers from its Table III." if with_paper else "")
+        + (" -: the paper has no such robot or kind." if with_paper and not all_in_paper else ""),
+        "",
+        "Success rates with their 95 % Wilson interval.",
+        "",
+        f"| robot | kind | scenario | success [95 % CI] |{paper} timesteps |{paper} collisions | out of bounds | "
+        "timeouts |",
+        "|" + " --- |" * (8 + 2 * with_paper),
+    ]
+    requests = table_iii_requests(config, selection)
+    for request, result in zip(requests, reproduction.cells(requests)):
+        reference = PAPER_TABLE_III.get((request.robot, request.trajectory), {}).get(request.scenario)
+        success, steps = (f" {reference[0]:.2f} |", f" {reference[1]:.1f} |") if reference else (" - |", " - |")
+        rows.append(
+            f"| {request.robot} | {TRAJECTORY_LABELS[request.trajectory]} | {request.scenario} | "
+            f"{success_with_interval(result)} |{success if with_paper else ''} {result['mean_timesteps']:.1f} |"
+            f"{steps if with_paper else ''} {result['collisions']} | {result['out_of_bounds']} | {result['timeouts']} |"
+        )
+    return "\n".join(rows) + "\n"
+
+
+def safety_requests(config: ReproduceConfig) -> list[Request]:
+    """Every method, then the projection with each further selection (when the table has it)."""
+    selections = config.selections if "projection" in config.safety_methods else ()
+    return [
+        request
+        for robot in config.robots
+        for scenario in ("static", "dynamic")
+        for request in (
+            *(Request(robot, scenario, method=method, episodes=config.episodes) for method in config.safety_methods),
+            *(
+                Request(robot, scenario, episodes=config.episodes, planner=(("selection", selection),))
+                for selection in selections
+            ),
+        )
+    ]
+
+
+def _method_label(request: Request) -> str:
+    selection = dict(request.planner).get("selection", "value")
+    return request.method if selection == "value" else f"{request.method}, {selection}"
+
+
+def safety_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
+    """Every method on both robots, static and dynamic, w/ ID: the safety the robot really gets."""
+    rows = [
+        f"Safety ({config.label(config.episodes)}), w/ ID, B {reproduction.planner.batch}, s "
+        f"{reproduction.planner.scale:g}. Success rates with their 95 % Wilson interval;",
+        "clearance: the smallest distance of the robot's body to an obstacle over every physics substep of every "
+        "episode (negative: contact);",
+        "tracking: the median distance between the position reached and the chosen plan's next one; fallback: control "
+        "steps at which no plan was safe;",
+        "latency: the median wall time of one planning call, which plans all running episodes together (the "
+        "evaluation's batching; per-episode latency is in benchmarks/planning_latency.py);",
+        "-: the cell was evaluated before that metric was recorded.",
+        "",
+        "| robot | scenario | method | success [95 % CI] | collisions | out of bounds | timeouts | timesteps | "
+        "clearance m | tracking mm | fallback steps | latency ms |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    requests = safety_requests(config)
+    for request, r in zip(requests, reproduction.cells(requests)):
+        # A cell evaluated before a metric existed lacks it: shown as "-", never invented.
+        clearance = "-" if r.get("min_clearance_substeps") is None else f"{r['min_clearance_substeps']:.3f}"
+        tracking = "-" if "tracking_error_m" not in r else f"{r['tracking_error_m']['median'] * 1e3:.1f}"
+        rows.append(
+            f"| {request.robot} | {request.scenario} | {_method_label(request)} | {success_with_interval(r)} | "
+            f"{r['collisions']} | {r['out_of_bounds']} | {r['timeouts']} | {r['mean_timesteps']:.1f} "
+            f"| {clearance} | {tracking} | {r.get('fallback_steps', '-')} | {r['latency_ms']['median']:.0f} |"
+        )
+    return "\n".join(rows) + "\n"
