@@ -4,11 +4,13 @@ the evaluated episodes themselves."""
 import numpy as np
 import pytest
 
-from envs.video import caption, replay_episode
+import envs
+from envs.render import Polyline
+from envs.video import caption, record_episode, replay_episode
 from safediff.evaluation.demo import DemoConfig, demo, showcase
-from safediff.evaluation.episodes import EpisodeResult, episode_environment, run_episodes
+from safediff.evaluation.episodes import EpisodeResult, run_episodes
 from safediff.planning import MPCSettings, PlannerConfig
-from safediff.evaluation.videos import plan_overlays, record, trace_frames
+from safediff.evaluation.videos import record, trace_frames
 
 CONFIG = PlannerConfig(batch=2, warm_start=2, mpc=MPCSettings(samples=32, mpc_iterations=1))
 SHORT = 8  # control steps
@@ -70,20 +72,34 @@ def test_a_caption_is_drawn_on_a_dark_band_and_says_what_it_was_given():
     assert not np.array_equal(one[:12], other[:12]) and np.array_equal(one[40:], frame[40:])
 
 
-def test_a_traced_episode_is_drawn_again_exactly_as_it_was_run(smoke_models):
+def test_snapshots_draw_an_episode_again_exactly_as_it_was_rendered_live():
+    env = envs.load("quadrotor2d", "dynamic", task_kwargs={"random": 3})
+    snapshots = []
+
+    def policy(observation):
+        snapshots.append(env.physics.snapshot())  # the state of the frame about to be drawn
+        return env.task.robot.actions.high
+
+    overlay = [Polyline(np.array([[0.0, 0.0], [1.0, 1.0]]), (0, 0, 1, 1), 3.0)]
+    live, _ = record_episode(env, policy, 96, 72, max_steps=SHORT, overlays=lambda: overlay, progress=False)
+    snapshots.append(env.physics.snapshot())
+    again = envs.load("quadrotor2d", "dynamic", task_kwargs={"random": 3})
+    drawn = replay_episode(again, snapshots, 96, 72, [overlay] * len(snapshots), progress=False)
+    assert len(drawn) == len(live) and all(np.array_equal(a, b) for a, b in zip(drawn, live))
+
+
+def test_a_traced_episode_is_drawn_as_the_episode_recorded_alone(smoke_models):
     models = smoke_models["states"]
     config = PlannerConfig(batch=16, warm_start=2)  # B 16: batched and single episodes agree (test_evaluation)
     batched = run_episodes(models, "dynamic", config, episodes=2, seed=5, max_steps=SHORT, progress=False, trace=True)
     episode = batched[1]
-    trace = episode.trace
-    overlays = [[], *(plan_overlays(p, c) for p, c in zip(trace.plans, trace.chosen))]
-    env = episode_environment("point_mass", "dynamic", episode.seed, max_steps=SHORT)
-    drawn = replay_episode(env, trace.snapshots, 96, 72, overlays, progress=False)
-    alone, outcome = record(models, config, "dynamic", episode.seed, 96, 72, max_steps=SHORT)  # captioned
-    assert len(drawn) == len(alone) == episode.steps + 1
-    assert not np.array_equal(drawn[0], alone[0])
     captioned = trace_frames("point_mass", "dynamic", episode, "projection", 96, 72, SHORT, progress=False)
-    assert all(np.array_equal(a, b) for a, b in zip(captioned, alone))
+    alone, outcome = record(models, config, "dynamic", episode.seed, 96, 72, max_steps=SHORT)  # captioned too
+    assert len(captioned) == len(alone) == episode.steps + 1 and outcome.value == episode.outcome
+    # The same states and plans; a plan's last bits may differ with the batch's shape (and so a pixel at a
+    # line's edge), so nearly every pixel, not every one, is asked to agree.
+    same = np.mean([np.all(a == b, axis=-1).mean() for a, b in zip(captioned, alone)])
+    assert same > 0.995
 
 
 def test_an_episode_run_without_a_trace_has_no_video(smoke_models):
