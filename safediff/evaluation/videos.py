@@ -47,7 +47,7 @@ def record(
 ):
     """Frames and outcome of one planned episode (episode seed and planner seed `seed`), the
     same episode as `safediff.evaluation.episodes.run_episodes` runs for that seed, captioned with the method."""
-    env = envs.load(models.robot.name, scenario, task_kwargs={"random": seed, "max_steps": max_steps})
+    env = episode_environment(models.robot.name, scenario, seed, max_steps=max_steps)
     policy = Policy(models, config, seed=seed)
     frames, outcome = record_episode(
         env, policy.act, width, height, overlays=lambda: _last_plans(policy, models.robot), progress=progress
