@@ -2,7 +2,10 @@
 
 The observation is the task's observation dictionary flattened (`envs.flatten_observation`;
 the layout is in `envs.observations`); `envs.unflatten_observation(robot, observation)` gives the
-dictionary back. `info` carries `outcome` (None while the episode runs) and the obstacles as arrays.
+dictionary back. `info` carries `outcome` (None while the episode runs), the obstacles as arrays,
+and `cost`: the safe-RL cost of the step, 1.0 if the robot touched an obstacle during it, else
+0.0 (0.0 at reset), as Safety-Gymnasium's. Task options go through `gymnasium.make`'s keywords,
+e.g. `gymnasium.make(id, terminate_on_collision=False, perturb={"mass": 2.0})`.
 `envs.register` makes the ids `safediff/<Title>-<Scenario>-v0` of every robot it registers, and
 `import envs` registers the installed plugin robots: `gymnasium.make("envs:safediff/...")` works
 in a fresh interpreter.
@@ -66,6 +69,7 @@ class NavigationEnv(gymnasium.Env):
             "obstacles": {k: v for k, v in observation.items() if k.startswith("obstacle_")},
             "goal": observation["goal"],
             "applied_action": self._env.task.applied_action.copy(),
+            "cost": self._env.task.cost,
         }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

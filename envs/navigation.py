@@ -2,13 +2,15 @@
 
 `NavigationPhysics` owns what changes between physics substeps: it moves the obstacles'
 mocap bodies from the `ObstacleSchedule` before every substep and records any contact
-between the robot and an obstacle found by a substep's collision pass. `NavigationTask`
-draws the episode, turns actions into controls, and decides how the episode ends.
+between the robot and an obstacle found by a substep's collision pass; it also keeps the
+robot's nominal model under a `Perturbation` (envs/perturb.py). `NavigationTask` draws the
+episode, turns actions into controls, reports the safe-RL cost, and decides how the episode ends.
 """
 
 from __future__ import annotations
 
 import collections
+import copy
 import enum
 import functools
 from dataclasses import replace
@@ -25,6 +27,7 @@ from dm_env import specs
 
 from envs import scene
 from envs.obstacles import SCENARIOS, Layout, ObstacleSchedule, Scenario
+from envs.perturb import Perturbation
 from envs.robot import RobotSpec, StateMap
 
 SNAPSHOT = mujoco.mjtState.mjSTATE_FULLPHYSICS | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
@@ -68,6 +71,17 @@ class NavigationPhysics(dm_mujoco.Physics):
         self._goal_mocap = model.body_mocapid[model.body(scene.GOAL).id]
         self._goal_geom = model.geom(scene.GOAL).id
         self._plane = list(robot.plane)
+        bodies = scene.robot_bodies(model, robot.body)
+        self._robot_bodies = np.flatnonzero(bodies)
+        self._robot_dofs = np.flatnonzero(bodies[model.dof_bodyid])
+        self._nominal = {  # what `perturb` scales, as the robot's file gives it
+            "body_mass": model.body_mass[self._robot_bodies].copy(),
+            "body_inertia": model.body_inertia[self._robot_bodies].copy(),
+            "actuator_gainprm": model.actuator_gainprm[:, :3].copy(),
+            "actuator_biasprm": model.actuator_biasprm[:, :3].copy(),
+            "dof_damping": model.dof_damping[self._robot_dofs].copy(),
+        }
+        self.perturbation = Perturbation()
         self.set_obstacles(ObstacleSchedule(arena=robot.arena))
         self.goal = np.zeros(2)
         self.substep_clearance = np.inf
@@ -95,6 +109,38 @@ class NavigationPhysics(dm_mujoco.Physics):
         """Put the physics back where `snapshot` was taken (the same episode's model) and update its poses."""
         mujoco.mj_setState(self.model.ptr, self.data.ptr, np.asarray(snapshot, dtype=np.float64), SNAPSHOT)
         mujoco.mj_forward(self.model.ptr, self.data.ptr)
+
+    # --- the robot's model: nominal or perturbed ------------------------------------------------
+
+    def perturb(self, perturbation: Perturbation) -> None:
+        """Give the robot `perturbation`'s mass and inertia, actuator gains and joint damping: the
+        nominal values times its factors, so that perturbing again (at every reset) never compounds.
+        Its delay and noise are the task's, not the physics'."""
+        self._set_factors(self.model.ptr, perturbation)
+        self.perturbation = perturbation
+
+    def nominal_model(self) -> mujoco.MjModel:
+        """A copy of this episode's model (its obstacles, its goal) with the robot's nominal mass,
+        inertia, actuator gains and damping, whatever `perturb` did: the model a planner that
+        knows the robot's file (the oracle's rollouts) plans with."""
+        model = copy.copy(self.model.ptr)
+        self._set_factors(model, Perturbation())
+        return model
+
+    def _set_factors(self, model: mujoco.MjModel, perturbation: Perturbation) -> None:
+        """The nominal values times `perturbation`'s factors, written into `model` (this physics'
+        or a copy of it); a factor of 1 writes the nominal value, bit for bit. A changed mass
+        recomputes the constants MuJoCo derives from the masses (subtree masses, the solver's
+        inverse weights: `mj_setConst`, on scratch data so that the episode's state stays)."""
+        nominal, bodies, dofs = self._nominal, self._robot_bodies, self._robot_dofs
+        masses = model.body_mass[bodies].copy()
+        model.body_mass[bodies] = nominal["body_mass"] * perturbation.mass
+        model.body_inertia[bodies] = nominal["body_inertia"] * perturbation.mass
+        model.actuator_gainprm[:, :3] = nominal["actuator_gainprm"] * perturbation.gain
+        model.actuator_biasprm[:, :3] = nominal["actuator_biasprm"] * perturbation.gain
+        model.dof_damping[dofs] = nominal["dof_damping"] * perturbation.damping
+        if not np.array_equal(masses, model.body_mass[bodies]):
+            mujoco.mj_setConst(model, mujoco.MjData(model))
 
     # --- obstacles and goal ----------------------------------------------------------------
 
@@ -131,7 +177,8 @@ class NavigationPhysics(dm_mujoco.Physics):
         self._obstacle_mocaps = self._mocap_of_geom[geoms]
         self._moving = bool(schedule.moving.any())
         self._place_obstacles(self.data.ptr.time)
-        self.collided = False
+        self.collided = False  # touched an obstacle since the obstacles were set (the episode's start)
+        self.touching = False  # touched one during the last `step`
 
     def _embed(self, planar: np.ndarray) -> np.ndarray:
         """Plane coordinates (..., 2) to world positions (..., 3) in the robot's plane."""
@@ -172,9 +219,11 @@ class NavigationPhysics(dm_mujoco.Physics):
         """Advance `nstep` substeps, moving obstacles before each and checking contacts at each.
 
         `substep_clearance` is then the smallest distance of the robot's bounding circle to an
-        obstacle over these substeps (m; inf without obstacles), a measurement, not a rule."""
+        obstacle over these substeps (m; inf without obstacles), a measurement, not a rule;
+        `touching` whether the robot touched an obstacle at one of them or in the forward pass after."""
         model, data = self.model.ptr, self.data.ptr
         self.substep_clearance = np.inf
+        self.touching = False
         with self.check_invalid_state():
             if len(self.schedule) == 0:
                 mujoco.mj_step(model, data, nstep)
@@ -203,8 +252,9 @@ class NavigationPhysics(dm_mujoco.Physics):
 
     def _note_contacts(self) -> None:
         geoms = self.data.ptr.contact.geom
-        touching = self._is_robot_geom[geoms].any(axis=1) & self._is_obstacle_geom[geoms].any(axis=1)
-        self.collided = self.collided or bool(touching.any())
+        found = bool((self._is_robot_geom[geoms].any(axis=1) & self._is_obstacle_geom[geoms].any(axis=1)).any())
+        self.touching = self.touching or found
+        self.collided = self.collided or found
 
 
 class NavigationTask(base.Task):
@@ -215,6 +265,17 @@ class NavigationTask(base.Task):
     the arena), `success` (within `goal_radius` of the goal), or `timeout` after `max_steps`
     control steps (a truncation: discount 1). Commanded actions are projected onto the
     robot's action set before they reach the actuators.
+
+    The safe-RL cost (Safety-Gymnasium's convention): after each step `cost` is 1.0 if the robot
+    touched an obstacle at any of its substeps (`NavigationPhysics.touching`), else 0.0, and
+    `cost_total` their sum over the episode. `terminate_on_collision=False` lets the episode go
+    on after a contact (the robot pushed by MuJoCo's contacts), to end as success, out_of_bounds
+    or timeout as if none had happened; the default, ending at the first contact, is the paper's.
+
+    `perturb` (a `Perturbation`, a mapping such as {"mass": 2.0}, or None) changes the simulated
+    robot, not the planner's models (envs/perturb.py): its factors go to the physics' model at
+    every episode's start, its delay holds commands back by whole steps, its noise is added to
+    the observed state only (`observed_state`; reward and termination read the true state).
 
     `initial_state="rest"` is the test-time start (at rest, upright, clear of obstacles);
     `"random"` draws the whole state uniformly from the state set (data collection, empty
@@ -237,6 +298,8 @@ class NavigationTask(base.Task):
         initial_state: str = "rest",
         max_steps: int | None = None,
         random=None,
+        terminate_on_collision: bool = True,
+        perturb: Perturbation | dict | None = None,
     ):
         if initial_state not in ("rest", "random"):
             raise ValueError(f"initial_state must be 'rest' or 'random', got {initial_state!r}")
@@ -253,19 +316,28 @@ class NavigationTask(base.Task):
         max_steps = robot.episode_steps if max_steps is None else int(max_steps)
         if max_steps <= 0:
             raise ValueError(f"max_steps must be positive, got {max_steps}")
+        if not isinstance(terminate_on_collision, (bool, np.bool_)):
+            raise TypeError(f"terminate_on_collision must be True or False, got {terminate_on_collision!r}")
+        self.terminate_on_collision = bool(terminate_on_collision)
+        self.perturbation = Perturbation.of(perturb)
         super().__init__(random=random)
         self.robot, self.scenario, self.layout = robot, scenario, layout
         self.goal_radius, self.initial_state, self.max_steps = float(goal_radius), initial_state, max_steps
         self.outcome: Outcome | None = None
         self.applied_action = np.zeros(robot.action_dim)
         self.steps = 0
+        self.cost = self.cost_total = 0.0
         self._state = np.zeros(robot.state_dim)
+        self.observed_state = self._state.copy()  # the last observation's state, its noise included
+        self._commands: collections.deque[np.ndarray] = collections.deque()  # delayed, oldest first
+        self._noise: np.random.RandomState | None = None
 
     def seed(self, seed: int | None) -> None:
         """Restart the task's random stream (a Gymnasium `reset(seed=...)`)."""
         self._random = np.random.RandomState(seed)
 
     def initialize_episode(self, physics: NavigationPhysics) -> None:
+        physics.perturb(self.perturbation)
         random, layout, arena = self.random, self.layout, self.robot.arena
         obstacles = layout.obstacles if layout is not None else self.scenario.sample_obstacles(random, arena)
         if self.initial_state == "random":
@@ -286,7 +358,12 @@ class NavigationTask(base.Task):
         physics.set_goal(goal, self.goal_radius)
         self._state = physics.robot_state()
         self.outcome, self.steps = None, 0
+        self.cost = self.cost_total = 0.0
         self.applied_action = np.zeros(self.robot.action_dim)
+        delay, noise = self.perturbation.delay, self.perturbation.noise
+        self._commands = collections.deque(np.zeros(self.robot.action_dim) for _ in range(delay))
+        # drawn last, and only with noise, so that the episode (and a noiseless one) is drawn alike
+        self._noise = np.random.RandomState(random.randint(2**31)) if noise > 0 else None
 
     def _sample(self, draw, what: str) -> np.ndarray:
         """A start or goal drawn by the scenario's rules; with a layout, a failure is the layout's."""
@@ -316,18 +393,27 @@ class NavigationTask(base.Task):
             )
         if not np.all(np.isfinite(action)):
             raise ValueError(f"{self.robot.name}: action must be finite, got {action}")
+        if self._commands:  # a delay: the command of `delay` steps ago runs now
+            self._commands.append(action)
+            action = self._commands.popleft()
         self.applied_action = self.robot.actions.project(action)
         physics.set_control(self.applied_action)
         self.steps += 1
 
     def after_step(self, physics: NavigationPhysics) -> None:
         self._state = physics.robot_state()  # read once; reward, termination and observation share it
+        self.cost = float(physics.touching)
+        self.cost_total += self.cost
 
     def _position(self) -> np.ndarray:
         return self._state[list(self.robot.position_indices)]
 
     def get_observation(self, physics: NavigationPhysics) -> collections.OrderedDict:
-        observation = collections.OrderedDict(state=self._state.copy(), goal=physics.goal.copy())
+        state = self._state.copy()
+        if self._noise is not None:  # one draw per observation
+            state += self._noise.normal(0.0, self.perturbation.noise, state.shape)
+        self.observed_state = state.copy()
+        observation = collections.OrderedDict(state=state, goal=physics.goal.copy())
         observation.update(physics.obstacle_observation())
         return observation
 
@@ -336,7 +422,7 @@ class NavigationTask(base.Task):
 
     def get_termination(self, physics: NavigationPhysics) -> float | None:
         position = self._position()
-        if physics.collided:
+        if physics.collided and self.terminate_on_collision:
             self.outcome = Outcome.COLLISION
         elif not self.robot.in_arena(position):
             self.outcome = Outcome.OUT_OF_BOUNDS

@@ -4,7 +4,10 @@
 episode's) and runs N action sequences from a snapshot through `mujoco.rollout`: each action
 is projected onto the robot's action set and held for a control step's physics substeps, as
 `NavigationTask` and `NavigationPhysics` do, so a rollout is the episode's own future under
-those actions. Obstacles are handled one of two ways (`OBSTACLES`):
+those actions. The copy is the nominal robot's (`NavigationPhysics.nominal_model`): a
+`Perturbation` of the simulated robot's mass, gains or damping stays unseen, and a rollout
+then is what the nominal robot would do; a task's delay and observation noise it never sees
+(it starts from the physics' true state). Obstacles are handled one of two ways (`OBSTACLES`):
 
 - "tracked": their mocap bodies follow `ObstacleSchedule.positions` at every substep, and they
   collide as in the episode: a rollout equals stepping the environment bit for bit, contacts
@@ -13,13 +16,12 @@ those actions. Obstacles are handled one of two ways (`OBSTACLES`):
   cheaper (benchmarks/oracle_speed.py); a rollout equals stepping the environment until the
   robot touches an obstacle, which a planner knowing the schedule avoids anyway.
 
-Only the physics' public interface is read (model, data, snapshot, schedule, robot, state_map),
+Only the physics' public interface is read (model, nominal_model, data, snapshot, schedule, robot, state_map),
 never its slots' names, so the rollouts hold for any arena the scene builds.
 """
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import mujoco
@@ -52,7 +54,7 @@ class Rollouts:
             raise ValueError(f"obstacles must be one of {OBSTACLES}, got {obstacles!r}")
         if not (isinstance(threads, (int, np.integer)) and threads >= 0):
             raise ValueError(f"threads must be a whole number >= 0 (0: the calling thread), got {threads!r}")
-        model = copy.copy(physics.model.ptr)
+        model = physics.nominal_model()
         self.robot, self.state_map, self.schedule = physics.robot, physics.state_map, physics.schedule
         self.obstacles = obstacles
         steps = self.robot.control_timestep / model.opt.timestep

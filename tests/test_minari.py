@@ -52,6 +52,7 @@ def test_an_exported_dataset_loads_in_minari_and_back_to_the_same_arrays(smoke_d
         assert all(env.observation_space.contains(o) for o in episode.observations)
         assert all(env.action_space.contains(a) for a in episode.actions)
         assert episode.terminations[-1] != episode.truncations[-1] and not episode.terminations[:-1].any()
+        assert np.array_equal(episode.infos["cost"], np.zeros(len(episode.observations)))  # the env's info["cost"]
     back = minari_data.load(dataset_id)
     for name in ARRAYS:
         ours, theirs = getattr(dataset, name), getattr(back, name)

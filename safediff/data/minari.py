@@ -14,6 +14,9 @@ Gymnasium environment `safediff/<Title>-Empty-v0` (recorded as the dataset's env
 - terminated: the trajectory reached its goal or left the state set; truncated: it reached the
   collector's length limit.
 - infos["held_out"]: whether the trajectory is in our held-out split.
+- infos["cost"]: the safe-RL cost of each observation's step (the Gymnasium environment's
+  `info["cost"]`: 1.0 where the robot touched an obstacle in the step that led there, 0.0 at the
+  first observation, which no step led to); all zero, since the data have no obstacles.
 
 Reading one back gives the arrays of the `.npz` it was made from, exactly (float32 values
 survive Minari's float64); the collector's metadata travel in the dataset's metadata.
@@ -119,7 +122,11 @@ def export(dataset: Dataset, dataset_id: str | None = None, overwrite: bool = Fa
                 rewards=list(reward_at[1:]),  # the reward after a step is the reward at the state it reaches
                 terminations=list(terminated),
                 truncations=list(~terminated & (np.arange(length) == length - 1)),
-                infos={"held_out": np.full(length + 1, bool(dataset.test[i])), "reward_at_state": reward_at},
+                infos={
+                    "held_out": np.full(length + 1, bool(dataset.test[i])),
+                    "reward_at_state": reward_at,
+                    "cost": np.zeros(length + 1),  # no obstacles to touch (SCENARIO)
+                },
             )
         )
     folder = datasets_folder() / dataset_id
@@ -137,7 +144,8 @@ def export(dataset: Dataset, dataset_id: str | None = None, overwrite: bool = Fa
             author="safediff",
             code_permalink="https://pypi.org/project/safediff/",
             description=f"{robot.name}: {dataset.trajectories} trajectories of uniformly random actions without "
-            "obstacles, from `safediff collect`; infos['held_out'] marks the held-out split.",
+            "obstacles, from `safediff collect`; infos['held_out'] marks the held-out split, infos['cost'] is the "
+            "safe-RL cost of each step (zero: no obstacles).",
             requirements=["safediff"],
         )
         created.storage.update_metadata({METADATA_KEY: json.dumps(dataset.metadata)})

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 import torch
 
-from envs import NavigationPhysics, ObstacleSchedule, RobotSpec
+from envs import NavigationPhysics, NavigationTask, ObstacleSchedule, RobotSpec
 from envs.rollout import Paths, Rollouts
 from safediff.models.checkpoint import Models
 from safediff.planning.base import PlanRecord, clearance, episode_observations, forward_model, unsafe_regions
@@ -316,13 +316,18 @@ class _Episode:
 class OracleMPC(SampledMPC):
     """`oracle`: rollouts through each episode's own MuJoCo model, given by `bind`. The rollouts
     leave the obstacles out (`Rollouts(obstacles="ignored")`, the cheaper way:
-    benchmarks/oracle_speed.py), since the cost keeps every plan away from them by the schedule."""
+    benchmarks/oracle_speed.py), since the cost keeps every plan away from them by the schedule.
+
+    Under a task's `Perturbation` (envs/perturb.py) it plans on the nominal robot
+    (`NavigationPhysics.nominal_model`) from the physics' true state: it sees neither the
+    perturbed mass, gains and damping nor the observation noise, and does not know of a delay."""
 
     def __init__(self, robot: RobotSpec, config: PlannerConfig, seeds: list[int]):
         settings = config.oracle
         super().__init__(robot, config, settings.steps(robot) + 1, settings.oracle_samples, seeds)
         self.inflation = robot.radius + config.margin
         self.physics: list[NavigationPhysics] | None = None
+        self.tasks: list[NavigationTask] = []
         self.episodes: list[_Episode | None] = [None] * len(seeds)
 
     def bind(self, environments: list) -> None:
@@ -330,6 +335,7 @@ class OracleMPC(SampledMPC):
         if len(environments) != len(self.means):
             raise ValueError(f"bind takes one environment per episode: {len(environments)} for {len(self.means)} seeds")
         self.physics = [environment.physics for environment in environments]
+        self.tasks = [environment.task for environment in environments]
         self.episodes = [None] * len(environments)
 
     def _start(self, observations: list, episodes: list[int]) -> list[tuple[_Episode, np.ndarray, np.ndarray]]:
@@ -343,7 +349,8 @@ class OracleMPC(SampledMPC):
         found = []
         for observation, e in zip(observations, episodes):
             physics = self.physics[e]
-            if not np.allclose(physics.robot_state(), observation["state"], rtol=1e-6, atol=1e-6):
+            # what the task observed: the physics' state, plus the noise of a perturbed task's observations
+            if not np.allclose(self.tasks[e].observed_state, observation["state"], rtol=1e-6, atol=1e-6):
                 raise ValueError(
                     f"episode {e}'s bound environment is not where its observation says the robot is: bind the "
                     "environments the observations come from, in the order of the seeds"
