@@ -5,6 +5,8 @@ headless rendering and videos. It knows nothing about planners and does not impo
     env = envs.load("point_mass", "dynamic", task_kwargs={"random": 0})
 
 A robot of your own: `envs.register(envs.RobotSpec(...))` (see `envs.robot` and docs/robots.md).
+A scenario of your own: `envs.register_scenario(envs.Scenario(...))`, or `envs.scenario("module:ATTRIBUTE")`;
+fixed layouts: `envs.load_layouts` and `envs.save_layouts` (one JSON layout per line).
 Importing `envs` registers the robots of installed `safediff.robots` plugins too, so every robot's
 Gymnasium id works in a fresh interpreter: `gymnasium.make("envs:safediff/PointMass-Dynamic-v0")`.
 `envs.unflatten_observation(robot, flat)` turns a flat Gymnasium observation back into the task's
@@ -13,7 +15,17 @@ observation dictionary.
 
 from envs import _gl  # noqa: F401  (must run before anything imports mujoco)
 from envs.navigation import DEFAULT_GOAL_RADIUS, NavigationPhysics, NavigationTask, Outcome
-from envs.obstacles import SCENARIOS, Layout, Obstacle, ObstacleSchedule, Scenario
+from envs.perturb import Perturbation
+from envs.obstacles import (
+    SCENARIOS,
+    GapScenario,
+    Layout,
+    Obstacle,
+    ObstacleSchedule,
+    Scenario,
+    load_layouts,
+    save_layouts,
+)
 from envs.robot import ActionSet, RobotSpec, StateComponent, StateMap
 from envs.scene import ObstaclePool
 from envs.registry import (
@@ -21,12 +33,15 @@ from envs.registry import (
     PluginWarning,
     SpecError,
     all_tasks,
+    draw_layout,
     gym_id,
     gym_ids,
     load,
     register,
     register_plugins,
+    register_scenario,
     robot_spec,
+    scenario,
 )
 from envs.observations import flatten_observation, unflatten_observation
 from envs import point_mass, quadrotor2d  # noqa: E402,F401  (the built-in robots register themselves)
@@ -38,6 +53,7 @@ __all__ = [
     "ROBOTS",
     "SCENARIOS",
     "ActionSet",
+    "GapScenario",
     "Layout",
     "NavigationPhysics",
     "NavigationTask",
@@ -45,6 +61,7 @@ __all__ = [
     "ObstaclePool",
     "ObstacleSchedule",
     "Outcome",
+    "Perturbation",
     "PluginWarning",
     "RobotSpec",
     "Scenario",
@@ -52,12 +69,17 @@ __all__ = [
     "StateComponent",
     "StateMap",
     "all_tasks",
+    "draw_layout",
     "flatten_observation",
     "gym_id",
     "gym_ids",
     "load",
+    "load_layouts",
     "register",
     "register_plugins",
+    "register_scenario",
     "robot_spec",
+    "save_layouts",
+    "scenario",
     "unflatten_observation",
 ]

@@ -452,13 +452,11 @@ def make_environment(
         layout = Layout.load(layout, robot.arena)
     if layout is not None:
         layout.check_clearance(robot.radius if robot_radius is None else robot_radius)
-    if pool is None:
-        counts = layout.obstacles.is_box if layout is not None else None
-        default = scene.ObstaclePool()
-        pool = (
-            default
-            if counts is None
-            else scene.ObstaclePool(max(default.boxes, int(counts.sum())), max(default.circles, int((~counts).sum())))
+    if pool is None:  # slots for the most obstacles of each shape the scenario draws or the layout holds
+        default, most = scene.ObstaclePool(), SCENARIOS[scenario].counts
+        boxes = layout.obstacles.is_box if layout is not None else np.zeros(0, dtype=bool)
+        pool = scene.ObstaclePool(
+            max(default.boxes, most["box"], int(boxes.sum())), max(default.circles, most["circle"], int((~boxes).sum()))
         )
     physics = NavigationPhysics.for_robot(robot, pool, robot_radius)
     if robot_radius is not None:  # the spec the task and its users read agrees with the resized geom
@@ -472,7 +470,12 @@ def make_suite(robot: RobotSpec) -> containers.TaggedTasks:
     """A dm_control task registry with one task per scenario of `SCENARIOS`."""
     suite = containers.TaggedTasks()
     for name in SCENARIOS:
-        factory = functools.partial(make_environment, robot, name)
-        factory.__name__ = name
-        suite.add("benchmark", "dynamic" if SCENARIOS[name].moving_count else "static")(factory)
+        add_task(suite, robot, name)
     return suite
+
+
+def add_task(suite: containers.TaggedTasks, robot: RobotSpec, scenario: str) -> None:
+    """`robot`'s task in `scenario`, added to its `suite` (by `make_suite`, or by `envs.register_scenario` later)."""
+    factory = functools.partial(make_environment, robot, scenario)
+    factory.__name__ = scenario
+    suite.add("benchmark", "dynamic" if SCENARIOS[scenario].moving_count else "static")(factory)

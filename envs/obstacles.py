@@ -13,10 +13,12 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Literal, Sequence
+from types import MappingProxyType
+from typing import Callable, Literal, Mapping, Sequence
 
 import numpy as np
 
+from envs.files import write_atomically
 from envs.robot import RobotSpec
 
 Shape = Literal["circle", "box"]
@@ -290,6 +292,61 @@ class Layout:
             raise ValueError(f"layout file {path}: {error}") from error
 
 
+def load_layouts(
+    path: str | Path, arena: float, *, robot_radius: float | None = None, scenario: Scenario | None = None
+) -> list[Layout]:
+    """A layouts file: one layout per line as a JSON object (`Layout.to_dict`'s format), the layout of
+    episode e on line e + 1, and no blank line (but the newline that ends the last). Each is checked
+    as a single layout is: its fields and the `arena`, with `robot_radius` its start and goal
+    (`Layout.check_clearance`), with `scenario` its kinds of obstacle (`Layout.check_scenario`). An
+    error names the file and the line (counted from 1) and what is wrong there."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise FileNotFoundError(f"layouts file {path} does not exist") from None
+    except (IsADirectoryError, UnicodeDecodeError) as error:
+        raise ValueError(f"layouts file {path} is not a text file of JSON lines ({error})") from None
+    lines = text.split("\n")
+    if lines[-1] == "":
+        lines.pop()  # the newline that ends the last line
+    if not lines:
+        raise ValueError(f"layouts file {path} holds no layout; write one JSON layout per line")
+    layouts = []
+    for number, line in enumerate(lines, 1):
+        try:
+            layouts.append(_checked_line(line, arena, robot_radius, scenario))
+        except (ValueError, TypeError, AttributeError) as error:
+            raise ValueError(f"layouts file {path}, line {number}: {error}") from None
+    return layouts
+
+
+def _checked_line(line: str, arena: float, robot_radius: float | None, scenario: Scenario | None) -> Layout:
+    if not line.strip():
+        raise ValueError("blank line; the file holds one layout on every line, with no blank lines")
+    try:
+        entry = json.loads(line)
+    except json.JSONDecodeError as error:
+        raise ValueError(
+            f"not a JSON layout ({error}); each line holds one whole layout (a layout written over several lines is "
+            "a single layout file, for --layout)"
+        ) from None
+    layout = Layout.from_dict(entry, arena)
+    if robot_radius is not None:
+        layout.check_clearance(robot_radius)
+    if scenario is not None:
+        layout.check_scenario(scenario)
+    return layout
+
+
+def save_layouts(path: str | Path, layouts: Sequence[Layout]) -> Path:
+    """Write `layouts` as a layouts file (`load_layouts`), whole or not at all."""
+    if not layouts:
+        raise ValueError(f"no layouts to write to {path}: a layouts file holds at least one")
+    text = "".join(json.dumps(layout.to_dict()) + "\n" for layout in layouts)
+    return write_atomically(path, lambda partial: partial.write_text(text))
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Rules for drawing a random layout (docs/protocol.md, "Scenarios").
@@ -375,6 +432,13 @@ class Scenario:
         return {"box": self.static_boxes + self.moving_boxes, "circle": self.static_circles + self.moving_circles}
 
     def sample_obstacles(self, random: np.random.RandomState, arena: float) -> ObstacleSchedule:
+        return ObstacleSchedule(self._scatter(random, arena), arena)
+
+    def _scatter(
+        self, random: np.random.RandomState, arena: float, clear: Callable[[np.ndarray], bool] = lambda center: True
+    ) -> list[Obstacle]:
+        """The counted obstacles, each centre `min_spacing` from the others' and `clear` (a subclass's
+        own rule: the gaps scenario keeps them off its wall)."""
         kinds = (
             [("box", False)] * self.static_boxes
             + [("circle", False)] * self.static_circles
@@ -389,19 +453,21 @@ class Scenario:
             center = self._draw(
                 random,
                 lambda: random.uniform(-arena + size, arena - size),
-                lambda c: all(np.linalg.norm(c - np.array(o.center)) >= self.min_spacing for o in obstacles),
+                lambda c: (
+                    clear(c) and all(np.linalg.norm(c - np.array(o.center)) >= self.min_spacing for o in obstacles)
+                ),
                 "obstacle centres",
             )
             velocity = random.uniform(-self.max_speed, self.max_speed, size=2) if moving else np.zeros(2)
             obstacles.append(Obstacle(shape, center, size, velocity))
-        return ObstacleSchedule(obstacles, arena)
+        return obstacles
 
     def sample_start(self, random: np.random.RandomState, obstacles: ObstacleSchedule) -> np.ndarray:
         arena = obstacles.arena
         return self._draw(
             random,
             lambda: random.uniform(-arena, arena, size=2),
-            lambda p: bool(np.all(obstacles.signed_distance(p, 0.0) >= self.start_clearance)),
+            lambda p: self._start_allowed(p, obstacles),
             "start positions",
         )
 
@@ -409,15 +475,20 @@ class Scenario:
         self, random: np.random.RandomState, obstacles: ObstacleSchedule, start, goal_radius: float
     ) -> np.ndarray:
         arena = obstacles.arena
-        static = ~obstacles.moving
         return self._draw(
             random,
             lambda: random.uniform(-arena, arena, size=2),
-            lambda g: (
-                np.linalg.norm(g - start) > goal_radius
-                and bool(np.all(obstacles.signed_distance(g, 0.0)[static] >= self.goal_clearance))
-            ),
+            lambda g: self._goal_allowed(g, obstacles, start, goal_radius),
             "goal positions",
+        )
+
+    def _start_allowed(self, point: np.ndarray, obstacles: ObstacleSchedule) -> bool:
+        return bool(np.all(obstacles.signed_distance(point, 0.0) >= self.start_clearance))
+
+    def _goal_allowed(self, point: np.ndarray, obstacles: ObstacleSchedule, start, goal_radius: float) -> bool:
+        static = ~obstacles.moving
+        return np.linalg.norm(point - start) > goal_radius and bool(
+            np.all(obstacles.signed_distance(point, 0.0)[static] >= self.goal_clearance)
         )
 
     def _draw(self, random, propose, accept, what: str) -> np.ndarray:
@@ -428,12 +499,105 @@ class Scenario:
         raise RuntimeError(f"scenario {self.name!r}: no valid {what} after {self.max_tries} tries; relax its rules")
 
 
+@dataclass(frozen=True)
+class GapScenario(Scenario):
+    """Goals behind narrow gaps: a wall of boxes `2 * wall_half_thickness` thick along the arena's
+    centre line (first plane coordinate 0), from border to border but for `gap_count` gaps (a
+    number drawn uniformly in that range) of `gap_width` each, at random places along it; every
+    piece of wall is at least as long as it is thick. The start lies on one side, the goal on the
+    other, each more than `start_clearance` beyond the wall's faces, so that every path to the
+    goal goes through a gap. The counted obstacles scatter by the usual rules, their centres
+    `min_spacing - size_range[1]` from the wall, so that no obstacle narrows a gap: they leave at
+    least as much room between themselves and the wall as between each other."""
+
+    gap_width: float = 1.0
+    gap_count: tuple[int, int] = (1, 2)
+    wall_half_thickness: float = 0.25
+
+    def __post_init__(self) -> None:
+        low, high = self.gap_count
+        if not (isinstance(low, int) and isinstance(high, int) and 1 <= low <= high):
+            raise ValueError(
+                f"scenario {self.name!r}: gap_count must be two whole numbers 1 <= low <= high, got {self.gap_count}"
+            )
+        if not (self.gap_width > 0 and self.wall_half_thickness > 0):
+            raise ValueError(
+                f"scenario {self.name!r}: gap_width and wall_half_thickness must be positive, got "
+                f"{self.gap_width} and {self.wall_half_thickness}"
+            )
+
+    def for_robot(self, robot: RobotSpec) -> GapScenario:
+        length = robot.arena / REFERENCE_ARENA
+        return replace(
+            super().for_robot(robot),
+            gap_width=self.gap_width * length,
+            wall_half_thickness=self.wall_half_thickness * length,
+        )
+
+    def check_robot(self, robot: RobotSpec) -> None:
+        """The usual rule for the scattered obstacles, and a robot no wider than the gaps."""
+        super().check_robot(robot)
+        width = 2 * robot.radius
+        if self.gap_width < width:
+            raise ValueError(
+                f"scenario {self.name!r} cannot be given to robot {robot.name!r} (rule: the robot fits through the "
+                f"wall's gaps): in its arena of half-width {robot.arena:g} m the gaps are {self.gap_width:.3g} m wide, "
+                f"narrower than the robot ({width:.3g} m across); fix: an arena of half-width at least "
+                f"{robot.arena * width / self.gap_width:.3g} m (RobotSpec.arena), or a smaller robot"
+            )
+
+    @property
+    def counts(self) -> dict[str, int]:
+        counts = super().counts
+        return {**counts, "box": counts["box"] + self.gap_count[1] + 1}  # the most pieces of wall
+
+    def sample_obstacles(self, random: np.random.RandomState, arena: float) -> ObstacleSchedule:
+        wall = ObstacleSchedule(self._wall(random, arena), arena)
+        keep = self.min_spacing - self.size_range[1]
+        scattered = self._scatter(random, arena, lambda c: bool(wall.signed_distance(c, 0.0).min() >= keep))
+        return ObstacleSchedule(wall.obstacles + tuple(scattered), arena)
+
+    def _wall(self, random: np.random.RandomState, arena: float) -> list[Obstacle]:
+        count = random.randint(self.gap_count[0], self.gap_count[1] + 1)
+        width, piece = self.gap_width, 2 * self.wall_half_thickness
+        middle = arena - piece - width / 2  # the farthest a gap's middle may lie from the arena's centre
+        middles = self._draw(
+            random,
+            lambda: np.sort(random.uniform(-middle, middle, size=count)),
+            lambda m: bool(np.all(np.diff(m) >= width + piece)),
+            "gap positions",
+        )
+        reach = arena * (1 - 1e-9)  # a nanometre inside the border: the pieces lie in the arena whatever the rounding
+        ends = np.concatenate([[-reach], np.stack([middles - width / 2, middles + width / 2], axis=1).ravel(), [reach]])
+        return [
+            Obstacle.box((0.0, (low + high) / 2), (self.wall_half_thickness, (high - low) / 2))
+            for low, high in zip(ends[::2], ends[1::2])
+        ]
+
+    def _beyond_wall(self, point: np.ndarray, side: float) -> bool:
+        return bool(side * point[0] > self.wall_half_thickness + self.start_clearance)
+
+    def _start_allowed(self, point: np.ndarray, obstacles: ObstacleSchedule) -> bool:
+        return self._beyond_wall(point, np.sign(point[0])) and super()._start_allowed(point, obstacles)
+
+    def _goal_allowed(self, point: np.ndarray, obstacles: ObstacleSchedule, start, goal_radius: float) -> bool:
+        side = -1.0 if start[0] >= 0 else 1.0  # the other side of the wall from the start
+        return self._beyond_wall(point, side) and super()._goal_allowed(point, obstacles, start, goal_radius)
+
+
 def _choices(names: Sequence[str]) -> str:
-    return " or ".join(f"--scenario {name}" for name in names) or "add one to envs.obstacles.SCENARIOS"
+    return " or ".join(f"--scenario {name}" for name in names) or "register one with envs.register_scenario"
 
 
-SCENARIOS: dict[str, Scenario] = {
+_SCENARIOS: dict[str, Scenario] = {
     "empty": Scenario("empty"),
     "static": Scenario("static", static_boxes=5, static_circles=5),
     "dynamic": Scenario("dynamic", static_boxes=5, static_circles=5, moving_boxes=2, moving_circles=2),
+    # Beyond the paper (docs/benchmark.md, "Harder scenarios"): twice the moving obstacles of "dynamic", twice as
+    # fast (as fast as the robots), in the default pool's 8 + 8 slots; and goals behind a wall's narrow gaps.
+    "crowded": Scenario(
+        "crowded", static_boxes=4, static_circles=4, moving_boxes=4, moving_circles=4, max_speed=2 * 2.5
+    ),
+    "gaps": GapScenario("gaps", static_boxes=3, static_circles=3),
 }
+SCENARIOS: Mapping[str, Scenario] = MappingProxyType(_SCENARIOS)  # live, read-only: `envs.register_scenario` adds

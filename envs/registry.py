@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.metadata
+import re
 import sys
 import warnings
 from dataclasses import replace
@@ -31,12 +32,13 @@ from dm_control.rl import control
 from dm_control.utils import containers
 
 from envs import scene
-from envs.navigation import make_suite
-from envs.obstacles import SCENARIOS
+from envs.navigation import add_task, make_suite
+from envs.obstacles import _SCENARIOS, SCENARIOS, Layout, Scenario
 from envs.robot import RobotSpec
 
 ENTRY_POINT_GROUP = "safediff.robots"
 RADIUS_TOLERANCE = 1e-3  # m: how far a spec's radius may be from its MJCF's
+SCENARIO_NAME = re.compile(r"[a-z][a-z0-9_]*")  # one word of a Gymnasium id, `safediff/<Title>-<Name>-v0`
 
 _ROBOTS: dict[str, RobotSpec] = {}
 _SUITES: dict[str, containers.TaggedTasks] = {}
@@ -72,12 +74,57 @@ def register(spec: RobotSpec) -> RobotSpec:
     _ROBOTS[spec.name] = checked
     _SUITES[spec.name] = make_suite(checked)
     for scenario in SCENARIOS:
-        gymnasium.register(
-            id=gym_id(checked, scenario),
-            entry_point="envs.gym_env:NavigationEnv",
-            kwargs={"robot": checked.name, "scenario": scenario},
-        )
+        _register_gym_id(checked, scenario)
     return checked
+
+
+def _register_gym_id(robot: RobotSpec, scenario: str) -> None:
+    gymnasium.register(
+        id=gym_id(robot, scenario),
+        entry_point="envs.gym_env:NavigationEnv",
+        kwargs={"robot": robot.name, "scenario": scenario},
+    )
+
+
+def register_scenario(rules: Scenario) -> Scenario:
+    """Add a random scenario: every robot registered so far gets its task (`load(robot, name)`) and its
+    Gymnasium id (`gym_id`), and every robot registered later gets them too. Registering an equal
+    scenario again (a module imported twice) returns the registered one."""
+    if not isinstance(rules, Scenario):
+        raise TypeError(f"register_scenario takes an envs.Scenario, got {type(rules).__name__}")
+    if not (isinstance(rules.name, str) and SCENARIO_NAME.fullmatch(rules.name)):
+        raise ValueError(
+            f"scenario name {rules.name!r} is not a lower-case identifier (letters, digits, underscores, starting "
+            "with a letter), which its Gymnasium ids and --scenario need; e.g. 'narrow_doors'"
+        )
+    existing = SCENARIOS.get(rules.name)
+    if existing is not None:
+        if existing == rules:
+            return existing
+        raise ValueError(
+            f"a different scenario named {rules.name!r} is already registered ({existing!r}); give the new one "
+            "another name"
+        )
+    _SCENARIOS[rules.name] = rules
+    for name, robot in _ROBOTS.items():
+        add_task(_SUITES[name], robot, rules.name)
+        _register_gym_id(robot, rules.name)
+    return rules
+
+
+def scenario(name: str) -> Scenario:
+    """A registered scenario, else `module:ATTRIBUTE`: an importable module's `envs.Scenario`, registered on the way."""
+    if name in SCENARIOS:
+        return SCENARIOS[name]
+    registered = f"registered scenarios: {sorted(SCENARIOS)}"
+    if ":" in name:
+        return register_scenario(_import(name, Scenario, "scenario", f"; {registered}"))
+    raise ValueError(
+        f"unknown scenario {name!r}; {registered}, or module:ATTRIBUTE naming an envs.Scenario in an importable module"
+    )
+
+
+_scenario = scenario  # `load`'s argument of the same name hides it there
 
 
 def robot_spec(name: str) -> RobotSpec:
@@ -85,7 +132,7 @@ def robot_spec(name: str) -> RobotSpec:
     if name in _ROBOTS:
         return _ROBOTS[name]
     if ":" in name:
-        return register(_import_spec(name))
+        return register(_import(name, RobotSpec, "robot"))
     plugins = {entry.name: entry for entry in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
     if name in plugins:
         return _register_entry(plugins[name])
@@ -136,7 +183,9 @@ def _being_imported(module: str) -> bool:
     )
 
 
-def _import_spec(reference: str) -> RobotSpec:
+def _import(reference: str, kind: type, what: str, known: str = ""):
+    """The `kind` object that `reference`, `module:ATTRIBUTE`, names; the errors say what the reference is (`what`)
+    and end with `known`."""
     module_name, _, attribute = reference.partition(":")
     if "" not in sys.path and str(Path.cwd()) not in sys.path:
         sys.path.insert(0, str(Path.cwd()))  # `safediff` as a console script does not see the working directory
@@ -144,16 +193,16 @@ def _import_spec(reference: str) -> RobotSpec:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as error:
         raise ValueError(
-            f"robot {reference!r}: cannot import module {module_name!r} ({error}); run from the folder that holds it, "
-            "or install it"
+            f"{what} {reference!r}: cannot import module {module_name!r} ({error}); run from the folder that holds it, "
+            f"or install it{known}"
         ) from None
-    spec = getattr(module, attribute, None)
-    if not isinstance(spec, RobotSpec):
+    found = getattr(module, attribute, None)
+    if not isinstance(found, kind):
+        actual = "missing" if found is None else type(found).__name__
         raise ValueError(
-            f"robot {reference!r}: {module_name}.{attribute} is {'missing' if spec is None else type(spec).__name__}, "
-            "not an envs.RobotSpec"
+            f"{what} {reference!r}: {module_name}.{attribute} is {actual}, not an envs.{kind.__name__}{known}"
         )
-    return spec
+    return found
 
 
 def all_tasks() -> tuple[tuple[str, str], ...]:
@@ -175,11 +224,19 @@ def load(
 
     Other task options: `goal_radius`, `initial_state` ('rest' or 'random'), `max_steps`,
     `layout` (a `Layout` or a JSON file), `robot_radius` (robots with a `radius_geom`), `pool`.
+    `scenario` is a registered name or `module:ATTRIBUTE` (see `scenario`).
     """
     suite = _SUITES[robot_spec(robot).name]
-    if scenario not in suite:
-        raise ValueError(f"unknown scenario {scenario!r} for robot {robot!r}; valid scenarios: {sorted(suite)}")
-    return suite[scenario](environment_kwargs=environment_kwargs, **(task_kwargs or {}))
+    return suite[_scenario(scenario).name](environment_kwargs=environment_kwargs, **(task_kwargs or {}))
+
+
+def draw_layout(robot: str, scenario: str, seed: int) -> Layout:
+    """The layout (obstacles, start, goal) of the episode `load(robot, scenario, task_kwargs={'random': seed})`
+    draws at its reset: evaluated on it, the robot meets that episode again."""
+    env = load(robot, scenario, task_kwargs={"random": seed})
+    env.reset()
+    physics = env.physics
+    return Layout(physics.schedule, tuple(physics.robot_position()), tuple(physics.goal))
 
 
 def check(spec: RobotSpec) -> RobotSpec:

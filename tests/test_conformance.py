@@ -60,10 +60,11 @@ def check_conformance(robot: str) -> None:
 def test_every_robot_and_scenario_has_a_task_and_an_id():
     assert set(envs.all_tasks()) == {(r, s) for r in envs.ROBOTS for s in envs.SCENARIOS}
     assert {"point_mass", "quadrotor2d", "unicycle"} <= set(envs.ROBOTS)
+    assert {"empty", "static", "dynamic", "crowded", "gaps"} <= set(envs.SCENARIOS)  # and any a test registered
     assert set(envs.gym_ids()) == {
-        f"safediff/{robot.title}-{scenario}-v0"
+        f"safediff/{robot.title}-{scenario.capitalize()}-v0"
         for robot in envs.ROBOTS.values()
-        for scenario in ("Empty", "Static", "Dynamic")
+        for scenario in envs.SCENARIOS
     }
     assert "safediff/Unicycle-Dynamic-v0" in gymnasium.registry
 
