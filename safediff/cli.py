@@ -20,6 +20,9 @@ from safediff.planning.config import PlannerConfig
 from safediff.planning.methods import METHODS, NEEDS_DYNAMICS, methods_help
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
+SCENARIO_HELP = (
+    f"a registered scenario ({', '.join(envs.SCENARIOS)}) or one of yours as module:ATTRIBUTE (default: %(default)s)"
+)
 
 
 def _robot_names(robots: list[str]) -> tuple[str, ...]:
@@ -95,9 +98,9 @@ def _add_planner_options(parser: argparse.ArgumentParser, method: bool = False) 
                 if method:
                     options.add_argument(
                         "--method",
-                        choices=METHODS,
                         default=setting.default,
-                        help=f"{methods_help()} (default: %(default)s)",
+                        help=f"{methods_help()}; or a planner or Gymnasium policy of yours as module:ATTRIBUTE "
+                        "(default: %(default)s)",
                     )
                 continue
             option = "--" + setting.name.replace("_", "-")
@@ -322,15 +325,22 @@ def _load_dataset(data: str):
 def _add_evaluate(commands: argparse._SubParsersAction) -> None:
     evaluate = commands.add_parser("evaluate", help="closed-loop evaluation of the planner (episodes batched together)")
     evaluate.add_argument("--robot", required=True, help=ROBOT_HELP)
-    evaluate.add_argument("--scenario", choices=sorted(envs.SCENARIOS), default="dynamic")
+    evaluate.add_argument("--scenario", default="dynamic", help=SCENARIO_HELP)
     evaluate.add_argument(
         "--trajectory",
         choices=TRAJECTORY_KINDS,
         default="states",
         help="what the diffusion model plans: states (w/ ID, default) or states-actions (w/o ID)",
     )
-    evaluate.add_argument("--episodes", type=int, default=100)
+    evaluate.add_argument("--episodes", type=int, help="default: 100, or as many as --layouts holds")
     evaluate.add_argument("--seed", type=int, default=0, help="episode e uses seed + e")
+    evaluate.add_argument(
+        "--layouts",
+        type=Path,
+        metavar="FILE",
+        help="one JSON layout per line (envs.save_layouts writes them): episode e runs on layout e",
+    )
+    _add_protocol_options(evaluate)
     _add_planner_options(evaluate, method=True)
     evaluate.add_argument(
         "--max-steps",
@@ -355,16 +365,59 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
     evaluate.set_defaults(run=_evaluate)
 
 
+def _add_protocol_options(parser: argparse.ArgumentParser) -> None:
+    """The protocol's options beyond the paper's: the cost convention and model mismatch."""
+    protocol = parser.add_argument_group("protocol", "the episodes' rules, where they differ from the paper's")
+    protocol.add_argument(
+        "--terminate-on-collision",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="end an episode at its first contact, the paper's protocol; --no-terminate-on-collision goes on and "
+        "counts the cost of every contact step (Safety-Gymnasium's convention) (default: %(default)s)",
+    )
+    protocol.add_argument(
+        "--perturb",
+        nargs="+",
+        metavar="NAME=VALUE",
+        default=[],
+        help="the simulated robot differs from the one the planner's models learned (model mismatch): mass, gain "
+        "and damping are factors on the robot's mass and inertia, actuator force and joint damping; delay is in "
+        "whole control steps; noise the standard deviation added to the observed state (e.g. --perturb mass=2 "
+        "delay=1)",
+    )
+
+
+def _protocol(args: argparse.Namespace) -> dict:
+    """`evaluate`'s protocol options from the command line's."""
+    return {"terminate_on_collision": args.terminate_on_collision, "perturb": envs.Perturbation.parse(args.perturb)}
+
+
 def _evaluate(args: argparse.Namespace) -> int:
     import json
 
     from safediff.evaluation.episodes import evaluate
-    from safediff.models.checkpoint import Models
+    from safediff.planning import load_method
     from safediff.reproduce.tables import success_with_interval
     from safediff.evaluation.videos import record
 
     robot = envs.robot_spec(args.robot)
+    scenario = envs.scenario(args.scenario)
+    args.scenario = scenario.name
+    method = load_method(args.method)
+    args.method = method.name
+    protocol = _protocol(args)
+    layouts = (
+        envs.load_layouts(args.layouts, robot.arena, robot_radius=robot.radius, scenario=scenario)
+        if args.layouts
+        else None
+    )
+    if args.episodes is None:
+        args.episodes = 100 if layouts is None else len(layouts)
     _at_least(args.episodes, 1, "--episodes")
+    if layouts is not None and args.episodes > len(layouts):
+        raise ValueError(
+            f"--episodes {args.episodes}: {args.layouts} holds only {len(layouts)} layouts, one per episode"
+        )
     if args.max_steps is not None and not 1 <= args.max_steps <= robot.episode_steps:
         raise ValueError(
             f"--max-steps must be in [1, {robot.episode_steps}] (it shortens {robot.name}'s {robot.episode_steps}-step "
@@ -375,13 +428,8 @@ def _evaluate(args: argparse.Namespace) -> int:
             f"--video-episodes must be in [0, {args.episodes}] (the episodes evaluated), got {args.video_episodes}"
         )
     config = _planner_config(args)
-    models = Models.load(
-        paths.robot_checkpoints(robot.name, args.models, args.checkpoints),
-        robot.name,
-        args.trajectory,
-        dynamics=config.method in NEEDS_DYNAMICS,
-    )
-    config.check(models.diffusion.diffusion.steps)
+    models = _models_of(method, robot, args)
+    config.check(models.diffusion.diffusion.steps if models.diffusion else None)
     if args.json:
         paths.check_output_file(args.json, "results file", args.overwrite)
     video_names = (
@@ -395,20 +443,52 @@ def _evaluate(args: argparse.Namespace) -> int:
         from safediff.reproduce.cluster import episode_runner
 
         runner = {"runner": episode_runner(args.ray)}
-    summary = evaluate(models, args.scenario, config, args.episodes, seed=args.seed, max_steps=args.max_steps, **runner)
+    summary = evaluate(
+        models,
+        args.scenario,
+        config,
+        args.episodes,
+        seed=args.seed,
+        max_steps=args.max_steps,
+        layouts=layouts,
+        **protocol,
+        **runner,
+    )
     counts = ", ".join(f"{k} {summary[k]}" for k in ("collisions", "out_of_bounds", "timeouts"))
+    cost = summary["cost"]
     print(  # rounded as the tables round them (the JSON keeps every digit)
         f"{robot.name} {args.scenario} {args.method} {args.trajectory}: success_rate "
-        f"{success_with_interval(summary)} (95 % CI), mean_timesteps {summary['mean_timesteps']:.1f}, {counts}"
+        f"{success_with_interval(summary)} (95 % CI), mean_timesteps {summary['mean_timesteps']:.1f}, {counts}, "
+        f"cost {cost['mean']:.2f} per episode, violation_rate {cost['violation_rate']:.2f}"
     )
     if args.json:
         write_atomically(args.json, lambda partial: partial.write_text(json.dumps(summary, indent=2) + "\n"))
         print(f"wrote {args.json}")
     for row, name in zip(summary["per_episode"], video_names):
-        frames, outcome = record(models, config, args.scenario, row["seed"], max_steps=args.max_steps)
+        episode = row["seed"] - args.seed
+        layout = None if layouts is None else layouts[episode]
+        frames, outcome = record(
+            models, config, args.scenario, row["seed"], max_steps=args.max_steps, layout=layout, **protocol
+        )
         path = write_video(args.video / name, frames, 1 / robot.control_timestep)
         print(f"wrote {path} (episode ended: {outcome.value})")
     return 0
+
+
+def _models_of(method, robot: envs.RobotSpec, args: argparse.Namespace):
+    """The models `evaluate` runs `method` with: a method that reads none is given the robot's where
+    there are any (its records name them), else none, and needs no checkpoints at all."""
+    from safediff.models.checkpoint import Models, checkpoint_name
+
+    try:
+        folder = paths.robot_checkpoints(robot.name, args.models, args.checkpoints)
+    except FileNotFoundError:
+        if method.needs:
+            raise
+        return Models.none(robot.name)
+    if not method.needs and not (folder / f"{checkpoint_name('diffusion', args.trajectory)}.pt").is_file():
+        return Models.none(robot.name)
+    return Models.load(folder, robot.name, args.trajectory, dynamics=method.name in NEEDS_DYNAMICS)
 
 
 def _video_name(robot: str, args: argparse.Namespace, seed: int) -> str:
@@ -437,10 +517,34 @@ def _add_reproduce(commands: argparse._SubParsersAction) -> None:
         help="robots of the Fig. 1 sweep, the longest part (default: --robots; none: no Fig. 1)",
     )
     reproduce.add_argument(
+        "--methods",
         "--safety-methods",
+        dest="safety_methods",
         nargs="*",
-        choices=METHODS,
-        help="methods of the safety table (default: the package's own, in this order; none: no safety table)",
+        metavar="METHOD",
+        help="methods of the safety, stress and robustness tables, registered or module:ATTRIBUTE (default: the "
+        f"package's own, {' '.join(METHODS)}; none: no safety table)",
+    )
+    reproduce.add_argument(
+        "--stress-scenarios",
+        nargs="*",
+        metavar="SCENARIO",
+        help="scenarios of the stress table, every method of --methods on each (default: the preset's; none: no "
+        "stress table)",
+    )
+    reproduce.add_argument("--stress-episodes", type=int, help="episodes per stress cell (default: the preset's)")
+    reproduce.add_argument(
+        "--perturbations",
+        nargs="*",
+        metavar="CONDITION",
+        help="conditions of the robustness table, each NAME=VALUE items in one argument, e.g. 'mass=2' 'delay=1' "
+        "(default: the preset's; none: no robustness table)",
+    )
+    reproduce.add_argument(
+        "--robustness-methods", nargs="*", metavar="METHOD", help="methods of the robustness table (default: --methods)"
+    )
+    reproduce.add_argument(
+        "--robustness-episodes", type=int, help="episodes per robustness cell (default: the preset's)"
     )
     reproduce.add_argument(
         "--no-videos",
@@ -471,6 +575,7 @@ def _add_reproduce(commands: argparse._SubParsersAction) -> None:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    from safediff.planning import load_method
     from safediff.reproduce.config import REPRODUCE_PRESETS
     from safediff.reproduce.driver import check, reproduce
 
@@ -482,7 +587,17 @@ def _reproduce(args: argparse.Namespace) -> int:
     if args.sweep_robots is not None:
         config = replace(config, sweep_robots=_robot_names(args.sweep_robots))
     if args.safety_methods is not None:
-        config = replace(config, safety_methods=tuple(args.safety_methods))
+        config = replace(config, safety_methods=tuple(load_method(name).name for name in args.safety_methods))
+    if args.stress_scenarios is not None:
+        config = replace(config, stress_scenarios=tuple(envs.scenario(name).name for name in args.stress_scenarios))
+    if args.perturbations is not None:
+        config = replace(config, perturbations=tuple(args.perturbations))
+    if args.robustness_methods is not None:
+        config = replace(config, robustness_methods=tuple(load_method(name).name for name in args.robustness_methods))
+    for option in ("stress_episodes", "robustness_episodes"):
+        _at_least(getattr(args, option), 1, "--" + option.replace("_", "-"))
+        if getattr(args, option) is not None:
+            config = replace(config, **{option: getattr(args, option)})
     if args.no_videos:
         config = replace(config, videos=False)
     _at_least(args.sweep_episodes, 1, "--sweep-episodes")

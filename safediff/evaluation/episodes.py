@@ -1,12 +1,19 @@
 """Closed-loop evaluation (paper section VI-C): many episodes stepped together, planned in one batch.
 
 Episode e uses seed `seed + e` for its layout and for its planner's noise, so an episode's
-result does not depend on which others run beside it.
+result does not depend on which others run beside it; with a fixed set of `layouts`, episode e
+runs on layout e (its start and goal drawn by seed `seed + e` where the layout has none).
+
+`task_options` are the task's (`envs.NavigationTask`): `terminate_on_collision=False` goes on
+after a contact, counting the cost of every contact step (Safety-Gymnasium's convention), and
+`perturb` changes the simulated robot behind the planner's back (model mismatch).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import hashlib
+import json
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -40,8 +47,10 @@ class EpisodeResult:
     min_clearance_substeps: float  # m, the same over every physics substep
     fallback_steps: int  # control steps at which no plan was safe
     tracking_errors: list[float]  # m per control step, distance of the position reached to the chosen plan's next one
+    # (NaN where the planner gave no plan: an outside planner without `plans`)
     plan_seconds: list[float]  # wall time of each control step's planning call (shared by the batch)
     planned_together: list[int]  # episodes in that call
+    cost: float = 0.0  # control steps at which the robot touched an obstacle (`task.cost_total`)
     trace: EpisodeTrace | None = None  # with `run_episodes(..., trace=True)`
 
     def row(self) -> dict:
@@ -52,9 +61,10 @@ class EpisodeResult:
             "steps": self.steps,
             "min_clearance": _finite_or_none(self.min_clearance),
             "min_clearance_substeps": _finite_or_none(self.min_clearance_substeps),
-            "tracking_error_median": float(np.median(self.tracking_errors)),
-            "tracking_error_max": float(np.max(self.tracking_errors)),
+            "tracking_error_median": _finite_or_none(_nan_statistic(np.median, [self.tracking_errors])),
+            "tracking_error_max": _finite_or_none(_nan_statistic(np.max, [self.tracking_errors])),
             "fallback_steps": self.fallback_steps,
+            "cost": self.cost,
         }
 
 
@@ -70,9 +80,12 @@ def episode_environment(
     seed: int,
     goal_radius: float = envs.DEFAULT_GOAL_RADIUS,
     max_steps: int | None = None,
+    layout: envs.Layout | None = None,
+    task_options: Mapping | None = None,
 ) -> control.Environment:
-    """The environment of the episode with seed `seed`, as evaluation runs it."""
-    return envs.load(robot, scenario, task_kwargs={"random": seed, "goal_radius": goal_radius, "max_steps": max_steps})
+    """The environment of the episode with seed `seed` (on `layout` where given), as evaluation runs it."""
+    task = {"random": seed, "goal_radius": goal_radius, "max_steps": max_steps, "layout": layout}
+    return envs.load(robot, scenario, task_kwargs={**task, **(task_options or {})})
 
 
 def run_episodes(
@@ -86,16 +99,26 @@ def run_episodes(
     progress: bool = True,
     trace: bool = False,
     description: str | None = None,
+    layouts: Sequence[envs.Layout] | None = None,
+    task_options: Mapping | None = None,
 ) -> list[EpisodeResult]:
     """`max_steps` shortens the episode limit (None: the robot's, as the protocol asks); `trace`
-    keeps each episode's `EpisodeTrace`, to draw its video afterwards."""
+    keeps each episode's `EpisodeTrace`, to draw its video afterwards; `layouts` (at least
+    `episodes` of them) fix episode e's world to layout e."""
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes}")
     if scenario not in envs.SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {sorted(envs.SCENARIOS)}")
+    if layouts is not None and len(layouts) < episodes:
+        raise ValueError(f"{episodes} episodes need as many layouts, got {len(layouts)}")
     robot = models.robot
     seeds = [seed + e for e in range(episodes)]
-    environments = [episode_environment(robot.name, scenario, s, goal_radius, max_steps) for s in seeds]
+    environments = [
+        episode_environment(
+            robot.name, scenario, s, goal_radius, max_steps, None if layouts is None else layouts[e], task_options
+        )
+        for e, s in enumerate(seeds)
+    ]
     planner = make_planner(models, config, seeds)
     bind_environments(planner, environments)
     observations = [env.reset().observation for env in environments]
@@ -112,7 +135,7 @@ def run_episodes(
         while active:
             actions = planner.act([observations[e] for e in active], active)
             last = planner.last
-            seconds = sum(last.timings.values())
+            seconds = sum(last.timings.values())  # the planner's own timing of its stages
             planned_next = last.plans[np.arange(len(active)), last.chosen, 1][:, list(robot.position_indices)]
             for i, e in enumerate(active):
                 env = environments[e]
@@ -143,6 +166,7 @@ def run_episodes(
                         tracking[e],
                         timings[e],
                         together[e],
+                        float(env.task.cost_total),
                         traces[e],
                     )
                     bar.update()
@@ -154,12 +178,20 @@ def _finite_or_none(value: float) -> float | None:
     return float(value) if np.isfinite(value) else None
 
 
+def _nan_statistic(statistic: Callable, parts: list[list[float]]) -> float:
+    """`statistic` of the finite values of `parts` together; NaN where there is none."""
+    values = np.concatenate([np.asarray(part, dtype=np.float64) for part in parts])
+    values = values[np.isfinite(values)]
+    return float(statistic(values)) if len(values) else float("nan")
+
+
 def summarise(results: list[EpisodeResult], limit: int) -> dict:
     """The paper's metrics; failures count as the episode limit in the mean timesteps."""
     outcomes = [r.outcome for r in results]
     steps = [r.steps if r.outcome == "success" else limit for r in results]
     calls = np.concatenate([r.plan_seconds for r in results]) * 1e3
     together = np.concatenate([r.planned_together for r in results])
+    tracking = [r.tracking_errors for r in results]
     return {
         "episodes": len(results),
         "success_rate": outcomes.count("success") / len(results),
@@ -172,9 +204,15 @@ def summarise(results: list[EpisodeResult], limit: int) -> dict:
         "fallback_steps": int(
             sum(r.fallback_steps for r in results)
         ),  # control steps, all episodes, at which no plan was safe
-        "tracking_error_m": {
-            "median": float(np.median(np.concatenate([r.tracking_errors for r in results]))),
-            "max": float(max(max(r.tracking_errors) for r in results)),
+        "tracking_error_m": {  # None: the planner gave no plans to track
+            "median": _finite_or_none(_nan_statistic(np.median, tracking)),
+            "max": _finite_or_none(_nan_statistic(np.max, tracking)),
+        },
+        # Safety-Gymnasium's cost: control steps in contact with an obstacle. Ending at the first
+        # contact (the paper's protocol), an episode's cost is 0 or 1.
+        "cost": {
+            "mean": float(np.mean([r.cost for r in results])),
+            "violation_rate": float(np.mean([r.cost > 0 for r in results])),  # episodes with any contact
         },
         # Wall time of a control step's planning call, seen by each episode-step; in a batched
         # evaluation one call plans all active episodes (mean count in `planned_together`).
@@ -196,13 +234,18 @@ def evaluate(
     max_steps: int | None = None,
     progress: bool = True,
     runner: Callable[..., list[EpisodeResult]] = run_episodes,
+    layouts: Sequence[envs.Layout] | None = None,
+    terminate_on_collision: bool = True,
+    perturb: envs.Perturbation = envs.Perturbation(),
 ) -> dict:
     """Run `episodes` closed-loop episodes and return the summary with everything that produced it.
     The method is `config.method`; `runner` runs them (`run_episodes`, or
-    `safediff.reproduce.cluster.episode_runner` for chunks on Ray)."""
-    get_method(config.method)  # refused here, before any episode (on Ray, before any task)
+    `safediff.reproduce.cluster.episode_runner` for chunks on Ray). The protocol's options
+    (`layouts`, `terminate_on_collision`, `perturb`) are recorded where they differ from the paper's."""
+    method = get_method(config.method)  # refused here, before any episode (on Ray, before any task)
     limit = models.robot.episode_steps if max_steps is None else max_steps
-    results = runner(models, scenario, config, episodes, seed=seed, max_steps=limit, progress=progress)
+    options = _protocol_options(layouts, terminate_on_collision, perturb)
+    results = runner(models, scenario, config, episodes, seed=seed, max_steps=limit, progress=progress, **options)
     return {
         "robot": models.robot.name,
         "scenario": scenario,
@@ -214,6 +257,41 @@ def evaluate(
         **summarise(results, limit),
         "settings": recorded_settings(config),
         "torch_threads": torch.get_num_threads(),  # torch's last bits depend on it (safediff.threads)
-        "checkpoint": str(models.diffusion_path),
+        "checkpoint": None if models.diffusion_path is None else str(models.diffusion_path),
         "models": models.fingerprint,
+        **({} if method.source is None else {"method_source": method.source}),
+        **protocol_record(layouts, terminate_on_collision, perturb),
     }
+
+
+def task_options(terminate_on_collision: bool = True, perturb: envs.Perturbation = envs.Perturbation()) -> dict:
+    """The task's options for the protocol's, none where they are the paper's."""
+    return {
+        **({} if terminate_on_collision else {"terminate_on_collision": False}),
+        **({} if perturb.nominal else {"perturb": perturb}),
+    }
+
+
+def _protocol_options(
+    layouts: Sequence[envs.Layout] | None, terminate_on_collision: bool, perturb: envs.Perturbation
+) -> dict:
+    """`run_episodes`' options for the protocol's, none where they are the paper's (so that a runner
+    written before them, such as a Ray chunk's, is called as it was)."""
+    options = task_options(terminate_on_collision, perturb)
+    return {**({} if layouts is None else {"layouts": list(layouts)}), **({"task_options": options} if options else {})}
+
+
+def protocol_record(
+    layouts: Sequence[envs.Layout] | None, terminate_on_collision: bool, perturb: envs.Perturbation
+) -> dict:
+    """The protocol's options where they differ from the paper's, as results record them: the layouts
+    by their count and a hash of their JSON lines, the perturbation by its non-nominal entries."""
+    record: dict = {}
+    if layouts is not None:
+        lines = "".join(json.dumps(layout.to_dict(), sort_keys=True) + "\n" for layout in layouts)
+        record["layouts"] = {"count": len(layouts), "sha256": hashlib.sha256(lines.encode()).hexdigest()[:16]}
+    if not terminate_on_collision:
+        record["terminate_on_collision"] = False
+    if not perturb.nominal:
+        record["perturb"] = perturb.describe()
+    return record

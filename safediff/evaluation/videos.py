@@ -14,7 +14,7 @@ import envs
 from envs.render import Markers, Overlay, Polyline
 from envs.video import caption_episode, record_episode, replay_episode
 from safediff.models.checkpoint import Models
-from safediff.evaluation.episodes import EpisodeResult, episode_environment
+from safediff.evaluation.episodes import EpisodeResult, episode_environment, task_options
 from safediff.planning import PlannerConfig, Policy
 from safediff.planning.base import bind_environments
 
@@ -24,7 +24,10 @@ PANEL_GAP = 8  # white pixels between side-by-side panels
 
 
 def plan_overlays(positions: np.ndarray, chosen: int) -> list[Overlay]:
-    """A batch of plans' positions (B, H, 2) as lines in the robot's plane, the executed one on top."""
+    """A batch of plans' positions (B, H, 2) as lines in the robot's plane, the executed one on top;
+    none where the planner gave no plans (an outside planner's are NaN)."""
+    if not np.all(np.isfinite(positions)):
+        return []
     lines = [Polyline(p, PLAN_RGBA, 1.5) for i, p in enumerate(positions) if i != chosen]
     return [*lines, Polyline(positions[chosen], CHOSEN_RGBA, 3.0), Markers(positions[chosen][-1:], CHOSEN_RGBA, 0.05)]
 
@@ -45,10 +48,17 @@ def record(
     height: int = 360,
     max_steps: int | None = None,
     progress: bool = False,
+    layout: envs.Layout | None = None,
+    terminate_on_collision: bool = True,
+    perturb: envs.Perturbation = envs.Perturbation(),
 ):
-    """Frames and outcome of one planned episode (episode seed and planner seed `seed`), the
-    same episode as `safediff.evaluation.episodes.run_episodes` runs for that seed, captioned with the method."""
-    env = episode_environment(models.robot.name, scenario, seed, max_steps=max_steps)
+    """Frames and outcome of one planned episode (episode seed and planner seed `seed`, on `layout`
+    where given, under the protocol's options), the same episode as
+    `safediff.evaluation.episodes.run_episodes` runs for that seed, captioned with the method."""
+    options = task_options(terminate_on_collision, perturb)
+    env = episode_environment(
+        models.robot.name, scenario, seed, max_steps=max_steps, layout=layout, task_options=options
+    )
     policy = Policy(models, config, seed=seed)
     bind_environments(policy.planner, [env])
     frames, outcome = record_episode(

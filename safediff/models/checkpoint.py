@@ -150,10 +150,10 @@ class Models:
 
     robot: envs.RobotSpec
     trajectory: str
-    diffusion: Checkpoint
-    value: Checkpoint
+    diffusion: Checkpoint | None  # None only in `Models.none`, for methods that read no model
+    value: Checkpoint | None
     inverse_dynamics: Checkpoint | None
-    diffusion_path: Path
+    diffusion_path: Path | None
     dynamics: Checkpoint | None = None  # the forward model, for methods that roll plans out
 
     @classmethod
@@ -172,6 +172,12 @@ class Models:
         )
         forward = Checkpoint.load(folder / "dynamics.pt", kind="dynamics", robot=robot) if dynamics else None
         return cls(envs.robot_spec(robot), trajectory, diffusion, value, inverse, diffusion_path, forward)
+
+    @classmethod
+    def none(cls, robot: str) -> Models:
+        """No models at all: what a method that reads none (`Method.needs` empty, such as a planner from
+        outside the package) is evaluated with where the robot has no checkpoints."""
+        return cls(envs.robot_spec(robot), "states", None, None, None, None)
 
     @functools.cached_property
     def fingerprint(self) -> str:

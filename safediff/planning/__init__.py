@@ -18,16 +18,20 @@ from safediff.planning.methods import (
     register_method,
 )
 from safediff.planning.mppi import MPCSettings, OracleSettings
+from safediff.planning.outside import EpisodePlanner, GymnasiumPolicy, MethodWarning, load_method
 from safediff.planning.planner import Planner
 from safediff.planning.policy import Policy, make_planner
 
 __all__ = [
     "BarrierSettings",
     "BatchPlanner",
+    "EpisodePlanner",
     "FeasibleSettings",
+    "GymnasiumPolicy",
     "MPCSettings",
     "METHODS",
     "METHOD_SUMMARIES",
+    "MethodWarning",
     "MPC_METHODS",
     "Method",
     "NEEDS_DYNAMICS",
@@ -37,6 +41,7 @@ __all__ = [
     "PlannerConfig",
     "Policy",
     "get_method",
+    "load_method",
     "make_planner",
     "register_method",
 ]

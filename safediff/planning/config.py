@@ -11,6 +11,7 @@ from safediff.planning.mppi import MPCSettings, OracleSettings
 from safediff.planning.settings import as_floats, check_limits, check_numbers
 
 SELECTIONS = ("value", "unmoved")
+NO_DIFFUSION_LIMIT = 1000  # what bounds the denoising steps' settings without a diffusion model
 UNMOVED_TOLERANCE = 0.02  # m: a plan the safety stages moved less than this is the model's own
 
 
@@ -74,8 +75,10 @@ class PlannerConfig:
             own.setdefault(owner[name], {})[name] = settings.pop(name)
         return replace(self, **settings, **{group: replace(groups[group], **values) for group, values in own.items()})
 
-    def check(self, diffusion_steps: int) -> None:
-        """Refuse settings out of their range; the method is the registry's to check (`methods.get_method`)."""
+    def check(self, diffusion_steps: int | None) -> None:
+        """Refuse settings out of their range; the method is the registry's to check (`methods.get_method`).
+        `diffusion_steps` None: no diffusion model (a method that reads none), whose steps bound nothing."""
+        diffusion_steps = NO_DIFFUSION_LIMIT if diffusion_steps is None else diffusion_steps
         if self.selection not in SELECTIONS:
             raise ValueError(f"unknown selection {self.selection!r}; valid selections: {list(SELECTIONS)}")
         check_limits(

@@ -22,7 +22,9 @@ A method is one of two kinds:
     episodes' environments, `BatchPlanner.bind`): a collision it avoids on a seed was avoidable.
 
 A method of your own is added the same way, from any module (`register_method`); from then on
-`safediff evaluate --method`, `reproduce`'s `safety_methods` and `make_planner` know it.
+`safediff evaluate --method`, `reproduce`'s `safety_methods` and `make_planner` know it. A planner
+or Gymnasium policy written outside the package comes in through an entry point or
+`--method module:ATTRIBUTE` (`safediff.planning.outside`).
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ class Method:
     stages: Callable[[StageParts], list[SafetyStage]] | None = None
     planner: Callable[[Models, PlannerConfig, list[int]], BatchPlanner] | None = None
     settings: str | None = None  # the field of `PlannerConfig` that holds its own settings, where it has any
+    source: str | None = None  # where a method from outside the package came from (`safediff.planning.outside`)
 
     def __post_init__(self) -> None:
         if not NAME.fullmatch(self.name):
@@ -102,22 +105,43 @@ class Method:
 
 
 _REGISTRY: dict[str, Method] = {}
+_ENTRY_POINTS_READ = False  # the installed packages' methods are read once, when methods are first listed
+
+
+def _registry() -> dict[str, Method]:
+    """Every registered method, the installed packages' entry points included (read on first use, so
+    that importing the package imports no other package)."""
+    global _ENTRY_POINTS_READ
+    if not _ENTRY_POINTS_READ:
+        _ENTRY_POINTS_READ = True
+        from safediff.planning.outside import entry_point_methods
+
+        for method in entry_point_methods():
+            if method.name not in _REGISTRY:
+                _REGISTRY[method.name] = method
+    return _REGISTRY
 
 
 def register_method(method: Method) -> Method:
     """Add a method: from then on every list of methods holds it. A name is registered once."""
-    if method.name in _REGISTRY:
+    if method.name in _registry():
         raise ValueError(f"a method named {method.name!r} is registered already; give yours another name")
     _REGISTRY[method.name] = method
     return method
 
 
+def registered(name: str) -> Method | None:
+    """The method registered under `name`, or None."""
+    return _registry().get(name)
+
+
 def get_method(name: str) -> Method:
     """The registered method of this name; an unknown one says which there are."""
-    if name not in _REGISTRY:
+    if name not in _registry():
         raise ValueError(
             f"unknown method {name!r}; valid methods: {list(_REGISTRY)} (a method of your own is added with "
-            "safediff.planning.register_method)"
+            "safediff.planning.register_method, an entry point of the group safediff.methods, or "
+            "--method module:ATTRIBUTE)"
         )
     return _REGISTRY[name]
 
@@ -148,7 +172,7 @@ class _Names(Sequence):
         self.keep = keep
 
     def _names(self) -> tuple[str, ...]:
-        return tuple(name for name, method in _REGISTRY.items() if self.keep(method))
+        return tuple(name for name, method in _registry().items() if self.keep(method))
 
     def __getitem__(self, index):
         return self._names()[index]
@@ -167,10 +191,10 @@ class _Summaries(Mapping):
         return get_method(name).summary
 
     def __iter__(self) -> Iterator[str]:
-        return iter(tuple(_REGISTRY))
+        return iter(tuple(_registry()))
 
     def __len__(self) -> int:
-        return len(_REGISTRY)
+        return len(_registry())
 
 
 METHODS = _Names(lambda method: True)
@@ -182,7 +206,8 @@ METHOD_SUMMARIES = _Summaries()
 def methods_help() -> str:
     """Every method with its one-line help, for the command line."""
     return "; ".join(
-        f"{m.name}: {m.summary}" + (" (needs dynamics.pt)" if "dynamics" in m.needs else "") for m in _REGISTRY.values()
+        f"{m.name}: {m.summary}" + (" (needs dynamics.pt)" if "dynamics" in m.needs else "")
+        for m in _registry().values()
     )
 
 
@@ -245,5 +270,4 @@ BUILT_IN = (
         settings="oracle",
     ),
 )
-for method in BUILT_IN:
-    register_method(method)
+_REGISTRY.update((method.name, method) for method in BUILT_IN)

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+import envs
 from envs.files import write_atomically
 from safediff.reproduce.cells import settings_key
 from safediff.reproduce.claims import Claim
@@ -31,11 +32,14 @@ class Cell:
     episodes: int
     episode_limit: int
     models: str  # fingerprint of the weights
+    perturb: tuple[tuple[str, float], ...] = ()  # the simulated robot's mismatch (`envs.Perturbation.describe`)
 
     def key(self) -> dict:
-        """Everything that changes the cell's numbers; stored in its file, hashed into its name."""
-        fields = {k: v for k, v in asdict(self).items() if k not in ("planner", "trajectory")}
-        return {**fields, "kind": self.trajectory, "seed": 0, "settings": settings_key(self.planner)}
+        """Everything that changes the cell's numbers; stored in its file, hashed into its name. A cell of
+        the paper's protocol (no perturbation) has the key it had before perturbations existed."""
+        fields = {k: v for k, v in asdict(self).items() if k not in ("planner", "trajectory", "perturb")}
+        mismatch = {"perturb": dict(self.perturb)} if self.perturb else {}
+        return {**fields, "kind": self.trajectory, "seed": 0, "settings": settings_key(self.planner), **mismatch}
 
     @property
     def name(self) -> str:
@@ -54,6 +58,7 @@ class Request:
     trajectory: str = "states"
     episodes: int = 100
     planner: tuple[tuple[str, float | str], ...] = ()  # planner settings that differ from the run's
+    perturb: tuple[tuple[str, float], ...] = ()  # the simulated robot's mismatch, as `envs.Perturbation` names it
 
 
 class Reproduction:
@@ -102,6 +107,7 @@ class Reproduction:
             request.episodes,
             self.max_steps or models.robot.episode_steps,
             weights,
+            tuple(sorted(envs.Perturbation.from_mapping(dict(request.perturb)).describe().items())),
         )
         return cell, models
 
@@ -199,7 +205,7 @@ class Reproduction:
         return done
 
     def _job(self, cell: Cell, models: Models) -> tuple:
-        return models, cell.scenario, cell.planner, cell.episodes, self.max_steps
+        return models, cell.scenario, cell.planner, cell.episodes, self.max_steps, cell.perturb
 
     @staticmethod
     def _write(path: Path, cell: Cell, summary: dict) -> dict:
@@ -238,7 +244,9 @@ def _evaluate_cell(
     planner: PlannerConfig,
     episodes: int,
     max_steps: int | None,
+    perturb: tuple[tuple[str, float], ...] = (),
     progress: bool = False,
 ) -> dict:
     """One cell (its method is the planner's), run here or as a Ray task: the same call either way."""
-    return evaluate(models, scenario, planner, episodes, max_steps=max_steps, progress=progress)
+    mismatch = envs.Perturbation.from_mapping(dict(perturb))
+    return evaluate(models, scenario, planner, episodes, max_steps=max_steps, progress=progress, perturb=mismatch)

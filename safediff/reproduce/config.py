@@ -29,6 +29,18 @@ class ReproduceConfig:
     safety_methods: tuple[str, ...] = SAFETY_METHODS  # columns of the safety table
     videos: bool = True  # one rollout video per robot and method in the report (index.html)
     selections: tuple[str, ...] = ("unmoved",)  # a further Table III for each, beside the paper's selection
+    # Beyond the paper: every safety method on harder scenarios (the stress table), and on the
+    # dynamic scenario with the simulated robot perturbed behind the planner's back (the robustness
+    # table), each condition NAME=VALUE items as `safediff evaluate --perturb` takes them.
+    stress_scenarios: tuple[str, ...] = ()
+    stress_episodes: int | None = None  # per stress cell; None: `episodes`
+    perturbations: tuple[str, ...] = ()
+    robustness_methods: tuple[str, ...] | None = None  # None: `safety_methods`
+    robustness_episodes: int | None = None  # per robustness cell; None: `episodes`
+
+    @property
+    def methods_of_robustness(self) -> tuple[str, ...]:
+        return self.safety_methods if self.robustness_methods is None else self.robustness_methods
 
     def label(self, episodes: int) -> str:
         """Said on the table and every figure, so a shorter run is never mistaken for the protocol."""
@@ -36,6 +48,10 @@ class ReproduceConfig:
             "" if episodes == 100 else f" ({self.name}: fewer than the protocol's 100)"
         )
 
+
+# What a reproduction left out where these are at their defaults: its record (reproduce.json) holds
+# them only where it has them, so a folder made before they existed is still the same reproduction.
+BEYOND_THE_PAPER = ("stress_scenarios", "stress_episodes", "perturbations", "robustness_methods", "robustness_episodes")
 
 REPRODUCE_PRESETS = {
     "full": ReproduceConfig("full", episodes=100, sweep_episodes=100),

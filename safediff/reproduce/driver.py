@@ -52,9 +52,19 @@ from safediff.models.checkpoint import Models
 from safediff.planning import METHODS, NEEDS_DYNAMICS, PlannerConfig
 from safediff.evaluation.videos import record
 
-from safediff.reproduce.config import ReproduceConfig, TRAJECTORY_LABELS
+from safediff.reproduce.config import BEYOND_THE_PAPER, ReproduceConfig, TRAJECTORY_LABELS
 from safediff.reproduce.cache import Cell, Request, Reproduction
-from safediff.reproduce.tables import SELECTION_LABELS, table_iii_requests, table_iii, safety_requests, safety_table
+from safediff.reproduce.tables import (
+    SELECTION_LABELS,
+    robustness_requests,
+    robustness_table,
+    safety_requests,
+    safety_table,
+    stress_requests,
+    stress_table,
+    table_iii,
+    table_iii_requests,
+)
 from safediff.reproduce.plots import (
     FIGURE_2_METHODS,
     sweep_robots,
@@ -66,9 +76,14 @@ from safediff.reproduce.plots import (
 
 
 def _manifest(config: ReproduceConfig, planner: PlannerConfig, models: dict[tuple[str, str], Models]) -> dict:
+    defaults = ReproduceConfig(config.name, config.episodes, config.sweep_episodes)
     manifest = {
         # What changes the numbers of the files there: videos and further Table IIIs only add files.
-        "reproduce": {k: v for k, v in asdict(config).items() if k not in ("videos", "selections")},
+        "reproduce": {
+            k: v
+            for k, v in asdict(config).items()
+            if k not in ("videos", "selections") and not (k in BEYOND_THE_PAPER and v == getattr(defaults, k))
+        },
         "planner": recorded_settings(planner),
         "models": {f"{robot} {kind}": m.fingerprint for (robot, kind), m in sorted(models.items())},
     }
@@ -85,6 +100,8 @@ def _write_text(path: Path, text: str) -> None:
 
 
 SAFETY_TABLE = "safety.md"
+STRESS_TABLE = "stress.md"
+ROBUSTNESS_TABLE = "robustness.md"
 
 
 def _tables(config: ReproduceConfig) -> dict[str, tuple[str, Callable[[Reproduction], str]]]:
@@ -98,6 +115,16 @@ def _tables(config: ReproduceConfig) -> dict[str, tuple[str, Callable[[Reproduct
         **(
             {SAFETY_TABLE: ("Safety: every method", partial(safety_table, config=config))}
             if config.safety_methods
+            else {}
+        ),
+        **(
+            {STRESS_TABLE: ("Stress: harder scenarios", partial(stress_table, config=config))}
+            if config.stress_scenarios and config.safety_methods
+            else {}
+        ),
+        **(
+            {ROBUSTNESS_TABLE: ("Robustness: model mismatch", partial(robustness_table, config=config))}
+            if config.perturbations and config.methods_of_robustness
             else {}
         ),
     }
@@ -119,9 +146,14 @@ def _prepare(config: ReproduceConfig, checkpoints: Path, planner: PlannerConfig)
             f"further selections must be some of {[s for s in SELECTION_LABELS if s != 'value']} (table_iii.md has "
             f"the paper's), got {list(config.selections)}"
         )
-    unknown_methods = set(config.safety_methods) - set(METHODS)
+    unknown_methods = ({*config.safety_methods, *config.methods_of_robustness}) - set(METHODS)
     if unknown_methods:
         raise ValueError(f"unknown methods {sorted(unknown_methods)}; valid methods: {list(METHODS)}")
+    for scenario in config.stress_scenarios:
+        envs.scenario(scenario)  # a clear error for an unknown scenario, before any work
+    for condition in config.perturbations:
+        if envs.Perturbation.parse(condition.split()).nominal:
+            raise ValueError(f"robustness condition {condition!r} perturbs nothing; give NAME=VALUE items that do")
     needed = sorted(
         {(robot, kind) for robot in config.robots for kind in config.trajectories}
         | {(robot, "states") for robot in config.robots}
@@ -163,7 +195,15 @@ def reproduce(
         out / name for name in ("fig2_projection_vs_diffuser.png", "fig1_scale_and_batch.png", "reproduce.json")
     )
     manifest = _manifest(config, planner, models)
-    replaced = (out / "table_iii.md", out / SAFETY_TABLE, figure2, figure1, out / "index.html")
+    replaced = (
+        out / "table_iii.md",
+        out / SAFETY_TABLE,
+        out / STRESS_TABLE,
+        out / ROBUSTNESS_TABLE,
+        figure2,
+        figure1,
+        out / "index.html",
+    )
     existing = [str(p) for p in replaced if p.exists()]
     if existing and not overwrite:
         recorded = json.loads(record.read_text()) if record.is_file() else None
@@ -271,5 +311,7 @@ def requests(config: ReproduceConfig) -> list[Request]:
         *(request for s in ("value", *config.selections) for request in table_iii_requests(config, s)),
         *(request for robot in config.robots for request in figure_2_requests(config, robot)),
         *safety_requests(config),
+        *stress_requests(config),
+        *robustness_requests(config),
         *(request for robot in sweep_robots(config) for request in figure_1_requests(config, robot)),
     ]

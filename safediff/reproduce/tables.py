@@ -1,11 +1,13 @@
-"""The tables of a reproduction, in Markdown: Table III beside the paper's numbers and the safety
-table of every method, each success rate with its 95 % Wilson interval."""
+"""The tables of a reproduction, in Markdown: Table III beside the paper's numbers, the safety table
+of every method, the stress table (harder scenarios) and the robustness table (model mismatch),
+each success rate with its 95 % Wilson interval."""
 
 from __future__ import annotations
 
 
 import numpy as np
 
+import envs
 from safediff.reproduce.paper import PAPER_TABLE_III
 
 from safediff.reproduce.config import ReproduceConfig, TRAJECTORY_LABELS
@@ -100,31 +102,132 @@ def _method_label(request: Request) -> str:
     return request.method if selection == "value" else f"{request.method}, {selection}"
 
 
-def safety_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
-    """Every method on both robots, static and dynamic, w/ ID: the safety the robot really gets."""
-    rows = [
-        f"Safety ({config.label(config.episodes)}), w/ ID, B {reproduction.planner.batch}, s "
-        f"{reproduction.planner.scale:g}. Success rates with their 95 % Wilson interval;",
-        "clearance: the smallest distance of the robot's body to an obstacle over every physics substep of every "
-        "episode (negative: contact);",
-        "tracking: the median distance between the position reached and the chosen plan's next one; fallback: control "
-        "steps at which no plan was safe;",
-        "latency: the median wall time of one planning call, which plans all running episodes together (the "
-        "evaluation's batching; per-episode latency is in benchmarks/planning_latency.py);",
-        "-: the cell was evaluated before that metric was recorded.",
-        "",
-        "| robot | scenario | method | success [95 % CI] | collisions | out of bounds | timeouts | timesteps | "
-        "clearance m | tracking mm | fallback steps | latency ms |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    requests = safety_requests(config)
+SAFETY_COLUMNS = (
+    "| robot | scenario | method | success [95 % CI] | collisions | out of bounds | timeouts | timesteps | "
+    "clearance m | tracking mm | fallback steps | latency ms |",
+    "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+)
+SAFETY_LEGEND = (
+    "clearance: the smallest distance of the robot's body to an obstacle over every physics substep of every "
+    "episode (negative: contact);",
+    "tracking: the median distance between the position reached and the chosen plan's next one; fallback: control "
+    "steps at which no plan was safe;",
+    "latency: the median wall time of one planning call, which plans all running episodes together (the "
+    "evaluation's batching; per-episode latency is in benchmarks/planning_latency.py);",
+    "-: the cell was evaluated before that metric was recorded.",
+)
+
+
+def _safety_rows(reproduction: Reproduction, requests: list[Request]) -> list[str]:
+    """One row per cell: what the safety and stress tables show of it."""
+    rows = []
     for request, r in zip(requests, reproduction.cells(requests)):
         # A cell evaluated before a metric existed lacks it: shown as "-", never invented.
         clearance = "-" if r.get("min_clearance_substeps") is None else f"{r['min_clearance_substeps']:.3f}"
-        tracking = "-" if "tracking_error_m" not in r else f"{r['tracking_error_m']['median'] * 1e3:.1f}"
+        tracked = r.get("tracking_error_m", {}).get("median")
+        tracking = "-" if tracked is None else f"{tracked * 1e3:.1f}"
         rows.append(
             f"| {request.robot} | {request.scenario} | {_method_label(request)} | {success_with_interval(r)} | "
             f"{r['collisions']} | {r['out_of_bounds']} | {r['timeouts']} | {r['mean_timesteps']:.1f} "
             f"| {clearance} | {tracking} | {r.get('fallback_steps', '-')} | {r['latency_ms']['median']:.0f} |"
         )
+    return rows
+
+
+def safety_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
+    """Every method on both robots, static and dynamic, w/ ID: the safety the robot really gets."""
+    rows = [
+        f"Safety ({config.label(config.episodes)}), w/ ID, B {reproduction.planner.batch}, s "
+        f"{reproduction.planner.scale:g}. Success rates with their 95 % Wilson interval;",
+        *SAFETY_LEGEND,
+        "",
+        *SAFETY_COLUMNS,
+    ]
+    return "\n".join([*rows, *_safety_rows(reproduction, safety_requests(config))]) + "\n"
+
+
+def stress_requests(config: ReproduceConfig) -> list[Request]:
+    """Every safety method on every stress scenario, for every robot."""
+    episodes = config.stress_episodes or config.episodes
+    return [
+        Request(robot, scenario, method=method, episodes=episodes)
+        for robot in config.robots
+        for scenario in config.stress_scenarios
+        for method in config.safety_methods
+    ]
+
+
+def stress_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
+    """The safety table's methods on scenarios harder than the paper's (docs/benchmark.md, "Scenarios")."""
+    rules = "; ".join(f"{name}: {_scenario_summary(name)}" for name in config.stress_scenarios)
+    rows = [
+        f"Stress ({config.label(config.stress_episodes or config.episodes)}), w/ ID, B {reproduction.planner.batch}, "
+        f"s {reproduction.planner.scale:g}: every method on scenarios harder than the paper's ({rules}).",
+        "Success rates with their 95 % Wilson interval;",
+        *SAFETY_LEGEND,
+        "",
+        *SAFETY_COLUMNS,
+    ]
+    return "\n".join([*rows, *_safety_rows(reproduction, stress_requests(config))]) + "\n"
+
+
+def _scenario_summary(name: str) -> str:
+    rules = envs.SCENARIOS[name]
+    return (
+        (rules.__doc__ or name).strip().splitlines()[0].rstrip(".")
+        if type(rules) is not envs.Scenario
+        else (
+            f"{rules.static_boxes + rules.static_circles} static and {rules.moving_count} moving obstacles up to "
+            f"{rules.max_speed:g} m/s"
+        )
+    )
+
+
+ROBUSTNESS_SCENARIO = "dynamic"
+
+
+def _condition(text: str) -> tuple[tuple[str, float], ...]:
+    return tuple(sorted(envs.Perturbation.parse(text.split()).describe().items()))
+
+
+def robustness_requests(config: ReproduceConfig) -> list[Request]:
+    """Each robustness method on the dynamic scenario, nominal first, then under each perturbation."""
+    episodes = config.robustness_episodes or config.episodes
+    if not config.perturbations:
+        return []
+    return [
+        Request(robot, ROBUSTNESS_SCENARIO, method=method, episodes=episodes, perturb=perturb)
+        for robot in config.robots
+        for method in config.methods_of_robustness
+        for perturb in ((), *map(_condition, config.perturbations))
+    ]
+
+
+def robustness_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
+    """Success and collisions of each method as the simulated robot departs from the one its models
+    learned, with the largest drop in success: how gracefully each degrades."""
+    episodes = config.robustness_episodes or config.episodes
+    conditions = list(config.perturbations)
+    low, high = wilson(episodes // 2, episodes)
+    rows = [
+        f"Robustness to model mismatch ({config.label(episodes)}), the {ROBUSTNESS_SCENARIO} scenario, w/ ID, B "
+        f"{reproduction.planner.batch}, s {reproduction.planner.scale:g}: the simulated robot perturbed, the "
+        "planner's models (and the oracle's MuJoCo model) not.",
+        "mass: factor on the robot's mass and inertia; gain: on its actuators' force; damping: on its joints' damping; "
+        "delay: control steps between a command and its action; noise: standard deviation added to the observed "
+        "state.",
+        f"Each entry: success rate (collisions). With {episodes} episodes a success rate of 0.50 has the 95 % "
+        f"interval [{low:.2f}, {high:.2f}]; worst drop: nominal success minus the lowest under a perturbation.",
+        "",
+        "| robot | method | nominal | " + " | ".join(conditions) + " | worst drop |",
+        "| --- | --- | --- | " + " | ".join("---" for _ in conditions) + " | --- |",
+    ]
+    requests = robustness_requests(config)
+    results = reproduction.cells(requests)
+    per_row = len(conditions) + 1
+    for start in range(0, len(requests), per_row):
+        request, row = requests[start], results[start : start + per_row]
+        entries = [f"{r['success_rate']:.2f} ({r['collisions']})" for r in row]
+        drop = row[0]["success_rate"] - min(r["success_rate"] for r in row[1:])
+        rows.append(f"| {request.robot} | {request.method} | " + " | ".join(entries) + f" | {drop:+.2f} |")
     return "\n".join(rows) + "\n"
