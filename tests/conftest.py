@@ -1,5 +1,6 @@
 """Fixtures shared by the tests. The worked example robot (examples/unicycle) is registered here,
-as a user registers a robot of their own, so every test over all robots covers it too."""
+as a user registers a robot of their own, so every test over all robots covers it too; the worked
+example planner (examples/potential_field) is importable, as `--method module:ATTRIBUTE` reads it."""
 
 import sys
 from pathlib import Path
@@ -13,7 +14,9 @@ from safediff.data.dataset import collect
 from safediff.models.checkpoint import Models
 from safediff.training.trainer import train
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples" / "unicycle"))
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+sys.path.insert(0, str(EXAMPLES / "unicycle"))
+sys.path.insert(0, str(EXAMPLES / "potential_field"))  # the outside planner, as results/ names it (module:ATTRIBUTE)
 import safediff_unicycle  # noqa: E402,F401  (registers the robot "unicycle")
 
 

@@ -110,7 +110,8 @@ def test_an_entry_point_of_an_installed_package_is_a_method(registry, smoke_mode
     assert "ep_mppi" in methods.METHODS and "ep_mppi" in methods.methods_help()
     folder = str(smoke_models["states"].diffusion_path.parent)
     outside = _evaluate("ep_mppi", folder, tmp_path)
-    assert outside["method_source"] == f"entry point ep_mppi = {MODULE}:entry_planner"
+    assert outside["method_source"] == f"{MODULE}:entry_planner"
+    assert load_method(f"{MODULE}:entry_planner").name == "ep_mppi"  # the same object by reference: the same method
     _same_episodes(outside, _evaluate("mppi", folder, tmp_path))
 
 

@@ -30,7 +30,7 @@ import numpy as np
 import envs
 from envs.observations import flatten_observation
 from safediff.planning.base import PlanRecord, episode_observations
-from safediff.planning.methods import NAME, Method, get_method, registered, register_method
+from safediff.planning.methods import METHODS, NAME, Method, get_method, registered, register_method
 
 ENTRY_POINT_GROUP = "safediff.methods"
 
@@ -169,6 +169,9 @@ def load_method(name: str) -> Method:
     the object's `name` attribute, else the attribute's name in lower case)."""
     if ":" not in name:
         return get_method(name)
+    known = [method for method in map(get_method, METHODS) if method.source == name]
+    if known:  # an installed entry point's, or one loaded before
+        return known[0]
     module_name, _, attribute = name.partition(":")
     try:
         module = importlib.import_module(module_name)
@@ -182,7 +185,7 @@ def load_method(name: str) -> Method:
     method = as_method(thing, own if isinstance(own, str) else re.sub(r"\W", "_", attribute.lower()), name)
     existing = registered(method.name)
     if existing is not None:
-        if existing.source == name or existing is method:
+        if existing is method:
             return existing
         raise ValueError(
             f"method {name!r} is named {method.name!r}, which {existing.source or 'the package'} registered "
@@ -196,9 +199,12 @@ def entry_point_methods() -> list[Method]:
     with a `MethodWarning` naming it, rather than breaking every list of methods."""
     found = []
     for point in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-        source = f"entry point {point.name} = {point.value}"
-        try:
-            found.append(as_method(point.load(), point.name, source))
+        try:  # its source is its object's module:ATTRIBUTE, so that --method naming that finds this method
+            found.append(as_method(point.load(), point.name, point.value))
         except Exception as error:  # an installed package's failure must not break the package's own methods
-            warnings.warn(f"{source} ({ENTRY_POINT_GROUP}) skipped: {error}", MethodWarning, stacklevel=2)
+            warnings.warn(
+                f"entry point {point.name} = {point.value} ({ENTRY_POINT_GROUP}) skipped: {error}",
+                MethodWarning,
+                stacklevel=2,
+            )
     return found

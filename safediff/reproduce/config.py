@@ -6,11 +6,12 @@ from dataclasses import dataclass
 
 
 from safediff.reproduce.paper import PAPER_ROBOTS
-from safediff.planning import METHODS
+from safediff.planning.methods import BUILT_IN
 
 
 TRAJECTORY_LABELS = {"states": "w/ ID", "states-actions": "w/o ID"}
-SAFETY_METHODS = tuple(METHODS)  # the package's methods, in the registry's order: baselines first
+# The package's own methods, in the registry's order (baselines first); never one installed from outside.
+SAFETY_METHODS = tuple(method.name for method in BUILT_IN)
 
 
 @dataclass(frozen=True)

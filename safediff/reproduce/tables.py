@@ -172,15 +172,14 @@ def stress_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
 
 
 def _scenario_summary(name: str) -> str:
+    """The scenario's rules in a few words, in the paper's units (`envs.SCENARIOS`)."""
     rules = envs.SCENARIOS[name]
-    return (
-        (rules.__doc__ or name).strip().splitlines()[0].rstrip(".")
-        if type(rules) is not envs.Scenario
-        else (
-            f"{rules.static_boxes + rules.static_circles} static and {rules.moving_count} moving obstacles up to "
-            f"{rules.max_speed:g} m/s"
-        )
-    )
+    static = rules.static_boxes + rules.static_circles
+    words = f"{static} static and {rules.moving_count} moving obstacles up to {rules.max_speed:g} m/s"
+    if isinstance(rules, envs.GapScenario):
+        low, high = rules.gap_count
+        words += f", the goal behind a wall with {low}-{high} gaps {rules.gap_width:g} m wide"
+    return words
 
 
 ROBUSTNESS_SCENARIO = "dynamic"
@@ -208,7 +207,7 @@ def robustness_table(reproduction: Reproduction, config: ReproduceConfig) -> str
     learned, with the largest drop in success: how gracefully each degrades."""
     episodes = config.robustness_episodes or config.episodes
     conditions = list(config.perturbations)
-    low, high = wilson(episodes // 2, episodes)
+    low, high = wilson(episodes / 2, episodes)
     rows = [
         f"Robustness to model mismatch ({config.label(episodes)}), the {ROBUSTNESS_SCENARIO} scenario, w/ ID, B "
         f"{reproduction.planner.batch}, s {reproduction.planner.scale:g}: the simulated robot perturbed, the "
