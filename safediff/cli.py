@@ -547,6 +547,12 @@ def _add_reproduce(commands: argparse._SubParsersAction) -> None:
         "--robustness-episodes", type=int, help="episodes per robustness cell (default: the preset's)"
     )
     reproduce.add_argument(
+        "--layouts",
+        type=Path,
+        metavar="FILE",
+        help="a layouts file (one JSON layout per line): a table of every method of --methods on its layouts",
+    )
+    reproduce.add_argument(
         "--no-videos",
         action="store_true",
         help="no rollout videos in index.html (default: one per robot and method, the first dynamic episode)",
@@ -598,6 +604,8 @@ def _reproduce(args: argparse.Namespace) -> int:
         _at_least(getattr(args, option), 1, "--" + option.replace("_", "-"))
         if getattr(args, option) is not None:
             config = replace(config, **{option: getattr(args, option)})
+    if args.layouts is not None:
+        config = replace(config, layouts=str(args.layouts))
     if args.no_videos:
         config = replace(config, videos=False)
     _at_least(args.sweep_episodes, 1, "--sweep-episodes")

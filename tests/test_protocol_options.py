@@ -136,3 +136,21 @@ def _pull_planner(models, seeds):
     from safediff.planning.outside import GymnasiumPolicy, OutsidePlanner
 
     return OutsidePlanner(GymnasiumPolicy(towards_goal), models.robot, seeds, "pull")
+
+
+def test_reproduce_on_a_layouts_file_tables_every_method_on_exactly_those_layouts(smoke_models, tmp_path):
+    name = methods.register_method(
+        methods.Method("pull", "the pull", needs=(), planner=lambda m, c, s: _pull_planner(m, s))
+    ).name
+    file = envs.save_layouts(tmp_path / "mine.jsonl", [envs.draw_layout("point_mass", "static", s) for s in (3, 9)])
+    config = tiny_reproduction(4, safety_methods=("diffuser", name), layouts=str(file))
+    out = tmp_path / "out"
+    reproduce(config, out, smoke_models["states"].diffusion_path.parent.parent, progress=False)
+    rows = [row.split(" | ")[1:3] for row in (out / "layouts.md").read_text().splitlines() if "| point_" in row]
+    assert rows == [["static", "diffuser"], ["static", "pull"]]
+    cells = [json.loads(path.read_text()) for path in (out / "runs").glob("*-n2-*.json")]
+    assert sorted(cell["key"]["method"] for cell in cells) == ["diffuser", "pull"]
+    assert {cell["layouts"]["count"] for cell in cells} == {2} and len({cell["key"]["layouts"] for cell in cells}) == 1
+    pulled = next(cell for cell in cells if cell["method"] == "pull")
+    drawn = _evaluate(tmp_path, "--scenario", "static", "--layouts", str(file), "--max-steps", "4", name="drawn")
+    assert _episodes(pulled) == _episodes(drawn)

@@ -281,6 +281,12 @@ def _protocol_options(
     return {**({} if layouts is None else {"layouts": list(layouts)}), **({"task_options": options} if options else {})}
 
 
+def layouts_digest(layouts: Sequence[envs.Layout]) -> str:
+    """Identifies a set of layouts by what they hold (not by their file's formatting)."""
+    lines = "".join(json.dumps(layout.to_dict(), sort_keys=True) + "\n" for layout in layouts)
+    return hashlib.sha256(lines.encode()).hexdigest()[:16]
+
+
 def protocol_record(
     layouts: Sequence[envs.Layout] | None, terminate_on_collision: bool, perturb: envs.Perturbation
 ) -> dict:
@@ -288,8 +294,7 @@ def protocol_record(
     by their count and a hash of their JSON lines, the perturbation by its non-nominal entries."""
     record: dict = {}
     if layouts is not None:
-        lines = "".join(json.dumps(layout.to_dict(), sort_keys=True) + "\n" for layout in layouts)
-        record["layouts"] = {"count": len(layouts), "sha256": hashlib.sha256(lines.encode()).hexdigest()[:16]}
+        record["layouts"] = {"count": len(layouts), "sha256": layouts_digest(layouts)}
     if not terminate_on_collision:
         record["terminate_on_collision"] = False
     if not perturb.nominal:

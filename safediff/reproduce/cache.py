@@ -17,7 +17,7 @@ import envs
 from envs.files import write_atomically
 from safediff.reproduce.cells import settings_key
 from safediff.reproduce.claims import Claim
-from safediff.evaluation.episodes import evaluate
+from safediff.evaluation.episodes import evaluate, layouts_digest
 from safediff.models.checkpoint import Models
 from safediff.planning import MPC_METHODS, NEEDS_DYNAMICS, PlannerConfig
 
@@ -33,13 +33,17 @@ class Cell:
     episode_limit: int
     models: str  # fingerprint of the weights
     perturb: tuple[tuple[str, float], ...] = ()  # the simulated robot's mismatch (`envs.Perturbation.describe`)
+    layouts: str = ""  # the fixed layouts' digest (`layouts_digest`); "": layouts drawn by the seeds
 
     def key(self) -> dict:
         """Everything that changes the cell's numbers; stored in its file, hashed into its name. A cell of
-        the paper's protocol (no perturbation) has the key it had before perturbations existed."""
-        fields = {k: v for k, v in asdict(self).items() if k not in ("planner", "trajectory", "perturb")}
-        mismatch = {"perturb": dict(self.perturb)} if self.perturb else {}
-        return {**fields, "kind": self.trajectory, "seed": 0, "settings": settings_key(self.planner), **mismatch}
+        the paper's protocol (no perturbation, drawn layouts) has the key it had before those existed."""
+        fields = {k: v for k, v in asdict(self).items() if k not in ("planner", "trajectory", "perturb", "layouts")}
+        beyond = {
+            **({"perturb": dict(self.perturb)} if self.perturb else {}),
+            **({"layouts": self.layouts} if self.layouts else {}),
+        }
+        return {**fields, "kind": self.trajectory, "seed": 0, "settings": settings_key(self.planner), **beyond}
 
     @property
     def name(self) -> str:
@@ -59,6 +63,7 @@ class Request:
     episodes: int = 100
     planner: tuple[tuple[str, float | str], ...] = ()  # planner settings that differ from the run's
     perturb: tuple[tuple[str, float], ...] = ()  # the simulated robot's mismatch, as `envs.Perturbation` names it
+    layouts: str | None = None  # a layouts file (`envs.load_layouts`): episode e on its layout e
 
 
 class Reproduction:
@@ -88,6 +93,8 @@ class Reproduction:
             max_steps,
             progress,
         )
+        self._layouts: dict[tuple[str, str, str], list[envs.Layout]] = {}  # by (file, robot, scenario)
+        self._layouts_by_digest: dict[str, list[envs.Layout]] = {}  # what a cell's key names them by
 
     def resolve(self, request: Request) -> tuple[Cell, Models]:
         """The cell's full key and the models it runs with."""
@@ -108,8 +115,24 @@ class Reproduction:
             self.max_steps or models.robot.episode_steps,
             weights,
             tuple(sorted(envs.Perturbation.from_mapping(dict(request.perturb)).describe().items())),
+            self._digest(request),
         )
         return cell, models
+
+    def _digest(self, request: Request) -> str:
+        """The digest of the request's fixed layouts ("" for none), read and checked for its robot and
+        scenario once."""
+        if request.layouts is None:
+            return ""
+        found = (request.layouts, request.robot, request.scenario)
+        if found not in self._layouts:
+            robot = envs.robot_spec(request.robot)
+            layouts = envs.load_layouts(
+                request.layouts, robot.arena, robot_radius=robot.radius, scenario=envs.scenario(request.scenario)
+            )
+            self._layouts[found] = layouts
+            self._layouts_by_digest[layouts_digest(layouts)] = layouts
+        return layouts_digest(self._layouts[found])
 
     def cell(self, request: Request) -> dict:
         """The cell's summary: read back from its file, else evaluated here and written."""
@@ -205,7 +228,8 @@ class Reproduction:
         return done
 
     def _job(self, cell: Cell, models: Models) -> tuple:
-        return models, cell.scenario, cell.planner, cell.episodes, self.max_steps, cell.perturb
+        layouts = self._layouts_by_digest.get(cell.layouts)
+        return models, cell.scenario, cell.planner, cell.episodes, self.max_steps, cell.perturb, layouts
 
     @staticmethod
     def _write(path: Path, cell: Cell, summary: dict) -> dict:
@@ -245,8 +269,11 @@ def _evaluate_cell(
     episodes: int,
     max_steps: int | None,
     perturb: tuple[tuple[str, float], ...] = (),
+    layouts: list[envs.Layout] | None = None,
     progress: bool = False,
 ) -> dict:
     """One cell (its method is the planner's), run here or as a Ray task: the same call either way."""
     mismatch = envs.Perturbation.from_mapping(dict(perturb))
-    return evaluate(models, scenario, planner, episodes, max_steps=max_steps, progress=progress, perturb=mismatch)
+    return evaluate(
+        models, scenario, planner, episodes, max_steps=max_steps, progress=progress, perturb=mismatch, layouts=layouts
+    )

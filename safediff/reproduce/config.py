@@ -38,6 +38,7 @@ class ReproduceConfig:
     perturbations: tuple[str, ...] = ()
     robustness_methods: tuple[str, ...] | None = None  # None: `safety_methods`
     robustness_episodes: int | None = None  # per robustness cell; None: `episodes`
+    layouts: str | None = None  # a layouts file: every safety method on its layouts (the layouts table)
 
     @property
     def methods_of_robustness(self) -> tuple[str, ...]:
@@ -52,7 +53,14 @@ class ReproduceConfig:
 
 # What a reproduction left out where these are at their defaults: its record (reproduce.json) holds
 # them only where it has them, so a folder made before they existed is still the same reproduction.
-BEYOND_THE_PAPER = ("stress_scenarios", "stress_episodes", "perturbations", "robustness_methods", "robustness_episodes")
+BEYOND_THE_PAPER = (
+    "stress_scenarios",
+    "stress_episodes",
+    "perturbations",
+    "robustness_methods",
+    "robustness_episodes",
+    "layouts",
+)
 
 REPRODUCE_PRESETS = {
     "full": ReproduceConfig("full", episodes=100, sweep_episodes=100),

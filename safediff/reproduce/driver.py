@@ -56,6 +56,8 @@ from safediff.reproduce.config import BEYOND_THE_PAPER, ReproduceConfig, TRAJECT
 from safediff.reproduce.cache import Cell, Request, Reproduction
 from safediff.reproduce.tables import (
     SELECTION_LABELS,
+    layouts_requests,
+    layouts_table,
     robustness_requests,
     robustness_table,
     safety_requests,
@@ -102,6 +104,7 @@ def _write_text(path: Path, text: str) -> None:
 SAFETY_TABLE = "safety.md"
 STRESS_TABLE = "stress.md"
 ROBUSTNESS_TABLE = "robustness.md"
+LAYOUTS_TABLE = "layouts.md"
 
 
 def _tables(config: ReproduceConfig) -> dict[str, tuple[str, Callable[[Reproduction], str]]]:
@@ -125,6 +128,11 @@ def _tables(config: ReproduceConfig) -> dict[str, tuple[str, Callable[[Reproduct
         **(
             {ROBUSTNESS_TABLE: ("Robustness: model mismatch", partial(robustness_table, config=config))}
             if config.perturbations and config.methods_of_robustness
+            else {}
+        ),
+        **(
+            {LAYOUTS_TABLE: ("Your layouts", partial(layouts_table, config=config))}
+            if config.layouts and config.safety_methods
             else {}
         ),
     }
@@ -151,6 +159,9 @@ def _prepare(config: ReproduceConfig, checkpoints: Path, planner: PlannerConfig)
         raise ValueError(f"unknown methods {sorted(unknown_methods)}; valid methods: {list(METHODS)}")
     for scenario in config.stress_scenarios:
         envs.scenario(scenario)  # a clear error for an unknown scenario, before any work
+    for robot in config.robots if config.layouts is not None else ():  # a bad file refused before any work
+        spec = envs.robot_spec(robot)
+        envs.load_layouts(config.layouts, spec.arena, robot_radius=spec.radius)
     for condition in config.perturbations:
         if envs.Perturbation.parse(condition.split()).nominal:
             raise ValueError(f"robustness condition {condition!r} perturbs nothing; give NAME=VALUE items that do")
@@ -200,6 +211,7 @@ def reproduce(
         out / SAFETY_TABLE,
         out / STRESS_TABLE,
         out / ROBUSTNESS_TABLE,
+        out / LAYOUTS_TABLE,
         figure2,
         figure1,
         out / "index.html",
@@ -313,5 +325,6 @@ def requests(config: ReproduceConfig) -> list[Request]:
         *safety_requests(config),
         *stress_requests(config),
         *robustness_requests(config),
+        *layouts_requests(config),
         *(request for robot in sweep_robots(config) for request in figure_1_requests(config, robot)),
     ]

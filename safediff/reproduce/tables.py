@@ -230,3 +230,36 @@ def robustness_table(reproduction: Reproduction, config: ReproduceConfig) -> str
         drop = row[0]["success_rate"] - min(r["success_rate"] for r in row[1:])
         rows.append(f"| {request.robot} | {request.method} | " + " | ".join(entries) + f" | {drop:+.2f} |")
     return "\n".join(rows) + "\n"
+
+
+def _layouts(config: ReproduceConfig) -> list[envs.Layout]:
+    """The layouts file's layouts as read for the first robot (each robot's cells check them for it)."""
+    return envs.load_layouts(config.layouts, envs.robot_spec(config.robots[0]).arena)
+
+
+def layouts_requests(config: ReproduceConfig) -> list[Request]:
+    """Every safety method on every robot, episode e on layout e of the file, named after the scenario
+    whose kinds of obstacle the layouts hold: dynamic where one moves, else static."""
+    if config.layouts is None:
+        return []
+    layouts = _layouts(config)
+    scenario = "dynamic" if any(layout.obstacles.moving.any() for layout in layouts) else "static"
+    return [
+        Request(robot, scenario, method=method, episodes=len(layouts), layouts=config.layouts)
+        for robot in config.robots
+        for method in config.safety_methods
+    ]
+
+
+def layouts_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
+    """The safety table's methods on a fixed set of layouts (`--layouts`)."""
+    requests = layouts_requests(config)
+    rows = [
+        f"Your layouts: every method on the {requests[0].episodes} layouts of {config.layouts} (episode e on layout "
+        f"e, named {requests[0].scenario}), w/ ID, B {reproduction.planner.batch}, s {reproduction.planner.scale:g}.",
+        "Success rates with their 95 % Wilson interval;",
+        *SAFETY_LEGEND,
+        "",
+        *SAFETY_COLUMNS,
+    ]
+    return "\n".join([*rows, *_safety_rows(reproduction, requests)]) + "\n"
