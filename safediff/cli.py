@@ -126,7 +126,7 @@ def _planner_config(args: argparse.Namespace) -> PlannerConfig:
 def _add_video(commands: argparse._SubParsersAction) -> None:
     video = commands.add_parser("video", help="record one episode of a model-free policy, to see the benchmark")
     video.add_argument("--robot", default="point_mass", help=ROBOT_HELP)
-    video.add_argument("--scenario", choices=sorted(envs.SCENARIOS), default="dynamic")
+    video.add_argument("--scenario", default="dynamic", help=SCENARIO_HELP)
     video.add_argument("--policy", choices=sorted(POLICIES), default="random")
     video.add_argument("--seed", type=int, default=0)
     video.add_argument(
@@ -159,7 +159,7 @@ def _video(args: argparse.Namespace) -> int:
     task_kwargs = {"random": args.seed}
     if args.layout:
         task_kwargs["layout"] = args.layout
-    env = envs.load(args.robot, args.scenario, task_kwargs=task_kwargs)
+    env = envs.load(args.robot, envs.scenario(args.scenario).name, task_kwargs=task_kwargs)
     policy = make_policy(args.policy, env.task.robot, args.seed)
     frames, outcome = record_episode(env, policy, args.width, args.height, max_steps=args.steps)
     ending = outcome.value if outcome is not None else f"stopped after {len(frames) - 1} steps"

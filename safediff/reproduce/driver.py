@@ -27,6 +27,11 @@ folder would evaluate and which of its tables it would change.
   the feasible projection, MPPI on the learned forward model, and the oracle MPC on the true
   dynamics) on both robots, static and dynamic, w/ ID: success, collisions, timesteps,
   tracking error, clearance over every physics substep, fallback steps and latency.
+- Beyond the paper, where the configuration asks for them: the stress table (every safety method
+  on harder scenarios, `stress_scenarios`), the robustness table and its heat map (the dynamic
+  scenario with the simulated robot perturbed, `perturbations`), and the layouts table (every
+  safety method on a layouts file, `layouts`). A method from outside the package (`--methods
+  module:ATTRIBUTE`) is a column like the package's own.
 
 Every success rate is given with its 95 % Wilson interval, so a reader sees which differences
 are larger than the sampling error of the episodes.
@@ -74,6 +79,7 @@ from safediff.reproduce.plots import (
     figure_1,
     figure_2_requests,
     figure_2,
+    robustness_figure,
 )
 
 
@@ -202,8 +208,9 @@ def reproduce(
     out = check_output_folder(out, "reproduce folder")
     models = _prepare(config, checkpoints, planner)
     tables = _tables(config)
-    figure2, figure1, record = (
-        out / name for name in ("fig2_projection_vs_diffuser.png", "fig1_scale_and_batch.png", "reproduce.json")
+    figure2, figure1, robustness, record = (
+        out / name
+        for name in ("fig2_projection_vs_diffuser.png", "fig1_scale_and_batch.png", "robustness.png", "reproduce.json")
     )
     manifest = _manifest(config, planner, models)
     replaced = (
@@ -214,6 +221,7 @@ def reproduce(
         out / LAYOUTS_TABLE,
         figure2,
         figure1,
+        robustness,
         out / "index.html",
     )
     existing = [str(p) for p in replaced if p.exists()]
@@ -242,10 +250,16 @@ def reproduce(
         written.append(out / name)
     if figure2 not in written:
         written.append(figure_2(reproduction, config, figure2))
+    if ROBUSTNESS_TABLE in tables:
+        written.append(robustness_figure(reproduction, config, robustness))
     if sweep_robots(config):
         written.append(figure_1(reproduction, config, figure1))
     videos = rollout_videos(reproduction, config, out / "videos") if config.videos else []
-    pictures = {"Fig. 2: Diffuser vs projection": figure2, "Fig. 1: guidance scale and batch size": figure1}
+    pictures = {
+        "Fig. 2: Diffuser vs projection": figure2,
+        "Robustness: success under model mismatch": robustness,
+        "Fig. 1: guidance scale and batch size": figure1,
+    }
     settings = (
         f"{config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}. Planner: "
         + ", ".join(f"{k} {v}" for k, v in recorded_settings(planner).items())

@@ -1,5 +1,6 @@
 """The figures of a reproduction: Fig. 1 (success and timesteps over guidance scale and batch size)
-and Fig. 2 (Diffuser against projection), with Wilson intervals on the success rates."""
+and Fig. 2 (Diffuser against projection), with Wilson intervals on the success rates, and the
+robustness heat map (success under model mismatch)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from safediff import figures
 
 from safediff.reproduce.config import ReproduceConfig
 from safediff.reproduce.cache import Request, Reproduction
-from safediff.reproduce.tables import success_interval
+from safediff.reproduce.tables import robustness_requests, success_interval
 
 FIGURE_2_METHODS = ("diffuser", "projection")
 FIGURE_2_SCENARIOS = ("static", "dynamic")
@@ -117,4 +118,30 @@ def figure_2(reproduction: Reproduction, config: ReproduceConfig, path: Path) ->
             axis.margins(y=0.15)
             axis.legend(loc="lower right" if metric == "success_rate" else "upper left")
     figure.suptitle(f"Fig. 2: Diffuser vs projection, w/ ID ({config.label(config.episodes)})")
+    return figures.save(figure, path)
+
+
+def robustness_figure(reproduction: Reproduction, config: ReproduceConfig, path: Path) -> Path:
+    """Success of every robustness method under every condition, one heat map per robot: where a
+    method's row fades, it degrades; each square says its success rate and collisions."""
+    pyplot = figures.pyplot()
+    methods, conditions = config.methods_of_robustness, ("nominal", *config.perturbations)
+    requests = robustness_requests(config)
+    results = iter(reproduction.cells(requests))
+    figure, axes = pyplot.subplots(
+        1, len(config.robots), figsize=(max(9, 1.3 * len(conditions) * len(config.robots) + 1), 0.5 * len(methods) + 2)
+    )
+    for axis, robot in zip(np.atleast_1d(axes), config.robots):
+        cells = [[next(results) for _ in conditions] for _ in methods]  # robustness_requests' order
+        success = np.array([[cell["success_rate"] for cell in row] for row in cells])
+        image = axis.imshow(success, vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")
+        for (i, j), rate in np.ndenumerate(success):
+            axis.text(j, i, f"{rate:.2f}\n({cells[i][j]['collisions']})", ha="center", va="center", fontsize=8)
+        axis.set(xticks=range(len(conditions)), yticks=range(len(methods)), yticklabels=methods, title=robot)
+        axis.set_xticklabels(conditions, rotation=30, ha="right")
+    figure.colorbar(image, ax=axes, label="success rate")
+    episodes = config.robustness_episodes or config.episodes
+    figure.suptitle(
+        f"Robustness to model mismatch, dynamic scenario: success (collisions), {config.label(episodes)}", fontsize=10
+    )
     return figures.save(figure, path)
