@@ -63,7 +63,7 @@ def test_out_of_range_settings_say_the_valid_range_before_any_work(arguments, me
 
 def test_evaluate_prints_rounded_numbers_and_writes_every_digit(smoke_models, tmp_path, monkeypatch, capsys):
     summary = {"success_rate": 1 / 3, "episodes": 3, "mean_timesteps": 70 / 3, "per_episode": []}
-    summary |= {"collisions": 1, "out_of_bounds": 0, "timeouts": 1}
+    summary |= {"collisions": 1, "out_of_bounds": 0, "timeouts": 1, "cost": {"mean": 1 / 3, "violation_rate": 1 / 3}}
     monkeypatch.setattr("safediff.evaluation.episodes.evaluate", lambda *a, **k: summary)
     out = tmp_path / "result.json"
     folder = str(smoke_models["states"].diffusion_path.parent)
@@ -71,7 +71,7 @@ def test_evaluate_prints_rounded_numbers_and_writes_every_digit(smoke_models, tm
     low, high = wilson(1, 3)
     assert (
         f"point_mass dynamic projection states: success_rate 0.33 [{low:.2f}, {high:.2f}] (95 % CI), "
-        "mean_timesteps 23.3, collisions 1, out_of_bounds 0, timeouts 1\n"
+        "mean_timesteps 23.3, collisions 1, out_of_bounds 0, timeouts 1, cost 0.33 per episode, violation_rate 0.33\n"
     ) in capsys.readouterr().out
     assert json.loads(out.read_text())["success_rate"] == 1 / 3
 

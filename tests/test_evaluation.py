@@ -12,7 +12,7 @@ import envs
 from envs import Layout, Obstacle, ObstacleSchedule
 from safediff.cli import main
 from safediff.evaluation.episodes import evaluate, run_episodes
-from safediff.planning import METHODS, MPCSettings, PlannerConfig, Policy
+from safediff.planning import METHODS, MPCSettings, PlannerConfig, Policy, get_method
 from safediff.reproduce.config import SAFETY_METHODS, ReproduceConfig
 from safediff.reproduce.driver import reproduce
 from safediff.reproduce.tables import wilson
@@ -165,8 +165,9 @@ def test_reproduce_writes_the_table_and_figures_and_keeps_finished_cells(smoke_m
     )
 
 
-def test_the_safety_table_covers_every_method():
-    assert sorted(SAFETY_METHODS) == sorted(METHODS)
+def test_the_safety_table_covers_every_method_of_the_package():
+    """Every method the package declares, and none installed from outside it (an entry point's)."""
+    assert sorted(SAFETY_METHODS) == sorted(name for name in METHODS if get_method(name).source is None)
 
 
 def test_the_wilson_interval_matches_its_formula_and_holds_the_rate():
