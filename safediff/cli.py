@@ -547,6 +547,12 @@ def _add_reproduce(commands: argparse._SubParsersAction) -> None:
         "--robustness-episodes", type=int, help="episodes per robustness cell (default: the preset's)"
     )
     reproduce.add_argument(
+        "--perturb",
+        nargs="+",
+        metavar="NAME=VALUE",
+        help="every cell's simulated robot perturbed, as evaluate --perturb (recorded in reproduce.json and each cell)",
+    )
+    reproduce.add_argument(
         "--layouts",
         type=Path,
         metavar="FILE",
@@ -606,6 +612,9 @@ def _reproduce(args: argparse.Namespace) -> int:
             config = replace(config, **{option: getattr(args, option)})
     if args.layouts is not None:
         config = replace(config, layouts=str(args.layouts))
+    if args.perturb is not None:
+        envs.Perturbation.parse(args.perturb)  # refused here, with what is wrong, before any work
+        config = replace(config, perturb=tuple(args.perturb))
     if args.no_videos:
         config = replace(config, videos=False)
     _at_least(args.sweep_episodes, 1, "--sweep-episodes")

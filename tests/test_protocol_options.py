@@ -154,3 +154,17 @@ def test_reproduce_on_a_layouts_file_tables_every_method_on_exactly_those_layout
     pulled = next(cell for cell in cells if cell["method"] == "pull")
     drawn = _evaluate(tmp_path, "--scenario", "static", "--layouts", str(file), "--max-steps", "4", name="drawn")
     assert _episodes(pulled) == _episodes(drawn)
+
+
+def test_reproduce_perturb_runs_every_cell_on_the_perturbed_robot_and_records_it(smoke_models, tmp_path, capsys):
+    command = ["reproduce", "--out", str(tmp_path), "--no-videos", "--methods", "diffuser", "--perturb", "delay=1"]
+    checkpoints = ["--checkpoints", str(smoke_models["states"].diffusion_path.parent.parent)]
+    tiny = {"full": tiny_reproduction(4)}
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr("safediff.reproduce.config.REPRODUCE_PRESETS", tiny)
+        assert main([*command, *checkpoints]) == 0
+        cells = [json.loads(path.read_text()) for path in (tmp_path / "runs").glob("*.json")]
+        assert cells and all(c["key"]["perturb"] == {"delay": 1} and c["perturb"] == {"delay": 1} for c in cells)
+        assert json.loads((tmp_path / "reproduce.json").read_text())["reproduce"]["perturb"] == ["delay=1"]
+        assert main(["reproduce", "--out", str(tmp_path), "--perturb", "delay=-1", *checkpoints]) == 2
+    assert "perturbation delay is a whole number of control steps >= 0, got -1" in capsys.readouterr().err

@@ -85,6 +85,7 @@ class Reproduction:
         models: dict[tuple[str, str], Models],
         max_steps: int | None = None,
         progress: bool = True,
+        perturb: envs.Perturbation = envs.Perturbation(),
     ):
         self.runs, self.planner, self.models, self.max_steps, self.progress = (
             Path(out) / "runs",
@@ -93,6 +94,7 @@ class Reproduction:
             max_steps,
             progress,
         )
+        self.perturb = perturb  # every cell's, but where a request names its own (the robustness table's)
         self._layouts: dict[tuple[str, str, str], list[envs.Layout]] = {}  # by (file, robot, scenario)
         self._layouts_by_digest: dict[str, list[envs.Layout]] = {}  # what a cell's key names them by
 
@@ -114,7 +116,7 @@ class Reproduction:
             request.episodes,
             self.max_steps or models.robot.episode_steps,
             weights,
-            tuple(sorted(envs.Perturbation.from_mapping(dict(request.perturb)).describe().items())),
+            tuple(sorted((request.perturb or tuple(self.perturb.describe().items())))),
             self._digest(request),
         )
         return cell, models

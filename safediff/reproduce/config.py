@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import envs
 
 from safediff.reproduce.paper import PAPER_ROBOTS
 from safediff.planning.methods import BUILT_IN
@@ -39,6 +40,11 @@ class ReproduceConfig:
     robustness_methods: tuple[str, ...] | None = None  # None: `safety_methods`
     robustness_episodes: int | None = None  # per robustness cell; None: `episodes`
     layouts: str | None = None  # a layouts file: every safety method on its layouts (the layouts table)
+    perturb: tuple[str, ...] = ()  # NAME=VALUE items: every cell's simulated robot perturbed (model mismatch)
+
+    @property
+    def perturbation(self) -> envs.Perturbation:
+        return envs.Perturbation.parse(self.perturb)
 
     @property
     def methods_of_robustness(self) -> tuple[str, ...]:
@@ -60,6 +66,7 @@ BEYOND_THE_PAPER = (
     "robustness_methods",
     "robustness_episodes",
     "layouts",
+    "perturb",
 )
 
 REPRODUCE_PRESETS = {

@@ -239,7 +239,7 @@ def reproduce(
             )
     out.mkdir(parents=True, exist_ok=True)
     _write_text(record, _manifest_text(manifest))
-    reproduction = Reproduction(out, planner, models, config.max_steps, progress)
+    reproduction = Reproduction(out, planner, models, config.max_steps, progress, config.perturbation)
     if ray is not None:
         reproduction.run_missing(requests(config), ray)
     written = []
@@ -264,6 +264,7 @@ def reproduce(
         f"{config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}. Planner: "
         + ", ".join(f"{k} {v}" for k, v in recorded_settings(planner).items())
         + f". Models: {', '.join(f'{robot} {kind} {m.fingerprint}' for (robot, kind), m in sorted(models.items()))}."
+        + (f" Every cell's robot perturbed: {' '.join(config.perturb)}." if config.perturb else "")
     )
     page = report.write(
         out,
@@ -286,7 +287,7 @@ def check(config: ReproduceConfig, out: Path, checkpoints: Path, planner: Planne
     if not out.is_dir():
         raise ValueError(f"reproduce folder {out} is not a folder; give the --out of the reproduction to check")
     models = _prepare(config, checkpoints, planner)
-    reproduction = Reproduction(out, planner, models, config.max_steps, progress=False)
+    reproduction = Reproduction(out, planner, models, config.max_steps, False, config.perturbation)
     problems = [f"cell {name} would run: {why}" for name, why in reproduction.missing(requests(config)).items()]
     record = out / "reproduce.json"
     if not record.is_file() or record.read_text() != _manifest_text(_manifest(config, planner, models)):
