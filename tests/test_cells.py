@@ -14,18 +14,37 @@ from safediff import paths
 from safediff.reproduce.cells import recorded_settings, settings_key
 from safediff.models.checkpoint import Models
 from safediff.cli import main
-from safediff.planning import NEEDS_DYNAMICS, PlannerConfig
+from safediff.planning import NEEDS_DYNAMICS, PlannerConfig, load_method
 from safediff.reproduce.config import REPRODUCE_PRESETS
 from safediff.reproduce.cache import Cell, Reproduction
 from safediff.reproduce.driver import requests
-from safediff.reproduce.tables import safety_table, table_iii
+from safediff.reproduce.tables import robustness_table, safety_table, stress_table, table_iii
 
 ROOT = Path(__file__).parent.parent
 RESULTS = ROOT / "results"
 COMMITTED_RUNS = (RESULTS / "runs", ROOT / "examples" / "unicycle" / "results" / "runs")
-# How results/ was made (its reproduce.json; docs/results.md): the full preset, Fig. 1 with 20 episodes a cell.
-RECORDED = ["--sweep-robots", "point_mass", "quadrotor2d", "--sweep-episodes", "20"]  # with --out results
-RECORDED_CONFIG = replace(REPRODUCE_PRESETS["full"], sweep_robots=("point_mass", "quadrotor2d"), sweep_episodes=20)
+# How results/ was made (its reproduce.json; docs/results.md): the full preset, Fig. 1 with 20 episodes a cell,
+# the package's methods and the potential field of examples/, the stress and robustness tables with 20 a cell.
+OUTSIDE = "safediff_potential_field:planner"  # importable: tests/conftest.py puts examples/potential_field on the path
+METHODS = ("diffuser", "projection", "cbf", "feasible", "mppi", "oracle")
+CONDITIONS = ("mass=0.5", "mass=0.8", "mass=1.25", "mass=2", "gain=0.5", "gain=2", "delay=1", "delay=2", "noise=0.05")
+ROBUSTNESS = ("diffuser", "projection", "cbf", "feasible", "oracle")
+RECORDED = [  # with --out results
+    *("--sweep-robots", "point_mass", "quadrotor2d", "--sweep-episodes", "20", "--methods", *METHODS, OUTSIDE),
+    *("--stress-scenarios", "crowded", "gaps", "--stress-episodes", "20", "--perturbations", *CONDITIONS),
+    *("--robustness-methods", *ROBUSTNESS, OUTSIDE, "--robustness-episodes", "20"),
+]
+RECORDED_CONFIG = replace(
+    REPRODUCE_PRESETS["full"],
+    sweep_robots=("point_mass", "quadrotor2d"),
+    sweep_episodes=20,
+    safety_methods=(*METHODS, load_method(OUTSIDE).name),
+    stress_scenarios=("crowded", "gaps"),
+    stress_episodes=20,
+    perturbations=CONDITIONS,
+    robustness_methods=(*ROBUSTNESS, "potential_field"),
+    robustness_episodes=20,
+)
 
 
 @pytest.mark.parametrize("runs", COMMITTED_RUNS, ids=lambda runs: str(runs.relative_to(ROOT)))
@@ -44,6 +63,8 @@ def test_every_committed_cell_is_found_again_by_its_key(runs):
             key["episodes"],
             key["episode_limit"],
             key["models"],
+            tuple(sorted(key.get("perturb", {}).items())),
+            key.get("layouts", ""),
         )
         assert cell.key() == key and path.name == f"{cell.name}.json"
 
@@ -117,7 +138,8 @@ def test_every_cell_of_the_recorded_reproduction_is_found_by_its_key_and_gives_t
     }
     reproduction = Reproduction(committed_copy, PlannerConfig(), models, progress=False)
     wanted = requests(config)
-    assert len(wanted) == 2 * 8 + 2 * 4 + 2 * 2 * 7 + 2 * 25  # Table IIIs, Fig. 2, safety, Fig. 1
+    # Table IIIs, Fig. 2, safety, stress, robustness (nominal and 9 conditions), Fig. 1
+    assert len(wanted) == 2 * 8 + 2 * 4 + 2 * 2 * 8 + 2 * 2 * 7 + 2 * 6 * 10 + 2 * 25
     methods = set()
     for request in wanted:
         cell, _ = reproduction.resolve(request)
@@ -130,6 +152,8 @@ def test_every_cell_of_the_recorded_reproduction_is_found_by_its_key_and_gives_t
         ("table_iii.md", table_iii(reproduction, config)),
         ("table_iii_unmoved.md", table_iii(reproduction, config, "unmoved")),
         ("safety.md", safety_table(reproduction, config)),
+        ("stress.md", stress_table(reproduction, config)),
+        ("robustness.md", robustness_table(reproduction, config)),
     ):
         assert text == (RESULTS / name).read_text(), f"{name} rendered from the committed cells differs"
 
@@ -137,7 +161,8 @@ def test_every_cell_of_the_recorded_reproduction_is_found_by_its_key_and_gives_t
 def test_the_recorded_command_reruns_no_cell_and_rewrites_every_table_byte_for_byte(committed_copy):
     runs = {path.name: path.read_bytes() for path in (committed_copy / "runs").iterdir()}
     assert main(_command(committed_copy)) == 0
-    for name in ("table_iii.md", "table_iii_unmoved.md", "safety.md", "reproduce.json", "index.html"):
+    tables = ("table_iii.md", "table_iii_unmoved.md", "safety.md", "stress.md", "robustness.md")
+    for name in (*tables, "reproduce.json", "index.html"):
         assert (committed_copy / name).read_bytes() == (RESULTS / name).read_bytes(), f"{name} was rewritten otherwise"
     assert {path.name: path.read_bytes() for path in (committed_copy / "runs").iterdir()} == runs
 
