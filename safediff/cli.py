@@ -18,6 +18,7 @@ from safediff.data import minari
 from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
 from safediff.planning.config import PlannerConfig
 from safediff.planning.methods import METHODS, NEEDS_DYNAMICS, methods_help
+from safediff.reproduce.config import SAFETY_METHODS
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 SCENARIO_HELP = (
@@ -523,7 +524,7 @@ def _add_reproduce(commands: argparse._SubParsersAction) -> None:
         nargs="*",
         metavar="METHOD",
         help="methods of the safety, stress and robustness tables, registered or module:ATTRIBUTE (default: the "
-        f"package's own, {' '.join(METHODS)}; none: no safety table)",
+        f"package's own, {' '.join(SAFETY_METHODS)}; none: no safety table)",
     )
     reproduce.add_argument(
         "--stress-scenarios",
