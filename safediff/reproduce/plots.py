@@ -129,17 +129,18 @@ def robustness_figure(reproduction: Reproduction, config: ReproduceConfig, path:
     requests = robustness_requests(config)
     results = iter(reproduction.cells(requests))
     figure, axes = pyplot.subplots(
-        1, len(config.robots), figsize=(max(9, 1.3 * len(conditions) * len(config.robots) + 1), 0.5 * len(methods) + 2)
+        len(config.robots),
+        1,
+        figsize=(max(9, 1.1 * len(conditions) + 2), (0.45 * len(methods) + 1.5) * len(config.robots)),
     )
     for axis, robot in zip(np.atleast_1d(axes), config.robots):
         cells = [[next(results) for _ in conditions] for _ in methods]  # robustness_requests' order
         success = np.array([[cell["success_rate"] for cell in row] for row in cells])
-        image = axis.imshow(success, vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")
+        axis.imshow(success, vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")  # red 0 to green 1
         for (i, j), rate in np.ndenumerate(success):
             axis.text(j, i, f"{rate:.2f}\n({cells[i][j]['collisions']})", ha="center", va="center", fontsize=8)
         axis.set(xticks=range(len(conditions)), yticks=range(len(methods)), yticklabels=methods, title=robot)
         axis.set_xticklabels(conditions, rotation=30, ha="right")
-    figure.colorbar(image, ax=axes, label="success rate")
     episodes = config.robustness_episodes or config.episodes
     figure.suptitle(
         f"Robustness to model mismatch, dynamic scenario: success (collisions), {config.label(episodes)}", fontsize=10
