@@ -423,6 +423,11 @@ class Scenario:
             if name != "max_tries"
         }
 
+    def summary(self) -> str:
+        """The rules in a few words, for a table's caption."""
+        static = self.static_boxes + self.static_circles
+        return f"{static} static and {self.moving_count} moving obstacles up to {self.max_speed:g} m/s"
+
     @property
     def moving_count(self) -> int:
         return self.moving_boxes + self.moving_circles
@@ -525,6 +530,10 @@ class GapScenario(Scenario):
                 f"scenario {self.name!r}: gap_width and wall_half_thickness must be positive, got "
                 f"{self.gap_width} and {self.wall_half_thickness}"
             )
+
+    def summary(self) -> str:
+        low, high = self.gap_count
+        return f"{super().summary()}, the goal behind a wall with {low}-{high} gaps {self.gap_width:g} m wide"
 
     def for_robot(self, robot: RobotSpec) -> GapScenario:
         length = robot.arena / REFERENCE_ARENA

@@ -223,8 +223,10 @@ def load(
     """A dm_control environment for `robot` in `scenario`; the seed goes in as `task_kwargs={'random': seed}`.
 
     Other task options: `goal_radius`, `initial_state` ('rest' or 'random'), `max_steps`,
-    `layout` (a `Layout` or a JSON file), `robot_radius` (robots with a `radius_geom`), `pool`.
-    `scenario` is a registered name or `module:ATTRIBUTE` (see `scenario`).
+    `layout` (a `Layout` or a JSON file), `robot_radius` (robots with a `radius_geom`), `pool`,
+    `terminate_on_collision` (False: go on after a contact, counting its cost), `perturb` (an
+    `envs.Perturbation` or a mapping of its names). `scenario` is a registered name or
+    `module:ATTRIBUTE` (see `scenario`).
     """
     suite = _SUITES[robot_spec(robot).name]
     return suite[_scenario(scenario).name](environment_kwargs=environment_kwargs, **(task_kwargs or {}))

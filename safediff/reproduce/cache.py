@@ -95,7 +95,7 @@ class Reproduction:
             progress,
         )
         self.perturb = perturb  # every cell's, but where a request names its own (the robustness table's)
-        self._layouts: dict[tuple[str, str, str], list[envs.Layout]] = {}  # by (file, robot, scenario)
+        self._layouts: dict[tuple[str, str, str], str] = {}  # their digest by (file, robot, scenario)
         self._layouts_by_digest: dict[str, list[envs.Layout]] = {}  # what a cell's key names them by
 
     def resolve(self, request: Request) -> tuple[Cell, Models]:
@@ -132,9 +132,9 @@ class Reproduction:
             layouts = envs.load_layouts(
                 request.layouts, robot.arena, robot_radius=robot.radius, scenario=envs.scenario(request.scenario)
             )
-            self._layouts[found] = layouts
-            self._layouts_by_digest[layouts_digest(layouts)] = layouts
-        return layouts_digest(self._layouts[found])
+            self._layouts[found] = digest = layouts_digest(layouts)
+            self._layouts_by_digest[digest] = layouts
+        return self._layouts[found]
 
     def cell(self, request: Request) -> dict:
         """The cell's summary: read back from its file, else evaluated here and written."""

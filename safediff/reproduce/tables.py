@@ -159,7 +159,7 @@ def stress_requests(config: ReproduceConfig) -> list[Request]:
 
 def stress_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
     """The safety table's methods on scenarios harder than the paper's (docs/benchmark.md, "Scenarios")."""
-    rules = "; ".join(f"{name}: {_scenario_summary(name)}" for name in config.stress_scenarios)
+    rules = "; ".join(f"{name}: {envs.SCENARIOS[name].summary()}" for name in config.stress_scenarios)
     rows = [
         f"Stress ({config.label(config.stress_episodes or config.episodes)}), w/ ID, B {reproduction.planner.batch}, "
         f"s {reproduction.planner.scale:g}: every method on scenarios harder than the paper's ({rules}).",
@@ -169,17 +169,6 @@ def stress_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
         *SAFETY_COLUMNS,
     ]
     return "\n".join([*rows, *_safety_rows(reproduction, stress_requests(config))]) + "\n"
-
-
-def _scenario_summary(name: str) -> str:
-    """The scenario's rules in a few words, in the paper's units (`envs.SCENARIOS`)."""
-    rules = envs.SCENARIOS[name]
-    static = rules.static_boxes + rules.static_circles
-    words = f"{static} static and {rules.moving_count} moving obstacles up to {rules.max_speed:g} m/s"
-    if isinstance(rules, envs.GapScenario):
-        low, high = rules.gap_count
-        words += f", the goal behind a wall with {low}-{high} gaps {rules.gap_width:g} m wide"
-    return words
 
 
 ROBUSTNESS_SCENARIO = "dynamic"
