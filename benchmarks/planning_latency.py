@@ -1,17 +1,20 @@
 """Planning latency per control step, split into its parts, against the bare network passes it contains.
 
-One episode of the dynamic scenario, B plans, warm start: the median over control steps of
-the time spent in the denoiser, the guidance, the projection and the selection, next to the
-time of the same number of bare U-Net forward passes and value forward+backward passes
-(the ratio shows the planner's overhead). Also the throughput of batched evaluation:
-episode-steps per second for many episodes planned together against one at a time.
+One episode of the dynamic scenario, B plans, warm start: the median over warm-started control
+steps (an episode's first step, which starts from noise, is left out) of the whole step and of
+each of its stages, next to the time of the same number of bare U-Net forward passes and value
+forward+backward passes (the ratio shows the planner's overhead). Also the throughput of batched
+evaluation: episode-steps per second for many episodes planned together against one at a time.
 
-    python benchmarks/planning_latency.py [--steps 30] [--episodes 100]
+    python benchmarks/planning_latency.py [--method feasible] [--steps 30] [--episodes 100]
+        [--setting sampler=ddpm ...] [--json FILE]
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
+import json
 import time
 from pathlib import Path
 
@@ -23,26 +26,45 @@ from safediff.paths import checkpoint_root
 from safediff.models.checkpoint import Models
 from safediff.planning import METHODS, MPC_METHODS, NEEDS_DYNAMICS, Planner, PlannerConfig, make_planner
 from safediff.planning.base import bind_environments
+from safediff.planning.methods import with_method_sampler
+from safediff.reproduce.cells import recorded_settings
 
 
-def control_step_parts(models: Models, config: PlannerConfig, steps: int) -> dict[str, float]:
+def parse_settings(items: list[str]) -> dict:
+    """NAME=VALUE items; a value is read as a Python literal where it is one (2, 0.5, True), else as text."""
+    settings = {}
+    for item in items:
+        name, equals, value = item.partition("=")
+        if not equals:
+            raise SystemExit(f"--setting takes NAME=VALUE items, got {item!r}")
+        try:
+            settings[name] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            settings[name] = value
+    return settings
+
+
+def control_step_parts(models: Models, config: PlannerConfig, steps: int) -> tuple[float, dict[str, float]]:
+    """The median warm-started control step, and the median of each of its stages, in seconds."""
     env = envs.load(models.robot.name, "dynamic", task_kwargs={"random": 0})
     planner = make_planner(models, config, [0])
     bind_environments(planner, [env])
     observation = env.reset().observation
-    parts: dict[str, list[float]] = {}
-    for step in range(steps + 1):
+    totals, parts, first = [], {}, True
+    while len(totals) < steps:
         action = planner.act([observation])[0]
-        if step:  # the first step denoises from noise; the rest are warm starts
+        if not first:  # an episode's first step denoises from noise; the rest are warm starts
+            totals.append(sum(planner.last.timings.values()))
             for name, seconds in planner.last.timings.items():
                 parts.setdefault(name, []).append(seconds)
         time_step = env.step(action)
-        if time_step.last():
+        first = time_step.last()
+        if first:
             observation = env.reset().observation
             planner.reset()
         else:
             observation = time_step.observation
-    return {name: float(np.median(values)) for name, values in parts.items()}
+    return float(np.median(totals)), {name: float(np.median(values)) for name, values in parts.items()}
 
 
 def bare_passes(models: Models, config: PlannerConfig, repeats: int = 30) -> float:
@@ -51,11 +73,12 @@ def bare_passes(models: Models, config: PlannerConfig, repeats: int = 30) -> flo
     x = torch.randn(config.batch, models.horizon, planner.channels)
     goal = torch.zeros(config.batch, 2)
     steps = torch.zeros(config.batch, dtype=torch.long)
-    guided = max(0, config.warm_start - config.unguided_last) * config.guide_steps if config.guidance else 0
+    passes = planner.warm_start.warm_passes
+    guided = sum(planner.guidance.active(remaining) for remaining in range(passes)) * config.guide_steps
 
     def once() -> None:
         with torch.no_grad():
-            for _ in range(config.warm_start):
+            for _ in range(passes):
                 planner.unet(x, steps)
             planner.value(x[..., : planner.state_dim], goal, steps)
         for _ in range(guided):
@@ -101,36 +124,54 @@ def main() -> None:
     parser.add_argument("--guide-steps", type=int, default=defaults.guide_steps)
     parser.add_argument("--eager", action="store_true", help="plain PyTorch modules instead of traced TorchScript")
     parser.add_argument("--method", choices=METHODS, default=PlannerConfig.method)
+    parser.add_argument(
+        "--setting",
+        nargs="+",
+        default=[],
+        metavar="NAME=VALUE",
+        help="any other planner setting, as `safediff evaluate` names it: sampler=ddpm ddim_steps=2",
+    )
+    parser.add_argument("--json", type=Path, help="also write the numbers here")
     args = parser.parse_args()
-    config = PlannerConfig(
-        method=args.method,
-        batch=args.batch,
-        warm_start=args.warm_start,
-        guide_steps=args.guide_steps,
-        trace=not args.eager,
+    config = with_method_sampler(
+        PlannerConfig(
+            method=args.method,
+            batch=args.batch,
+            warm_start=args.warm_start,
+            guide_steps=args.guide_steps,
+            trace=not args.eager,
+        ).with_settings(**parse_settings(args.setting))
     )
     print(
-        f"torch threads: {torch.get_num_threads()}; method {config.method}, B = {config.batch}, warm start "
-        f"{config.warm_start}, {config.guide_steps} guide steps, {'eager' if args.eager else 'traced'}"
+        f"torch threads: {torch.get_num_threads()}; method {config.method}, B = {config.batch}, sampler "
+        f"{config.denoising.sampler}, {config.guide_steps} guide steps, {'eager' if args.eager else 'traced'}"
     )
+    record = {"threads": torch.get_num_threads(), "settings": recorded_settings(config), "robots": {}}
     for robot in envs.ROBOTS:
         folder = checkpoint_root(args.checkpoints) / robot
         if not folder.is_dir():
             print(f"\n{robot}: no models in {folder}, skipped (--checkpoints names the folder of every robot's)")
             continue
         models = Models.load(folder, robot, "states", dynamics=args.method in NEEDS_DYNAMICS)
-        parts = control_step_parts(models, config, args.steps)
-        total = sum(parts.values())
+        total, parts = control_step_parts(models, config, args.steps)
         split = ", ".join(f"{name} {seconds * 1e3:.1f} ms ({seconds / total:.0%})" for name, seconds in parts.items())
-        print(f"\n{robot}: median control step {total * 1e3:.1f} ms = {split}")
+        print(f"\n{robot}: median control step {total * 1e3:.1f} ms; medians of its stages: {split}")
+        numbers = {"step_ms": total * 1e3, "stages_ms": {name: seconds * 1e3 for name, seconds in parts.items()}}
         if config.method not in MPC_METHODS:  # the MPC methods run no diffusion network
             bare = bare_passes(models, config)
             print(f"  bare network passes in it: {bare * 1e3:.1f} ms; step / bare passes = {total / bare:.2f}")
+            numbers |= {"bare_passes_ms": bare * 1e3, "step_over_bare": total / bare}
         together, alone = evaluation_throughput(models, config, args.episodes, max(3, args.steps // 5))
         print(
             f"  evaluation: {together:.1f} episode-steps/s with {args.episodes} episodes together, {alone:.1f} one at "
             f"a time ({together / alone:.1f}x)"
         )
+        record["robots"][robot] = numbers | {
+            "episode_steps_per_s": {"together": together, "alone": alone, "episodes": args.episodes}
+        }
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(record, indent=2) + "\n")
 
 
 if __name__ == "__main__":

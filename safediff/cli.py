@@ -6,7 +6,7 @@ import argparse
 import sys
 from dataclasses import Field, fields, is_dataclass, replace
 from pathlib import Path
-from typing import get_type_hints
+from typing import get_args, get_type_hints
 
 import envs
 from envs.policies import POLICIES, make_policy
@@ -111,11 +111,16 @@ def _add_planner_options(parser: argparse.ArgumentParser, method: bool = False) 
             else:
                 options.add_argument(
                     option,
-                    type=types[setting.name],
+                    type=_not_none(types[setting.name]),
                     choices=setting.metadata.get("choices"),
                     default=setting.default,
                     help=help,
                 )
+
+
+def _not_none(hint: type) -> type:
+    """The type of a setting that may also be None (the method's default): `str | None` is str."""
+    return next((a for a in get_args(hint) if a is not type(None)), hint)
 
 
 def _planner_config(args: argparse.Namespace) -> PlannerConfig:

@@ -25,6 +25,7 @@ import envs
 from safediff.reproduce.cells import recorded_settings
 from safediff.models.checkpoint import Models
 from safediff.planning import PlannerConfig, get_method, make_planner
+from safediff.planning.methods import with_method_sampler
 from safediff.planning.base import bind_environments
 
 
@@ -243,6 +244,7 @@ def evaluate(
     `safediff.reproduce.cluster.episode_runner` for chunks on Ray). The protocol's options
     (`layouts`, `terminate_on_collision`, `perturb`) are recorded where they differ from the paper's."""
     method = get_method(config.method)  # refused here, before any episode (on Ray, before any task)
+    config = with_method_sampler(config)  # recorded as it runs
     limit = models.robot.episode_steps if max_steps is None else max_steps
     options = _protocol_options(layouts, terminate_on_collision, perturb)
     results = runner(models, scenario, config, episodes, seed=seed, max_steps=limit, progress=progress, **options)

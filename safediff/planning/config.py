@@ -8,6 +8,7 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from safediff.planning.barrier import BarrierSettings
 from safediff.planning.feasibility import FeasibleSettings
 from safediff.planning.mppi import MPCSettings, OracleSettings
+from safediff.planning.samplers import SamplerSettings
 from safediff.planning.settings import as_floats, check_limits, check_numbers
 
 SELECTIONS = ("value", "unmoved")
@@ -40,6 +41,7 @@ class PlannerConfig:
     consistent_velocities: bool = field(
         default=True, metadata={"help": "move the planned velocities with the projected positions"}
     )
+    denoising: SamplerSettings = SamplerSettings()  # the sampler, the paper's DDPM or DDIM
     feasible: FeasibleSettings = FeasibleSettings()  # the `feasible` method's
     cbf: BarrierSettings = BarrierSettings()  # the `cbf` method's
     mpc: MPCSettings = MPCSettings()  # the `mppi` and `oracle` methods' MPPI update
@@ -93,6 +95,7 @@ class PlannerConfig:
         check_numbers(
             {"scale": (self.scale, self.scale >= 0, ">= 0"), "margin": (self.margin, self.margin >= 0, ">= 0")}
         )
+        self.denoising.check(diffusion_steps)
         self.feasible.check(diffusion_steps)
         self.cbf.check()
         self.mpc.check()

@@ -1,11 +1,12 @@
 """The start of every control step's denoising (from noise, or warm-started from the last plans),
-each episode's own noise, and one reverse step of the U-Net with the noise schedule."""
+each episode's own noise, and one network pass of the U-Net with the sampler."""
 
 from __future__ import annotations
 
 import torch
 
 from safediff.models.schedule import NoiseSchedule
+from safediff.planning.samplers import Jump, Sampler
 
 
 class EpisodeNoise:
@@ -27,22 +28,31 @@ def shift_plans(plans: torch.Tensor) -> torch.Tensor:
 
 
 class WarmStart:
-    """The plans a control step starts from, and how many denoising levels it runs.
+    """The plans a control step starts from, the noise level they are at and the network passes down
+    from it.
 
-    The first step of an episode starts from noise and runs all K levels; later ones shift the
-    previous plans by one step, noise them to level K~ and run K~ levels (`levels` 0: always K).
+    The first step of an episode starts from noise at the top level K-1 (`cold_passes` passes);
+    later ones shift the previous plans by one step and noise them to `warm_level`
+    (`warm_passes` passes). `warm_passes` 0: every step starts from noise.
     """
 
-    def __init__(self, schedule: NoiseSchedule, levels: int, episodes: int):
-        self.schedule, self.levels = schedule, levels
+    def __init__(self, schedule: NoiseSchedule, warm_level: int, warm_passes: int, cold_passes: int, episodes: int):
+        self.schedule, self.warm_level, self.warm_passes, self.cold_passes = (
+            schedule,
+            warm_level,
+            warm_passes,
+            cold_passes,
+        )
         self.previous: list[torch.Tensor | None] = [None] * episodes
 
-    def initial(self, episodes: list[int], noise: torch.Tensor) -> tuple[torch.Tensor, int]:
+    def initial(self, episodes: list[int], noise: torch.Tensor) -> tuple[torch.Tensor, int, int]:
+        """The plans, their noise level and the network passes to the clean plan."""
         warm = [self.previous[e] for e in episodes]
-        if not self.levels or any(w is None for w in warm):
-            return noise, self.schedule.steps
-        steps = torch.full((noise.shape[0],), self.levels - 1)
-        return self.schedule.noise(torch.cat([shift_plans(w) for w in warm]), steps, noise), self.levels
+        if not self.warm_passes or any(w is None for w in warm):
+            return noise, self.schedule.steps - 1, self.cold_passes
+        steps = torch.full((noise.shape[0],), self.warm_level)
+        x = self.schedule.noise(torch.cat([shift_plans(w) for w in warm]), steps, noise)
+        return x, self.warm_level, self.warm_passes
 
     def remember(self, episodes: list[int], plans: torch.Tensor) -> None:
         """`plans` (E, B, H, C): what each episode starts from next time."""
@@ -55,11 +65,11 @@ class WarmStart:
 
 
 class Denoiser:
-    """The U-Net's prediction turned into the mean and log variance of the next, less noisy plan."""
+    """The U-Net's prediction turned by the sampler into the mean and log variance of the next, less noisy plan."""
 
-    def __init__(self, unet: torch.nn.Module, schedule: NoiseSchedule):
-        self.unet, self.schedule = unet, schedule
+    def __init__(self, unet: torch.nn.Module, sampler: Sampler):
+        self.unet, self.sampler = unet, sampler
 
-    def __call__(self, x: torch.Tensor, steps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def __call__(self, x: torch.Tensor, jump: Jump) -> tuple[torch.Tensor, torch.Tensor]:
         with torch.no_grad():
-            return self.schedule.step(x, steps, self.unet(x, steps))
+            return self.sampler.step(x, jump, self.unet(x, torch.full((x.shape[0],), jump.level)))

@@ -4,23 +4,32 @@ from __future__ import annotations
 
 import torch
 
+from safediff.models.schedule import NoiseSchedule
 from safediff.planning.config import PlannerConfig
+from safediff.planning.samplers import Jump
 from safediff.planning.step import ControlStep
 
 
 class ValueGuidance:
-    """mean + s * Sigma_k * grad V(mean, g), `guide_steps` times; none in the last `unguided_last` levels."""
+    """mean + s * Sigma_k * grad V(mean, g), `guide_steps` times; none in the last `unguided_last`
+    network passes of a control step. Sigma_k is DDPM's posterior variance at the pass's level k,
+    so a DDIM jump from level k is guided as DDPM's step from it would be."""
 
-    def __init__(self, value: torch.nn.Module, state_dim: int, config: PlannerConfig):
-        self.value, self.state_dim, self.config = value, state_dim, config
+    def __init__(
+        self, value: torch.nn.Module, state_dim: int, config: PlannerConfig, schedule: NoiseSchedule, unguided_last: int
+    ):
+        self.value, self.state_dim, self.config, self.unguided_last = value, state_dim, config, unguided_last
+        self.log_variances = schedule.posterior_log_variance
 
-    def active(self, level: int) -> bool:
+    def active(self, remaining: int) -> bool:
+        """`remaining`: the network passes of the control step after this one."""
         config = self.config
-        return config.guidance and config.guide_steps > 0 and level >= config.unguided_last
+        return config.guidance and config.guide_steps > 0 and remaining >= self.unguided_last
 
-    def __call__(self, mean: torch.Tensor, log_variance: torch.Tensor, level: int, step: ControlStep) -> torch.Tensor:
-        # The value model was trained on plans noised to level k; the mean is one level less noisy.
-        steps = torch.full((mean.shape[0],), max(level - 1, 0))
+    def __call__(self, mean: torch.Tensor, jump: Jump, step: ControlStep) -> torch.Tensor:
+        # The value model was trained on plans noised to level k; the mean is at the jump's end.
+        steps = torch.full((mean.shape[0],), max(jump.to, 0))
+        log_variance = self.log_variances[jump.level]
         for _ in range(self.config.guide_steps):
             with torch.enable_grad():
                 point = mean.detach().requires_grad_(True)

@@ -65,6 +65,7 @@ class Method:
     planner: Callable[[Models, PlannerConfig, list[int]], BatchPlanner] | None = None
     settings: str | None = None  # the field of `PlannerConfig` that holds its own settings, where it has any
     source: str | None = None  # where a method from outside the package came from (`safediff.planning.outside`)
+    sampler: str = "ddpm"  # the diffusion planner's sampler where the configuration names none (`SamplerSettings`)
 
     def __post_init__(self) -> None:
         if not NAME.fullmatch(self.name):
@@ -151,6 +152,14 @@ def method_for(name: str, models: Models) -> Method:
     method = get_method(name)
     method.check_models(models)
     return method
+
+
+def with_method_sampler(config: PlannerConfig) -> PlannerConfig:
+    """`config` with its method's sampler where it names none: what a run records and a cell is keyed by."""
+    if config.denoising.sampler is not None:
+        return config
+    method = registered(config.method)
+    return config.with_settings(sampler=method.sampler if method is not None else "ddpm")
 
 
 def diffusion_method(name: str, models: Models) -> Method:
@@ -254,6 +263,7 @@ BUILT_IN = (
         (*DIFFUSION_PLANNER, "dynamics"),
         stages=_feasible,
         settings="feasible",
+        sampler="ddim",
     ),
     Method(
         "mppi",

@@ -165,12 +165,15 @@ class SampledMPC:
             with timer("update"):
                 mean = self._update(sequences, cost)
         with timer("select"):
-            plan_sequence = torch.cat([mean[:, None], sequences], dim=1)
-            plans = self._with_mean(start, plan_sequence, paths)
-            cost, lasting = self._cost(start, plans, regions)
+            # Only the updated mean is new: the samples' paths, costs and safe steps are the last
+            # iteration's (a path's cost reads that path alone), so no sample is rolled out twice.
+            updated = self._rollout(start, mean[:, None])
+            mean_cost, mean_lasting = self._cost(start, updated, regions)
+            cost, lasting = torch.cat([mean_cost, cost], dim=1), torch.cat([mean_lasting, lasting], dim=1)
             chosen = self._choose(cost, lasting, steps)
             rows = torch.arange(count)
-            plan, sequence = self._positions(plans)[rows, chosen], plan_sequence[rows, chosen]
+            plan = torch.cat([self._positions(updated), self._positions(paths)], dim=1)[rows, chosen]
+            sequence = torch.cat([mean[:, None], sequences], dim=1)[rows, chosen]
             unsafe = lasting[rows, chosen] < steps
         for i, e in enumerate(episodes):
             self.means[e] = sequence[i]
@@ -199,16 +202,13 @@ class SampledMPC:
         raise NotImplementedError
 
     def _cost(self, start: Any, paths: Any, regions: Regions | None) -> tuple[torch.Tensor, torch.Tensor]:
-        """(E, K) cost of every path, and how many steps each stays safe."""
+        """(E, K) cost of every path, and how many steps each stays safe: of each path alone, not of the
+        others beside it (the selection joins the samples' costs of the last iteration to the mean's)."""
         raise NotImplementedError
 
     def _positions(self, paths: Any) -> torch.Tensor:
         """The paths' planned positions at the control steps, (E, K, H, 2)."""
         return paths
-
-    def _with_mean(self, start: Any, plan_sequence: torch.Tensor, paths: Any) -> Any:
-        """The paths of `plan_sequence`: the updated mean, then the last iteration's samples of `paths`."""
-        return self._rollout(start, plan_sequence)
 
     def _actions(self, sequences: torch.Tensor) -> np.ndarray:
         """Sequences (..., A) in rotated coordinates as actions, float64: one conversion for executed and rolled out."""
@@ -371,14 +371,6 @@ class OracleMPC(SampledMPC):
     def _rollout(self, start: list, sequences: torch.Tensor) -> list[Paths]:
         actions = self._actions(sequences)
         return [episode.rollouts.run(snapshot, actions[i], warm) for i, (episode, snapshot, warm) in enumerate(start)]
-
-    def _with_mean(self, start: list, plan_sequence: torch.Tensor, paths: list[Paths]) -> list[Paths]:
-        """The mean rolled out; the samples' rollouts are those of the last iteration."""
-        means = self._rollout(start, plan_sequence[:, :1])
-        return [
-            Paths(np.concatenate([m.states, p.states]), np.concatenate([m.positions, p.positions]), p.times)
-            for m, p in zip(means, paths)
-        ]
 
     def _positions(self, paths: list[Paths]) -> torch.Tensor:
         return torch.as_tensor(np.stack([p.states[..., self.position] for p in paths]))

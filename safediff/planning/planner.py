@@ -25,8 +25,9 @@ from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import Denoiser, EpisodeNoise, WarmStart
 from safediff.planning.feasibility import RescaledActions
 from safediff.planning.guidance import ValueGuidance
-from safediff.planning.methods import diffusion_method
+from safediff.planning.methods import diffusion_method, with_method_sampler
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
+from safediff.planning.samplers import sampler_for
 from safediff.planning.selection import FirstAction, select
 from safediff.planning.step import ControlStep, StageParts, StageResult
 from safediff.planning.timing import StageTimer
@@ -41,6 +42,7 @@ class Planner:
     def __init__(self, models: Models, config: PlannerConfig = PlannerConfig(), seeds: list[int] = (0,)):
         method = diffusion_method(config.method, models)
         self.schedule = NoiseSchedule(models.diffusion.diffusion)
+        config = with_method_sampler(config)
         config.check(self.schedule.steps)
         self.models, self.config, self.robot = models, config, models.robot
         self.state_dim, self.channels = self.robot.state_dim, channels(self.robot, models.trajectory)
@@ -61,9 +63,18 @@ class Planner:
         self.goal_scale = models.value.extra["goal_scale"]
 
         self.noise = EpisodeNoise(seeds)
-        self.warm_start = WarmStart(self.schedule, config.warm_start, len(seeds))
-        self.denoiser = Denoiser(self.unet, self.schedule)
-        self.guidance = ValueGuidance(self.value, self.state_dim, config)
+        denoising, steps = config.denoising, self.schedule.steps
+        self.sampler = sampler_for(denoising.sampler, self.schedule, denoising.ddim_eta)
+        if denoising.sampler == "ddpm":
+            self.warm_start = WarmStart(self.schedule, config.warm_start - 1, config.warm_start, steps, len(seeds))
+            unguided_last = config.unguided_last
+        else:
+            self.warm_start = WarmStart(
+                self.schedule, denoising.ddim_level, denoising.ddim_steps, denoising.ddim_cold_steps, len(seeds)
+            )
+            unguided_last = denoising.ddim_unguided_last
+        self.denoiser = Denoiser(self.unet, self.sampler)
+        self.guidance = ValueGuidance(self.value, self.state_dim, config, self.schedule, unguided_last)
         action_set = ActionSetProjection(self.robot, action_normaliser)
         projection = ProjectPositions(
             self.robot,
@@ -115,21 +126,23 @@ class Planner:
         timer = StageTimer()
         with timer("initialise"):
             step = self._control_step(observations, episodes)
-            x, levels = self.warm_start.initial(episodes, self.noise.draw(episodes, self.shape))
+            x, level, passes = self.warm_start.initial(episodes, self.noise.draw(episodes, self.shape))
             x = step.fix_first_state(x)
-        for level in reversed(range(levels)):
+            jumps = self.sampler.jumps(level, passes)
+        # `remaining`: the passes after this one, which stages and guidance count from the end (DDPM: the level).
+        for remaining, jump in zip(reversed(range(passes)), jumps):
             with timer("denoise"):
-                mean, log_variance = self.denoiser(x, torch.full((x.shape[0],), level))
-            if self.guidance.active(level):
+                mean, log_variance = self.denoiser(x, jump)
+            if self.guidance.active(remaining):
                 with timer("guide"):
-                    mean = self.guidance(mean, log_variance, level, step)
+                    mean = self.guidance(mean, jump, step)
             with timer("sample"):
-                noise = self.noise.draw(episodes, self.shape) if level else None
+                noise = self.noise.draw(episodes, self.shape) if jump.to >= 0 else None
                 sampled = step.fix_first_state(self.schedule.sample(mean, log_variance, noise))
-            # Each stage judges the plans the one before it returned; what the last level's stages found is the step's.
+            # Each stage judges the plans the one before it returned; what the last pass's stages found is the step's.
             found = StageResult(sampled)
             for stage in self.safety:
-                if stage.active(level):
+                if stage.active(remaining):
                     with timer(stage.name):
                         found = found.then(stage(found.plans, x, step))
             x = found.plans

@@ -20,6 +20,7 @@ from safediff.reproduce.claims import Claim
 from safediff.evaluation.episodes import evaluate, layouts_digest
 from safediff.models.checkpoint import Models
 from safediff.planning import MPC_METHODS, NEEDS_DYNAMICS, PlannerConfig
+from safediff.planning.methods import with_method_sampler
 
 
 @dataclass(frozen=True)
@@ -106,7 +107,7 @@ class Reproduction:
         weights = (
             models.fingerprint_of("dynamics") if request.method in MPC_METHODS else models.fingerprint
         )  # the MPC reads only the horizon of the others
-        settings = replace(self.planner, **dict(request.planner), method=request.method)
+        settings = with_method_sampler(replace(self.planner, **dict(request.planner), method=request.method))
         cell = Cell(
             request.robot,
             request.scenario,

@@ -21,11 +21,15 @@ class SettingRule:
     """How one setting enters a cell's key.
 
     `read_by`: the methods (of `KEYED_METHODS`) that read it; it enters only their cells' keys.
-    `added`: added after results were written, its default doing what the planner did before it:
-    it is recorded, and enters a key, only away from its default, so older cells keep their names."""
+    `added`: added after results were written, `before` (default: its default) doing what the
+    planner did before it: it is recorded, and enters a key, only away from `before`, so older
+    cells keep their names. `read_with`: (setting, value) where it is read only when that other
+    setting has that value (the DDIM sampler's settings); it is recorded only then, and then always."""
 
     read_by: tuple[str, ...] | None = None  # None: every method
     added: bool = False
+    before: Any = None
+    read_with: tuple[str, Any] | None = None
 
 
 _MPC = ("mppi", "oracle")
@@ -43,6 +47,11 @@ SETTING_RULES: dict[str, SettingRule] = {
     "oracle_horizon": SettingRule(read_by=("oracle",)),
     "rollout_threads": SettingRule(read_by=()),  # the oracle's numbers do not depend on it
     "selection": SettingRule(added=True),
+    "sampler": SettingRule(added=True, before="ddpm"),  # resolved first (`methods.with_method_sampler`)
+    **{
+        name: SettingRule(read_with=("sampler", "ddim"))
+        for name in ("ddim_steps", "ddim_level", "ddim_cold_steps", "ddim_eta", "ddim_unguided_last")
+    },
 }
 # The methods whose cells `read_by` describes; a method added later keys every setting: its
 # cells are never found under settings it reads but its key leaves out.
@@ -63,12 +72,19 @@ def _settings(config: Any) -> dict[str, tuple[Any, Any]]:
 
 
 def recorded_settings(config: PlannerConfig) -> dict:
-    """Every setting, less those added later at their defaults: what a record of a run holds."""
-    return {
-        name: value
-        for name, (value, default) in _settings(config).items()
-        if not (SETTING_RULES.get(name, SettingRule()).added and value == default)
-    }
+    """Every setting, less those added later at what the planner did before them and those not read
+    under the others: what a record of a run holds."""
+    settings = _settings(config)
+
+    def recorded(name: str, value: Any, default: Any) -> bool:
+        rule = SETTING_RULES.get(name, SettingRule())
+        if rule.read_with is not None:
+            other, needed = rule.read_with
+            return settings[other][0] == needed
+        # None: the method's own (the sampler), as before the setting existed
+        return not (rule.added and value in (None, default if rule.before is None else rule.before))
+
+    return {name: value for name, (value, default) in settings.items() if recorded(name, value, default)}
 
 
 def settings_key(config: PlannerConfig) -> dict:

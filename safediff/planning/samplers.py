@@ -1,0 +1,127 @@
+"""How a control step walks down the noise levels: the paper's DDPM sampler, one level per network
+pass, or DDIM's (Song, Meng and Ermon 2021), which jumps between levels of the same trained model
+and so plans with fewer passes.
+
+A sampler lists the jumps of a control step (`jumps`) and turns the U-Net's output at a jump's
+level into the mean and log variance of the plan at the level it lands on (`step`). The noise
+schedule (`safediff.models.schedule`) is the model's; the sampler is only how it is walked.
+DDIM with eta 1 over every level is DDPM (the same posterior, rearranged; tests check it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import torch
+
+from safediff.models.schedule import NoiseSchedule
+from safediff.planning.settings import as_floats, check_limits, check_numbers
+
+SAMPLERS = ("ddpm", "ddim")
+
+
+@dataclass(frozen=True)
+class SamplerSettings:
+    """How the plans are denoised. `sampler` None is the method's own (`Method.sampler`): DDIM for
+    `feasible`, the paper's DDPM for the others; the `ddim_` settings are read under DDIM only."""
+
+    sampler: str | None = field(
+        default=None,
+        metadata={
+            "help": "ddpm, the paper's: one network pass per noise level, warm_start of them after the first "
+            "control step; ddim: jumps between levels, ddim_steps passes; default: the method's (ddim for "
+            "feasible, ddpm for the others)",
+            "choices": SAMPLERS,
+        },
+    )
+    ddim_steps: int = field(default=1, metadata={"help": "ddim: network passes of a warm-started control step"})
+    ddim_level: int = field(
+        default=2, metadata={"help": "ddim: the noise level (0 the least noisy) a warm start re-noises the plans to"}
+    )
+    ddim_cold_steps: int = field(default=5, metadata={"help": "ddim: network passes of an episode's first step"})
+    ddim_eta: float = field(
+        default=0.0, metadata={"help": "ddim: the share of DDPM's noise each jump adds, 0 (none) to 1 (DDPM's)"}
+    )
+    ddim_unguided_last: int = field(
+        default=0, metadata={"help": "ddim: passes at the end of a control step that run without guidance"}
+    )
+
+    def __post_init__(self) -> None:
+        as_floats(self, "ddim_eta")
+
+    def check(self, diffusion_steps: int) -> None:
+        if self.sampler is not None and self.sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {self.sampler!r}; valid samplers: {list(SAMPLERS)}")
+        check_limits(
+            {
+                "ddim_level": (self.ddim_level, 0, diffusion_steps - 1),
+                "ddim_steps": (self.ddim_steps, 1, self.ddim_level + 1),
+                "ddim_cold_steps": (self.ddim_cold_steps, 1, diffusion_steps),
+                "ddim_unguided_last": (self.ddim_unguided_last, 0, diffusion_steps),
+            }
+        )
+        check_numbers({"ddim_eta": (self.ddim_eta, 0 <= self.ddim_eta <= 1, "in [0, 1]")})
+
+
+@dataclass(frozen=True)
+class Jump:
+    """One network pass: from the noise level `level` to `to` (-1: the clean plan)."""
+
+    level: int
+    to: int
+
+
+class Sampler(Protocol):
+    def jumps(self, start: int, passes: int) -> list[Jump]:
+        """The control step's jumps from level `start` to the clean plan, in `passes` network passes."""
+
+    def step(self, x: torch.Tensor, jump: Jump, output: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The mean and log variance of the plans at `jump.to`, from the U-Net's `output` at `jump.level`."""
+
+
+class DDPM:
+    """The paper's sampler (Algorithm 2): ancestral sampling, one level per pass."""
+
+    def __init__(self, schedule: NoiseSchedule):
+        self.schedule = schedule
+
+    def jumps(self, start: int, passes: int) -> list[Jump]:
+        if passes != start + 1:
+            raise ValueError(f"DDPM walks every level: from level {start} that is {start + 1} passes, not {passes}")
+        return [Jump(level, level - 1) for level in range(start, -1, -1)]
+
+    def step(self, x: torch.Tensor, jump: Jump, output: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.schedule.step(x, torch.full((x.shape[0],), jump.level), output)
+
+
+class DDIM:
+    """Jumps between evenly spaced levels (the "trailing" spacing: the first pass at the start level,
+    the last one landing on the clean plan). `eta` scales the noise each jump adds: 0 is the
+    deterministic sampler, 1 DDPM's posterior variance for the jump."""
+
+    def __init__(self, schedule: NoiseSchedule, eta: float):
+        self.schedule, self.eta = schedule, eta
+        self.alphas_cumprod = schedule.alphas_cumprod.double()
+
+    def jumps(self, start: int, passes: int) -> list[Jump]:
+        if not 1 <= passes <= start + 1:
+            raise ValueError(f"DDIM from level {start} takes 1 to {start + 1} passes, not {passes}")
+        levels = [round((start + 1) * (passes - i) / passes) - 1 for i in range(passes)]
+        return [Jump(level, to) for level, to in zip(levels, [*levels[1:], -1])]
+
+    def _cumprod(self, level: int) -> float:
+        return 1.0 if level < 0 else float(self.alphas_cumprod[level])
+
+    def step(self, x: torch.Tensor, jump: Jump, output: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x0 = self.schedule.predicted_x0(x, torch.full((x.shape[0],), jump.level), output)
+        start, end = self._cumprod(jump.level), self._cumprod(jump.to)
+        noise = (x - start**0.5 * x0) / (1 - start) ** 0.5  # the noise x0 implies, after clipping
+        variance = self.eta**2 * (1 - end) / (1 - start) * (1 - start / end)
+        mean = end**0.5 * x0 + max(1 - end - variance, 0.0) ** 0.5 * noise
+        return mean, torch.full((x.shape[0], 1, 1), math.log(max(variance, 1e-20)))
+
+
+def sampler_for(name: str, schedule: NoiseSchedule, eta: float) -> Sampler:
+    return DDPM(schedule) if name == "ddpm" else DDIM(schedule, eta)

@@ -1,0 +1,134 @@
+"""The samplers: DDIM against the DDPM it replaces, the method's own sampler, and the planner's
+guarantees, batching and determinism under every sampler setting."""
+
+import numpy as np
+import pytest
+import torch
+
+import envs
+from safediff.config import DiffusionConfig
+from safediff.models.schedule import NoiseSchedule
+from safediff.planning import Planner, PlannerConfig
+from safediff.planning.base import unsafe_regions
+from safediff.planning.methods import with_method_sampler
+from safediff.planning.regions import segment_distance, signed_distance
+from safediff.planning.samplers import DDIM, DDPM, Jump
+
+SCHEDULE = NoiseSchedule(DiffusionConfig(steps=20, prediction="epsilon", clip_denoised=True))
+ROBOT = envs.ROBOTS["point_mass"]
+# Every sampler setting the planner offers: the paper's DDPM, and DDIM with one and two passes, with and without noise.
+SAMPLER_SETTINGS = {
+    "ddpm": dict(sampler="ddpm", warm_start=2),
+    "ddim one pass": dict(sampler="ddim"),
+    "ddim two passes": dict(sampler="ddim", ddim_steps=2, ddim_level=3, ddim_cold_steps=3),
+    "ddim eta 1": dict(sampler="ddim", ddim_eta=1.0, ddim_unguided_last=1, ddim_steps=2),
+}
+
+
+def _inputs(seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    generator = torch.Generator().manual_seed(seed)
+    return torch.randn(8, 12, 4, generator=generator), torch.randn(8, 12, 4, generator=generator)
+
+
+@pytest.mark.parametrize("level", range(20))
+def test_ddim_with_eta_one_from_one_level_to_the_next_is_the_ddpm_step(level):
+    """DDIM's jump k -> k-1 with eta 1 is DDPM's posterior rearranged, so the two agree to float32
+    rounding (about 1e-6 of values of order 1), the clipped x0 included."""
+    x, output = _inputs(level)
+    ddpm_mean, ddpm_log_variance = DDPM(SCHEDULE).step(x, Jump(level, level - 1), output)
+    ddim_mean, ddim_log_variance = DDIM(SCHEDULE, eta=1.0).step(x, Jump(level, level - 1), output)
+    torch.testing.assert_close(ddim_mean, ddpm_mean, atol=2e-5, rtol=1e-5)
+    if level:  # at level 0 DDPM's variance is 0, floored at 1e-20 by both
+        torch.testing.assert_close(ddim_log_variance, ddpm_log_variance, atol=1e-4, rtol=1e-5)
+
+
+def test_ddim_jumps_land_on_evenly_spaced_levels_and_end_at_the_clean_plan():
+    ddim = DDIM(SCHEDULE, eta=0.0)
+    assert ddim.jumps(19, 5) == [Jump(19, 15), Jump(15, 11), Jump(11, 7), Jump(7, 3), Jump(3, -1)]
+    assert ddim.jumps(2, 1) == [Jump(2, -1)]
+    assert ddim.jumps(3, 4) == DDPM(SCHEDULE).jumps(3, 4)  # every level: DDPM's walk
+    with pytest.raises(ValueError, match="1 to 4 passes"):
+        ddim.jumps(3, 5)
+    with pytest.raises(ValueError, match="every level"):
+        DDPM(SCHEDULE).jumps(3, 2)
+
+
+def test_a_deterministic_jump_to_the_clean_plan_is_the_predicted_clean_plan():
+    x, output = _inputs(1)
+    mean, _ = DDIM(SCHEDULE, eta=0.0).step(x, Jump(7, -1), output)
+    torch.testing.assert_close(mean, SCHEDULE.predicted_x0(x, torch.full((8,), 7), output), atol=1e-6, rtol=0)
+
+
+def test_ddim_with_ddpm_s_levels_and_noise_plans_as_ddpm(smoke_models):
+    """The planner under DDIM with eta 1 over DDPM's levels (the same passes, guided at the same
+    ones) gives DDPM's plans over three control steps: the sampler is the only thing that differs,
+    and it is DDPM rearranged. Its float32 rounding (1e-7 relative a pass) grows through 20
+    guided passes (s = 100) to about 1e-4 m and m/s, hence the 1e-3 tolerance in physical units."""
+    env = envs.load("point_mass", "dynamic", task_kwargs={"random": 4})
+    observation = env.reset().observation
+    shared = PlannerConfig(batch=4, warm_start=3, unguided_last=1)
+    ddim = shared.with_settings(sampler="ddim", ddim_eta=1.0, ddim_steps=3, ddim_level=2, ddim_cold_steps=20)
+    ddim = ddim.with_settings(ddim_unguided_last=1)
+    planners = [Planner(smoke_models["states"], config, [0]) for config in (shared.with_settings(sampler="ddpm"), ddim)]
+    for _ in range(3):
+        actions = [planner.act([observation]) for planner in planners]
+        np.testing.assert_allclose(actions[1], actions[0], atol=1e-3)
+        np.testing.assert_allclose(planners[1].last.plans, planners[0].last.plans, atol=1e-3)
+        observation = env.step(actions[0][0]).observation
+
+
+def test_feasible_runs_ddim_and_the_other_methods_the_paper_s_ddpm_unless_told():
+    assert with_method_sampler(PlannerConfig(method="feasible")).denoising.sampler == "ddim"
+    assert with_method_sampler(PlannerConfig(method="projection")).denoising.sampler == "ddpm"
+    told = PlannerConfig(method="feasible").with_settings(sampler="ddpm")
+    assert with_method_sampler(told).denoising.sampler == "ddpm"
+
+
+@pytest.mark.parametrize("settings", SAMPLER_SETTINGS.values(), ids=SAMPLER_SETTINGS)
+def test_feasible_plans_keep_their_guarantees_under_every_sampler(smoke_models, settings):
+    """Unflagged plans start at the current state, their first action is in the action set, and
+    every step and every segment between steps is outside the enlarged obstacles."""
+    config = PlannerConfig(method="feasible", batch=8).with_settings(**settings)
+    planner = Planner(smoke_models["states"], config, [0])
+    env = envs.load("point_mass", "dynamic", task_kwargs={"random": 2})
+    observation, flagged = env.reset().observation, 0
+    for _ in range(4):
+        action = planner.act([observation])
+        last, safe = planner.last, ~planner.last.unsafe[0]
+        np.testing.assert_allclose(last.plans[0, :, 0, :4], np.broadcast_to(observation["state"], (8, 4)), atol=1e-5)
+        assert ROBOT.actions.contains(action[0], tolerance=1e-6)
+        regions = unsafe_regions(ROBOT, [observation], last.plans.shape[2], config.margin)
+        positions = torch.as_tensor(last.plans[0][safe][None][..., list(ROBOT.position_indices)], dtype=torch.float32)
+        assert (signed_distance(positions[:, :, 1:], regions.ahead()) >= -1e-4).all()
+        assert (segment_distance(positions, regions) >= -1e-4).all()
+        flagged += int((~safe).sum())
+        observation = env.step(action[0]).observation
+    assert flagged < 4 * 8  # some plans were checked
+
+
+@pytest.mark.parametrize("settings", SAMPLER_SETTINGS.values(), ids=SAMPLER_SETTINGS)
+def test_batched_planning_equals_one_episode_at_a_time_under_every_sampler(smoke_models, settings):
+    seeds = [0, 1, 2]
+    config = PlannerConfig(method="feasible", batch=16).with_settings(**settings)
+    environments = [envs.load("point_mass", "dynamic", task_kwargs={"random": s}) for s in seeds]
+    observations = [env.reset().observation for env in environments]
+    together = Planner(smoke_models["states"], config, seeds)
+    alone = [Planner(smoke_models["states"], config, [s]) for s in seeds]
+    for _ in range(2):  # a start from noise, then a warm start
+        actions = together.act(observations)
+        np.testing.assert_array_equal(actions, np.concatenate([p.act([o]) for p, o in zip(alone, observations)]))
+        observations = [env.step(a).observation for env, a in zip(environments, actions)]
+
+
+@pytest.mark.parametrize(
+    "settings, message",
+    [
+        (dict(sampler="euler"), "unknown sampler 'euler'"),
+        (dict(ddim_level=20), r"ddim_level must be in \[0, 19\]"),
+        (dict(ddim_steps=4, ddim_level=2), r"ddim_steps must be in \[1, 3\]"),
+        (dict(ddim_eta=1.5), r"ddim_eta must be a finite number in \[0, 1\]"),
+    ],
+)
+def test_bad_sampler_settings_are_refused_naming_the_range(smoke_models, settings, message):
+    with pytest.raises(ValueError, match=message):
+        Planner(smoke_models["states"], PlannerConfig(method="feasible").with_settings(**settings))
