@@ -16,7 +16,7 @@ from safediff.models.normaliser import Normaliser
 from safediff.planning import PlannerConfig, make_planner
 from safediff.planning.barrier import BarrierSettings, BarrierUpdate
 from safediff.planning.base import bind_environments
-from safediff.planning.mppi import MPCSettings, OracleSettings
+from safediff.planning.mppi import FIRST_STEP_ITERATIONS, MPCSettings, OracleSettings
 from safediff.planning.projection import ProjectPositions
 from safediff.planning.regions import Regions, distance_gradient, signed_distance
 from safediff.planning.selection import select
@@ -149,6 +149,79 @@ def test_the_mpc_methods_run_end_to_end_and_batch_like_one_at_a_time(smoke_model
     ]
     assert [(r.outcome, r.steps) for r in together] == [(r.outcome, r.steps) for r in alone]
     np.testing.assert_allclose([r.min_clearance for r in together], [r.min_clearance for r in alone], atol=1e-6)
+
+
+def _bound_mpc(models, method: str) -> tuple:
+    """A `method` planner of 16 samples for two dynamic-scenario episodes, bound to their environments,
+    and their first observations."""
+    config = PlannerConfig(method=method, mpc=MPCSettings(samples=16), oracle=OracleSettings(oracle_samples=16))
+    environments = [envs.load("point_mass", "dynamic", task_kwargs={"random": s}) for s in (3, 4)]
+    planner = make_planner(models, config, [3, 4])
+    bind_environments(planner, environments)
+    return planner, environments, [env.reset().observation for env in environments]
+
+
+def _recorded(planner, name: str) -> list[tuple[tuple, object]]:
+    """The planner's callable `name` replaced by one that records the arguments and the result of each call."""
+    calls, function = [], getattr(planner, name)
+
+    def recording(*args):
+        calls.append((args, result := function(*args)))
+        return result
+
+    setattr(planner, name, recording)
+    return calls
+
+
+@pytest.mark.parametrize("method", ["mppi", "oracle"])
+def test_the_mpc_methods_roll_out_and_cost_each_sample_once_and_the_updated_mean_once(smoke_models, method):
+    """Per control step each iteration rolls out and costs its K samples, and the selection only the
+    updated mean (the samples' paths and costs are the last iteration's): counted at the rollouts, the
+    costs and, for `mppi`, the rows the forward model steps."""
+    planner, environments, observations = _bound_mpc(smoke_models["states"], method)
+    rollouts, costs = _recorded(planner, "_rollout"), _recorded(planner, "_cost")
+    dynamics = _recorded(planner, "dynamics") if method == "mppi" else []  # the oracle's: MuJoCo's, per episode
+    steps = planner.horizon - 1
+    for iterations in (FIRST_STEP_ITERATIONS, 1):  # an episode's first step, then a warm one
+        for calls in (rollouts, costs, dynamics):
+            calls.clear()
+        actions = planner.act(observations)
+        per_iteration = [(2, 16)] * iterations + [(2, 1)]
+        assert [tuple(sequences.shape[:2]) for (_, sequences), _ in rollouts] == per_iteration
+        assert [tuple(planner._positions(paths).shape[:2]) for (_, paths, _), _ in costs] == per_iteration
+        if method == "mppi":  # all episodes' rows at once, step by step
+            assert [len(states) for (states, _), _ in dynamics] == [2 * 16] * steps * iterations + [2] * steps
+        observations = [env.step(a).observation for env, a in zip(environments, actions)]
+
+
+@pytest.mark.parametrize(("method", "metres"), [("mppi", 1e-5), ("oracle", 0.0)])
+def test_the_mpc_methods_choose_as_if_the_samples_were_rolled_out_again_with_the_mean(smoke_models, method, metres):
+    """The action, the plan and its value equal those of rolling the updated mean out together with
+    the last iteration's samples and costing them all (what the selection did before it reused the
+    samples'). The oracle's rollouts are row by row in MuJoCo: exactly equal. The forward model's float32
+    kernels sum in an order that depends on how many rows they step (E = 2 against 2 x 17), so `mppi`'s
+    positions differ in the last bits, growing over the steps (7e-7 m here, under 6e-6 m over 20 steps with
+    the shipped models): `metres`, and the value (1e-7 relative here) by as much relative to it; the action,
+    a choice among the same sequences, stays exact."""
+    planner, environments, observations = _bound_mpc(smoke_models["states"], method)
+    samples, costs, updates = (_recorded(planner, name) for name in ("_sample", "_cost", "_update"))
+    rows = torch.arange(2)
+    for _ in range(2):  # an episode's first step, then a warm one
+        for calls in (samples, costs, updates):
+            calls.clear()
+        actions = planner.act(observations)
+        (start, _, regions), _ = costs[-1]
+        sequences = torch.cat([updates[-1][1][:, None], samples[-1][1]], dim=1)  # the updated mean, the samples
+        again = planner._rollout(start, sequences)
+        cost, lasting = planner._cost(start, again, regions)
+        chosen = planner._choose(cost, lasting, planner.horizon - 1)
+        np.testing.assert_array_equal(
+            actions, planner.robot.actions.project(planner._actions(sequences[rows, chosen, 0]))
+        )
+        plans = planner.last.plans[:, 0][..., planner.position]
+        np.testing.assert_allclose(plans, planner._positions(again)[rows, chosen].double(), rtol=0, atol=metres)
+        np.testing.assert_allclose(planner.last.values[:, 0], -cost[rows, chosen], rtol=metres, atol=0)
+        observations = [env.step(a).observation for env, a in zip(environments, actions)]
 
 
 def test_mppi_needs_a_forward_model(smoke_models):
