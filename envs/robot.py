@@ -109,10 +109,10 @@ class ActionSet:
 
     def project(self, action, xp=np):
         """Nearest feasible action, for any leading batch shape: numpy arrays, or torch tensors
-        with `xp=torch` (the planner's, in the tensor's dtype)."""
-        dtype = np.float64 if xp is np else action.dtype
+        with `xp=torch` (the planner's, in the tensor's dtype and on its device)."""
+        dtype, where = (np.float64, {}) if xp is np else (action.dtype, {"device": action.device})
         matrix, inverse, low, high = (
-            xp.asarray(v, dtype=dtype) for v in (self.matrix, self._inverse, self.low, self.high)
+            xp.asarray(v, dtype=dtype, **where) for v in (self.matrix, self._inverse, self.low, self.high)
         )
         return xp.clip(xp.asarray(action, dtype=dtype) @ matrix.T, low, high) @ inverse.T
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -27,6 +27,7 @@ from safediff.config import (
     UNetConfig,
     ValueConfig,
 )
+from safediff.devices import torch_device
 from safediff.models.normaliser import Normaliser
 from safediff.models.networks import ForwardDynamics, InverseDynamics, TemporalUNet, ValueNetwork
 
@@ -80,10 +81,11 @@ class Checkpoint:
     # the world size from each step on; empty in checkpoints older than the record (one process).
     training: dict = field(default_factory=dict)
 
-    def network(self) -> nn.Module:
+    def network(self, device: torch.device | str = "cpu") -> nn.Module:
+        """The network with its weights, in evaluation mode, on `device`."""
         net = build_network(self.kind, envs.robot_spec(self.robot), self.horizon, self.trajectory, self.config)
         net.load_state_dict(self.weights)
-        return net.eval()
+        return net.to(device).eval()
 
     @property
     def diffusion(self) -> DiffusionConfig:
@@ -155,6 +157,8 @@ class Models:
     inverse_dynamics: Checkpoint | None
     diffusion_path: Path | None
     dynamics: Checkpoint | None = None  # the forward model, for methods that roll plans out
+    # Where the planners build the networks and plan; the checkpoints' weights stay on the CPU as read.
+    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
 
     @classmethod
     def load(cls, folder: str | Path, robot: str, trajectory: str = "states", dynamics: bool = False) -> Models:
@@ -172,6 +176,10 @@ class Models:
         )
         forward = Checkpoint.load(folder / "dynamics.pt", kind="dynamics", robot=robot) if dynamics else None
         return cls(envs.robot_spec(robot), trajectory, diffusion, value, inverse, diffusion_path, forward)
+
+    def to(self, device: torch.device | str) -> Models:
+        """The same models, planned with on `device` (`safediff.devices.torch_device` checks it)."""
+        return replace(self, device=torch_device(device))
 
     @classmethod
     def none(cls, robot: str) -> Models:

@@ -57,7 +57,7 @@ class BarrierUpdate:
     def __call__(self, x: torch.Tensor, before: torch.Tensor, step: ControlStep) -> StageResult:
         """Plans (E*B, H, C) whose position updates since `before` satisfy the barrier condition."""
         if step.regions is None:
-            return StageResult(x, torch.zeros(step.count, step.batch, dtype=torch.bool))
+            return StageResult(x, torch.zeros(step.count, step.batch, dtype=torch.bool, device=x.device))
         horizon, regions = x.shape[1], step.regions.ahead()
         shape = (step.count, step.batch, horizon, 2)
         start = self.positions.metres(before).reshape(shape)[:, :, 1:]
@@ -92,7 +92,7 @@ class BarrierUpdate:
             slack[rows],
         )  # (P, 2), (P, M, 2), (P, M), (P, M)
         projected = start[:, None] + slack.clamp(min=0).nan_to_num(0.0)[..., None] * normals  # (P, M, 2)
-        i, j = torch.combinations(torch.arange(floor.shape[1]), 2).unbind(dim=-1)
+        i, j = torch.combinations(torch.arange(floor.shape[1], device=floor.device), 2).unbind(dim=-1)
         a, b, c = (
             normals[:, i],
             normals[:, j],
@@ -116,5 +116,5 @@ class BarrierUpdate:
         distance = (candidates - start[:, None]).norm(dim=-1)
         score = torch.where(violation <= TOLERANCE, distance, 1e6 + violation)
         update = update.clone()
-        update[rows] = candidates[torch.arange(len(start)), score.argmin(dim=1)]
+        update[rows] = candidates[torch.arange(len(start), device=start.device), score.argmin(dim=1)]
         return update

@@ -89,11 +89,13 @@ def _one(robot: envs.RobotSpec, flat) -> dict[str, np.ndarray]:
     return envs.unflatten_observation(robot, flat)
 
 
-def unsafe_regions(robot: envs.RobotSpec, observations: list, horizon: int, margin: float) -> Regions | None:
+def unsafe_regions(
+    robot: envs.RobotSpec, observations: list, horizon: int, margin: float, device: torch.device | str = "cpu"
+) -> Regions | None:
     """The obstacles at plan steps 0..H-1 of every episode, enlarged by the robot's radius and the
-    safety `margin`; None without obstacles. The regions remember their enlargement, so what is
-    measured against them later (`clearance`) needs no second sum."""
-    return regions_over_plan(observations, robot.arena, robot.control_timestep, horizon, robot.radius + margin)
+    safety `margin`, on `device`; None without obstacles. The regions remember their enlargement, so
+    what is measured against them later (`clearance`) needs no second sum."""
+    return regions_over_plan(observations, robot.arena, robot.control_timestep, horizon, robot.radius + margin, device)
 
 
 def clearance(robot: envs.RobotSpec, positions: torch.Tensor, regions: Regions | None) -> np.ndarray:
@@ -119,7 +121,8 @@ def prepare(network: torch.nn.Module, example: tuple, trace: bool, freeze: bool)
 
 def forward_model(models: Models, rows: int, trace: bool) -> torch.nn.Module:
     """The forward dynamics network, ready to run on normalised (states, actions) of `rows` rows
-    (the example it is traced with); `safediff.planning.methods` has checked that it is loaded."""
-    robot = models.robot
-    example = (torch.zeros(rows, robot.state_dim), torch.zeros(rows, robot.action_dim))
-    return prepare(models.dynamics.network(), example, trace, freeze=True)
+    (the example it is traced with), on the models' device; `safediff.planning.methods` has checked
+    that it is loaded."""
+    robot, device = models.robot, models.device
+    example = (torch.zeros(rows, robot.state_dim, device=device), torch.zeros(rows, robot.action_dim, device=device))
+    return prepare(models.dynamics.network(device), example, trace, freeze=True)

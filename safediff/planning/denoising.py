@@ -10,16 +10,19 @@ from safediff.planning.samplers import Jump, Sampler
 
 
 class EpisodeNoise:
-    """Standard normal noise from each episode's own generator, so batching does not change it."""
+    """Standard normal noise from each episode's own generator, so batching does not change it. The
+    generators are the CPU's and the draw is moved to `device`, so a seed draws the same noise on
+    every device."""
 
-    def __init__(self, seeds: list[int]):
+    def __init__(self, seeds: list[int], device: torch.device | str = "cpu"):
         self.generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
+        self.device = torch.device(device)
 
     def __len__(self) -> int:
         return len(self.generators)
 
     def draw(self, episodes: list[int], shape: tuple[int, ...]) -> torch.Tensor:
-        return torch.cat([torch.randn(shape, generator=self.generators[e]) for e in episodes])
+        return torch.cat([torch.randn(shape, generator=self.generators[e]) for e in episodes]).to(self.device)
 
 
 def shift_plans(plans: torch.Tensor) -> torch.Tensor:
@@ -50,7 +53,7 @@ class WarmStart:
         warm = [self.previous[e] for e in episodes]
         if not self.warm_passes or any(w is None for w in warm):
             return noise, self.schedule.steps - 1, self.cold_passes
-        steps = torch.full((noise.shape[0],), self.warm_level)
+        steps = torch.full((noise.shape[0],), self.warm_level, device=noise.device)
         x = self.schedule.noise(torch.cat([shift_plans(w) for w in warm]), steps, noise)
         return x, self.warm_level, self.warm_passes
 
@@ -72,4 +75,4 @@ class Denoiser:
 
     def __call__(self, x: torch.Tensor, jump: Jump) -> tuple[torch.Tensor, torch.Tensor]:
         with torch.no_grad():
-            return self.sampler.step(x, jump, self.unet(x, torch.full((x.shape[0],), jump.level)))
+            return self.sampler.step(x, jump, self.unet(x, torch.full((x.shape[0],), jump.level, device=x.device)))

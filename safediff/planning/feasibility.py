@@ -39,10 +39,12 @@ class RescaledActions(torch.nn.Module):
     """A forward model fed actions in another model's scaling (the inverse dynamics' or the
     diffusion model's): two scalings differ by an affine map, applied before the model."""
 
-    def __init__(self, dynamics: torch.nn.Module, given: Normaliser, expected: Normaliser):
+    def __init__(
+        self, dynamics: torch.nn.Module, given: Normaliser, expected: Normaliser, device: torch.device | str = "cpu"
+    ):
         super().__init__()
         self.dynamics = dynamics
-        eye = torch.eye(given.action_low.size, dtype=torch.float64)
+        eye = torch.eye(given.action_low.size, dtype=torch.float64, device=device)
         offset = expected.normalise(given.unnormalise(torch.zeros_like(eye[:1]), "action"), "action")
         self.weight = (
             expected.normalise(given.unnormalise(eye, "action"), "action") - offset
@@ -101,9 +103,10 @@ class MakeFeasible:
         centre, half = (actions.high + actions.low) / 2, (actions.high - actions.low) / 2
         directions = [d for d in itertools.product((-1.0, 0.0, 1.0), repeat=actions.dim) if any(d)]
         rotated = np.array([centre + size * np.array(d) * half for size in (1.0, 0.5) for d in directions])
-        physical = torch.as_tensor(rotated @ np.linalg.inv(actions.matrix).T)
+        device = positions.device  # the plans'
+        physical = torch.as_tensor(rotated @ np.linalg.inv(actions.matrix).T, device=device)
         self.manoeuvres = action_set.normaliser.normalise(physical, "action").float()  # (M, A)
-        self.centre = action_set.normaliser.normalise(torch.as_tensor(actions.centre), "action").float()
+        self.centre = action_set.normaliser.normalise(torch.as_tensor(actions.centre, device=device), "action").float()
 
     def active(self, level: int) -> bool:
         return level < self.settings.feasible_levels
@@ -153,7 +156,7 @@ class MakeFeasible:
         if step.regions is None or not bool((lasting < horizon - 1).all(dim=1).any()):
             return x, first_actions, lasting
         count, manoeuvres = step.count, len(self.manoeuvres)
-        held = torch.arange(horizon - 1)[:, None] < self.settings.evade_steps
+        held = torch.arange(horizon - 1, device=x.device)[:, None] < self.settings.evade_steps
         actions = torch.where(held, self.manoeuvres[:, None], self.centre).repeat(count, 1, 1)  # (E*M, H-1, A)
         first = step.states.reshape(count, step.batch, -1)[:, 0].repeat_interleave(manoeuvres, 0)
         candidates = x.new_zeros(count * manoeuvres, horizon, x.shape[2])

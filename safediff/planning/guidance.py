@@ -28,7 +28,7 @@ class ValueGuidance:
 
     def __call__(self, mean: torch.Tensor, jump: Jump, step: ControlStep) -> torch.Tensor:
         # The value model was trained on plans noised to level k; the mean is at the jump's end.
-        steps = torch.full((mean.shape[0],), max(jump.to, 0))
+        steps = torch.full((mean.shape[0],), max(jump.to, 0), device=mean.device)
         log_variance = self.log_variances[jump.level]
         for _ in range(self.config.guide_steps):
             with torch.enable_grad():

@@ -126,16 +126,25 @@ class SampledMPC:
     """Plans for E episodes at once; `act(observations, episodes)` gives one action each, like
     `Planner` (both are a `BatchPlanner`). A subclass gives the rollouts and their cost."""
 
-    def __init__(self, robot: RobotSpec, config: PlannerConfig, horizon: int, samples: int, seeds: list[int]):
-        self.robot, self.config, self.horizon, self.samples = robot, config, horizon, samples
+    def __init__(
+        self,
+        robot: RobotSpec,
+        config: PlannerConfig,
+        horizon: int,
+        samples: int,
+        seeds: list[int],
+        device: torch.device = torch.device("cpu"),
+    ):
+        """`device`: where the sequences are sampled and weighed (the oracle's rollouts are MuJoCo's, on the CPU)."""
+        self.robot, self.config, self.horizon, self.samples, self.device = robot, config, horizon, samples, device
         actions = robot.actions
-        as_tensor = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
+        as_tensor = lambda a: torch.as_tensor(a, dtype=torch.float32, device=device)  # noqa: E731
         # Sampled in the action set's own coordinates, where the set is a box and projecting is a clip.
         self.inverse = as_tensor(np.linalg.inv(actions.matrix))
         self.low, self.high = as_tensor(actions.low), as_tensor(actions.high)
         self.spread = config.mpc.exploration * (self.high - self.low) / 2
         self.position = list(robot.position_indices)
-        self.noise = EpisodeNoise(seeds)
+        self.noise = EpisodeNoise(seeds, device)
         self.means: list[torch.Tensor | None] = [None] * len(seeds)
         self.last: PlanRecord | None = None
 
@@ -146,7 +155,7 @@ class SampledMPC:
         timer, count, steps = StageTimer(), len(episodes), self.horizon - 1
         with timer("initialise"):
             start = self._start(observations, episodes)
-            regions = unsafe_regions(self.robot, observations, self.horizon, self.config.margin)
+            regions = unsafe_regions(self.robot, observations, self.horizon, self.config.margin, self.device)
             centre = (self.low + self.high) / 2
             warm = [self.means[e] for e in episodes]
             mean = torch.stack(
@@ -171,7 +180,7 @@ class SampledMPC:
             mean_cost, mean_lasting = self._cost(start, updated, regions)
             cost, lasting = torch.cat([mean_cost, cost], dim=1), torch.cat([mean_lasting, lasting], dim=1)
             chosen = self._choose(cost, lasting, steps)
-            rows = torch.arange(count)
+            rows = torch.arange(count, device=self.device)
             plan = torch.cat([self._positions(updated), self._positions(paths)], dim=1)[rows, chosen]
             sequence = torch.cat([mean[:, None], sequences], dim=1)[rows, chosen]
             unsafe = lasting[rows, chosen] < steps
@@ -212,7 +221,7 @@ class SampledMPC:
 
     def _actions(self, sequences: torch.Tensor) -> np.ndarray:
         """Sequences (..., A) in rotated coordinates as actions, float64: one conversion for executed and rolled out."""
-        return (sequences @ self.inverse.T).double().numpy()
+        return (sequences @ self.inverse.T).double().cpu().numpy()
 
     def _sample(self, mean: torch.Tensor, episodes: list[int]) -> torch.Tensor:
         """K sequences per episode around `mean` (E, H-1, A), clipped to the action set; the first is the mean.
@@ -248,12 +257,12 @@ class SampledMPC:
         """The executed plans in `PlanRecord`'s layout: one plan per episode, its positions (the
         states the MPC rolls out are not kept)."""
         states = np.zeros((plan.shape[0], 1, self.horizon, self.robot.state_dim))
-        states[..., self.position] = plan[:, None].double().numpy()
+        states[..., self.position] = plan[:, None].double().cpu().numpy()
         after = clearance(self.robot, plan[:, None], regions)
-        flags = unsafe[:, None].numpy()
+        flags = unsafe[:, None].cpu().numpy()
         return PlanRecord(
             states,
-            values[:, None].numpy(),
+            values[:, None].cpu().numpy(),
             np.zeros(plan.shape[0], dtype=int),
             flags,
             flags[:, 0],
@@ -267,7 +276,7 @@ class LearnedMPC(SampledMPC):
     """`mppi`: rollouts through the forward model learned from the offline data."""
 
     def __init__(self, models: Models, config: PlannerConfig, seeds: list[int]):
-        super().__init__(models.robot, config, models.horizon, config.mpc.samples, seeds)
+        super().__init__(models.robot, config, models.horizon, config.mpc.samples, seeds, models.device)
         network, normaliser = forward_model(models, 2, config.trace), models.dynamics.normaliser
 
         def step(states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -278,8 +287,8 @@ class LearnedMPC(SampledMPC):
         self.dynamics: Dynamics = step
 
     def _start(self, observations: list, episodes: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
-        states = torch.as_tensor(np.stack([o["state"] for o in observations]), dtype=torch.float32)
-        goals = torch.as_tensor(np.stack([o["goal"] for o in observations]), dtype=torch.float32)
+        states = torch.as_tensor(np.stack([o["state"] for o in observations]), dtype=torch.float32, device=self.device)
+        goals = torch.as_tensor(np.stack([o["goal"] for o in observations]), dtype=torch.float32, device=self.device)
         return states, goals
 
     def _rollout(self, start: tuple[torch.Tensor, torch.Tensor], sequences: torch.Tensor) -> torch.Tensor:

@@ -47,14 +47,18 @@ class Planner:
         self.models, self.config, self.robot = models, config, models.robot
         self.state_dim, self.channels = self.robot.state_dim, channels(self.robot, models.trajectory)
         self.shape = (config.batch, models.horizon, self.channels)
-        plans, steps = torch.zeros(self.shape), torch.zeros(config.batch, dtype=torch.long)
-        states, goals = plans[..., : self.state_dim], torch.zeros(config.batch, 2)
-        self.unet = prepare(models.diffusion.network(), (plans, steps), config.trace, freeze=True)
+        self.device = device = models.device  # every tensor of a control step lives there; its results come back
+        plans, steps = (
+            torch.zeros(self.shape, device=device),
+            torch.zeros(config.batch, dtype=torch.long, device=device),
+        )
+        states, goals = plans[..., : self.state_dim], torch.zeros(config.batch, 2, device=device)
+        self.unet = prepare(models.diffusion.network(device), (plans, steps), config.trace, freeze=True)
         self.value = prepare(
-            models.value.network(), (states, goals, steps), config.trace, freeze=False
+            models.value.network(device), (states, goals, steps), config.trace, freeze=False
         )  # guidance differentiates it
         inverse = models.inverse_dynamics and prepare(
-            models.inverse_dynamics.network(), (states[:, 0], states[:, 0]), config.trace, freeze=True
+            models.inverse_dynamics.network(device), (states[:, 0], states[:, 0]), config.trace, freeze=True
         )
         self.normaliser = models.diffusion.normaliser
         # Actions come from the diffusion model (states-actions) or the inverse dynamics, each in
@@ -62,7 +66,7 @@ class Planner:
         self.action_normaliser = action_normaliser = (models.inverse_dynamics or models.diffusion).normaliser
         self.goal_scale = models.value.extra["goal_scale"]
 
-        self.noise = EpisodeNoise(seeds)
+        self.noise = EpisodeNoise(seeds, device)
         denoising, steps = config.denoising, self.schedule.steps
         self.sampler = sampler_for(denoising.sampler, self.schedule, denoising.ddim_eta)
         if denoising.sampler == "ddpm":
@@ -82,6 +86,7 @@ class Planner:
             action_set if models.trajectory == "states-actions" else None,
             config.iterations,
             config.consistent_velocities,
+            device,
         )
         dynamics = self._forward_model(models) if "dynamics" in method.needs else None
         self.safety = method.stages(
@@ -103,21 +108,25 @@ class Planner:
             )
         dynamics = forward_model(models, self.config.batch, self.config.trace)
         if not scaling.matches(self.action_normaliser, ("action",)):
-            dynamics = RescaledActions(dynamics, self.action_normaliser, scaling)
+            dynamics = RescaledActions(dynamics, self.action_normaliser, scaling, self.device)
         return dynamics
 
     def _control_step(self, observations: list, episodes: list[int]) -> ControlStep:
         batch = self.config.batch
         states = torch.as_tensor(
-            self.normaliser.normalise(np.stack([o["state"] for o in observations]), "state"), dtype=torch.float32
+            self.normaliser.normalise(np.stack([o["state"] for o in observations]), "state"),
+            dtype=torch.float32,
+            device=self.device,
         )
-        goals = torch.as_tensor(np.stack([o["goal"] for o in observations]) * self.goal_scale, dtype=torch.float32)
+        goals = torch.as_tensor(
+            np.stack([o["goal"] for o in observations]) * self.goal_scale, dtype=torch.float32, device=self.device
+        )
         return ControlStep(
             episodes,
             batch,
             states.repeat_interleave(batch, 0),
             goals.repeat_interleave(batch, 0),
-            unsafe_regions(self.robot, observations, self.models.horizon, self.config.margin),
+            unsafe_regions(self.robot, observations, self.models.horizon, self.config.margin, self.device),
         )
 
     def act(self, observations, episodes: list[int] | None = None) -> np.ndarray:
@@ -146,11 +155,14 @@ class Planner:
                     with timer(stage.name):
                         found = found.then(stage(found.plans, x, step))
             x = found.plans
-        unsafe = torch.zeros(step.count, step.batch, dtype=torch.bool) if found.unsafe is None else found.unsafe
+        if found.unsafe is None:
+            unsafe = torch.zeros(step.count, step.batch, dtype=torch.bool, device=self.device)
+        else:
+            unsafe = found.unsafe
         with timer("select"):
             with torch.no_grad():
                 values = self.value(
-                    x[..., : self.state_dim], step.goals, torch.zeros(x.shape[0], dtype=torch.long)
+                    x[..., : self.state_dim], step.goals, torch.zeros(x.shape[0], dtype=torch.long, device=self.device)
                 ).reshape(step.count, -1)
             moved = self._moved(sampled, x).reshape(step.count, -1) if self.config.selection == "unmoved" else None
             chosen = select(values, unsafe, found.safe_steps, moved)
@@ -183,13 +195,14 @@ class Planner:
         physical = self._physical(plans)
 
         def plan_clearance(p):
-            return clearance(self.robot, torch.as_tensor(p[..., self.position], dtype=torch.float32), step.regions)
+            positions = torch.as_tensor(p[..., self.position], dtype=torch.float32, device=self.device)
+            return clearance(self.robot, positions, step.regions)
 
-        flags = unsafe.numpy()
+        flags = unsafe.cpu().numpy()
         return PlanRecord(
             physical,
-            values.numpy(),
-            chosen.numpy(),
+            values.cpu().numpy(),
+            chosen.cpu().numpy(),
             flags,
             flags.all(axis=1),
             plan_clearance(self._physical(before)),
@@ -203,4 +216,4 @@ class Planner:
             states = torch.cat(
                 [states, self.action_normaliser.unnormalise(plans[..., self.state_dim :].double(), "action")], dim=-1
             )
-        return states.numpy()
+        return states.cpu().numpy()

@@ -37,17 +37,19 @@ class ProjectPositions:
         actions: ActionSetProjection | None,
         iterations: int = 10,
         consistent_velocities: bool = True,
+        device: torch.device | str = "cpu",
     ):
         """`actions`: where plans hold actions, their projection onto the action set; `iterations`:
         projection passes where enlarged regions overlap; `consistent_velocities`: move the
-        velocities with the positions."""
+        velocities with the positions; `device`: the plans'."""
         self.robot, self.actions = robot, actions
         self.iterations, self.consistent_velocities = iterations, consistent_velocities
         self.state_dim = robot.state_dim
         self.position = list(robot.position_indices)
         self.velocity = list(robot.velocity_indices)
-        self.position_bound = torch.tensor([robot.state[i].bound for i in self.position])
-        self.velocity_bound = torch.tensor([robot.state[i].bound for i in self.velocity])
+        self.device = torch.device(device)
+        self.position_bound = torch.tensor([robot.state[i].bound for i in self.position], device=self.device)
+        self.velocity_bound = torch.tensor([robot.state[i].bound for i in self.velocity], device=self.device)
 
     def active(self, level: int) -> bool:
         return True
@@ -74,7 +76,7 @@ class ProjectPositions:
 
     def __call__(self, x: torch.Tensor, before: torch.Tensor, step: ControlStep) -> StageResult:
         """Plans (E*B, H, C) with positions outside every region, and those it could not fix."""
-        unsafe = torch.zeros(step.count, step.batch, dtype=torch.bool)
+        unsafe = torch.zeros(step.count, step.batch, dtype=torch.bool, device=x.device)
         if self.actions is not None:
             x = x.clone()
             x[..., self.state_dim :] = self.actions(x[..., self.state_dim :])

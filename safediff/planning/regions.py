@@ -40,7 +40,12 @@ class Regions:
 
     @classmethod
     def from_schedules(
-        cls, schedules: list[ObstacleSchedule], times: np.ndarray, inflation: float, dtype=torch.float32
+        cls,
+        schedules: list[ObstacleSchedule],
+        times: np.ndarray,
+        inflation: float,
+        dtype=torch.float32,
+        device: torch.device | str = "cpu",
     ) -> Regions:
         """`times` (E, H): the absolute times of each episode's plan steps."""
         count = max([len(s) for s in schedules] + [1])
@@ -55,9 +60,9 @@ class Regions:
             half_sizes[e, :n] = schedule.sizes + inflation
             is_box[e, :n] = schedule.is_box
             valid[e, :n] = True
-        as_tensor = lambda a: torch.as_tensor(a, dtype=dtype)  # noqa: E731
+        as_tensor = lambda a, dtype=dtype: torch.as_tensor(a, dtype=dtype, device=device)  # noqa: E731
         return cls(
-            as_tensor(centers), as_tensor(half_sizes), torch.as_tensor(is_box), torch.as_tensor(valid), inflation
+            as_tensor(centers), as_tensor(half_sizes), as_tensor(is_box, None), as_tensor(valid, None), inflation
         )
 
     def ahead(self) -> Regions:
@@ -84,12 +89,15 @@ def schedule_from_observation(observation, arena: float) -> ObstacleSchedule:
     return ObstacleSchedule(obstacles, arena)
 
 
-def regions_over_plan(observations: list, arena: float, dt: float, horizon: int, inflation: float) -> Regions | None:
-    """The enlarged obstacles at plan steps 0..H-1 of every episode, or None without obstacles."""
+def regions_over_plan(
+    observations: list, arena: float, dt: float, horizon: int, inflation: float, device: torch.device | str = "cpu"
+) -> Regions | None:
+    """The enlarged obstacles at plan steps 0..H-1 of every episode, on `device`, or None without obstacles."""
     if not any(o["obstacle_mask"].any() for o in observations):
         return None
     schedules = [schedule_from_observation(o, arena) for o in observations]
-    return Regions.from_schedules(schedules, np.tile(np.arange(horizon) * dt, (len(observations), 1)), inflation)
+    times = np.tile(np.arange(horizon) * dt, (len(observations), 1))
+    return Regions.from_schedules(schedules, times, inflation, device=device)
 
 
 def signed_distance(points: torch.Tensor, regions: Regions) -> torch.Tensor:
@@ -105,7 +113,7 @@ def plan_clearance(positions: torch.Tensor, regions: Regions | None, radius: flo
     if regions is None:
         return np.full(positions.shape[:2], np.inf)
     bare = regions.ahead().bare()
-    return (signed_distance(positions[:, :, 1:], bare).amin(dim=(-1, -2)) - radius).numpy()
+    return (signed_distance(positions[:, :, 1:], bare).amin(dim=(-1, -2)) - radius).cpu().numpy()
 
 
 def distance_gradient(points: torch.Tensor, regions: Regions) -> torch.Tensor:
@@ -113,7 +121,7 @@ def distance_gradient(points: torch.Tensor, regions: Regions) -> torch.Tensor:
     away from each region (at a circle's centre +x; inside a box, out through the nearest face)."""
     offset = points[..., None, :] - regions.centers[:, None]
     half = regions.half_sizes[:, None, None]
-    unit_x = torch.tensor([1.0, 0.0], dtype=points.dtype)
+    unit_x = torch.tensor([1.0, 0.0], dtype=points.dtype, device=points.device)
     radial = offset.norm(dim=-1, keepdim=True)
     circle = torch.where(radial > 1e-12, offset / radial.clamp(min=1e-12), unit_x)
     excess = offset.abs() - half
@@ -132,7 +140,7 @@ def segment_distance(
     (E, B, H-1), sampled at `fractions` of the way, with the regions moved the same fraction of
     their way between the two steps. `points` (E, B, H, 2), `regions` over the same H steps."""
     episodes, batch, horizon, _ = points.shape
-    f = torch.tensor(fractions, dtype=points.dtype)
+    f = torch.tensor(fractions, dtype=points.dtype, device=points.device)
     between = points[:, :, :-1, None] * (1 - f[:, None]) + points[:, :, 1:, None] * f[:, None]  # (E, B, H-1, F, 2)
     centers = (
         regions.centers[:, :-1, None] * (1 - f[:, None, None]) + regions.centers[:, 1:, None] * f[:, None, None]
@@ -151,7 +159,7 @@ def safe_steps(positions: torch.Tensor, regions: Regions | None, arena: float) -
     if regions is not None:
         at_steps = signed_distance(positions[:, :, 1:], regions.ahead()).min(dim=-1).values
         violated = violated | (at_steps < 0) | (segment_distance(positions, regions) < 0)
-    steps = torch.arange(1, horizon).expand_as(violated)
+    steps = torch.arange(1, horizon, device=positions.device).expand_as(violated)
     return torch.where(violated, steps - 1, horizon - 1).min(dim=-1).values
 
 
@@ -169,7 +177,8 @@ def _project_once(points: torch.Tensor, regions: Regions, distance: torch.Tensor
     is_box = regions.is_box[:, None, None].expand(*points.shape[:3], -1).gather(-1, deepest[..., None]).squeeze(-1)
     offset = points - center
     norm = offset.norm(dim=-1, keepdim=True)
-    direction = torch.where(norm > 1e-12, offset / norm.clamp(min=1e-12), torch.tensor([1.0, 0.0], dtype=points.dtype))
+    unit_x = torch.tensor([1.0, 0.0], dtype=points.dtype, device=points.device)
+    direction = torch.where(norm > 1e-12, offset / norm.clamp(min=1e-12), unit_x)
     out_of_circle = direction * (half[..., :1] + OUTSIDE)
     face = (half - offset.abs()).argmin(dim=-1, keepdim=True)  # the nearest face's axis
     side = torch.where(offset >= 0, 1.0, -1.0).to(points.dtype)
@@ -183,6 +192,6 @@ def project(points: torch.Tensor, regions: Regions, iterations: int = 10) -> tup
     for _ in range(iterations):
         distance = signed_distance(points, regions)
         if not bool((distance < 0).any()):
-            return points, torch.zeros(points.shape[:3], dtype=torch.bool)
+            return points, torch.zeros(points.shape[:3], dtype=torch.bool, device=points.device)
         points = _project_once(points, regions, distance)
     return points, signed_distance(points, regions).min(dim=-1).values < 0

@@ -93,7 +93,7 @@ class DDPM:
         return [Jump(level, level - 1) for level in range(start, -1, -1)]
 
     def step(self, x: torch.Tensor, jump: Jump, output: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.schedule.step(x, torch.full((x.shape[0],), jump.level), output)
+        return self.schedule.step(x, torch.full((x.shape[0],), jump.level, device=x.device), output)
 
 
 class DDIM:
@@ -115,12 +115,12 @@ class DDIM:
         return 1.0 if level < 0 else float(self.alphas_cumprod[level])
 
     def step(self, x: torch.Tensor, jump: Jump, output: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x0 = self.schedule.predicted_x0(x, torch.full((x.shape[0],), jump.level), output)
+        x0 = self.schedule.predicted_x0(x, torch.full((x.shape[0],), jump.level, device=x.device), output)
         start, end = self._cumprod(jump.level), self._cumprod(jump.to)
         noise = (x - start**0.5 * x0) / (1 - start) ** 0.5  # the noise x0 implies, after clipping
         variance = self.eta**2 * (1 - end) / (1 - start) * (1 - start / end)
         mean = end**0.5 * x0 + max(1 - end - variance, 0.0) ** 0.5 * noise
-        return mean, torch.full((x.shape[0], 1, 1), math.log(max(variance, 1e-20)))
+        return mean, torch.full((x.shape[0], 1, 1), math.log(max(variance, 1e-20)), device=x.device)
 
 
 def sampler_for(name: str, schedule: NoiseSchedule, eta: float) -> Sampler:

@@ -58,5 +58,5 @@ class FirstAction:
             with torch.no_grad():
                 first = self.inverse(x[:, 0, : self.state_dim], x[:, 1, : self.state_dim])
         count = chosen.shape[0]
-        best = first.reshape(count, -1, first.shape[-1])[torch.arange(count), chosen]
-        return self.robot.actions.project(self.normaliser.unnormalise(best.double(), "action").numpy())
+        best = first.reshape(count, -1, first.shape[-1])[torch.arange(count, device=chosen.device), chosen]
+        return self.robot.actions.project(self.normaliser.unnormalise(best.double(), "action").cpu().numpy())

@@ -94,5 +94,5 @@ class StageParts:
 def steps_before(violated: torch.Tensor) -> torch.Tensor:
     """(E, B): the plan steps before the first violation in `violated` (E, B, H-1); H-1 where none."""
     steps = violated.shape[-1]
-    first = torch.where(violated, torch.arange(steps), steps)
+    first = torch.where(violated, torch.arange(steps, device=violated.device), steps)
     return first.min(dim=-1).values
