@@ -7,7 +7,10 @@ forward+backward passes (the ratio shows the planner's overhead). Also the throu
 evaluation: episode-steps per second for many episodes planned together against one at a time.
 
     python benchmarks/planning_latency.py [--method feasible] [--steps 30] [--episodes 100]
-        [--setting sampler=ddpm ...] [--json FILE]
+        [--setting sampler=ddpm ...] [--device cuda] [--json FILE]
+
+On a GPU (`--device cuda`) the networks and the planner's tensors are there, the episodes' MuJoCo
+on the CPU; each stage waits for its kernels before it is timed (`StageTimer`).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import numpy as np
 import torch
 
 import envs
+from safediff.devices import DEVICE_HELP, DEVICES, describe, torch_device
 from safediff.paths import checkpoint_root
 from safediff.models.checkpoint import Models
 from safediff.planning import METHODS, MPC_METHODS, NEEDS_DYNAMICS, Planner, PlannerConfig, make_planner
@@ -69,10 +73,10 @@ def control_step_parts(models: Models, config: PlannerConfig, steps: int) -> tup
 
 def bare_passes(models: Models, config: PlannerConfig, repeats: int = 30) -> float:
     """Seconds of the network passes in one warm-started control step, without the planner around them."""
-    planner = Planner(models, config, [0])
-    x = torch.randn(config.batch, models.horizon, planner.channels)
-    goal = torch.zeros(config.batch, 2)
-    steps = torch.zeros(config.batch, dtype=torch.long)
+    planner, device = Planner(models, config, [0]), models.device
+    x = torch.randn(config.batch, models.horizon, planner.channels).to(device)
+    goal = torch.zeros(config.batch, 2, device=device)
+    steps = torch.zeros(config.batch, dtype=torch.long, device=device)
     passes = planner.warm_start.warm_passes
     guided = sum(planner.guidance.active(remaining) for remaining in range(passes)) * config.guide_steps
 
@@ -86,10 +90,18 @@ def bare_passes(models: Models, config: PlannerConfig, repeats: int = 30) -> flo
             torch.autograd.grad(planner.value(point[..., : planner.state_dim], goal, steps).sum(), point)
 
     once()
+    synchronise(device)
     start = time.perf_counter()
     for _ in range(repeats):
         once()
+    synchronise(device)
     return (time.perf_counter() - start) / repeats
+
+
+def synchronise(device: torch.device) -> None:
+    """Wait for the GPU's kernels, so that the clock reads their time."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
 
 
 def evaluation_throughput(models: Models, config: PlannerConfig, episodes: int, steps: int) -> tuple[float, float]:
@@ -111,7 +123,7 @@ def evaluation_throughput(models: Models, config: PlannerConfig, episodes: int, 
     return rates[0], rates[1]
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument(
         "--checkpoints", type=Path, help="folder with one checkpoint folder per robot (default: the shipped models)"
@@ -131,8 +143,13 @@ def main() -> None:
         metavar="NAME=VALUE",
         help="any other planner setting, as `safediff evaluate` names it: sampler=ddpm ddim_steps=2",
     )
+    parser.add_argument("--device", choices=DEVICES, default="cpu", help=DEVICE_HELP)
     parser.add_argument("--json", type=Path, help="also write the numbers here")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    try:
+        device = torch_device(args.device)  # refused before any work
+    except ValueError as error:
+        parser.error(str(error))
     config = with_method_sampler(
         PlannerConfig(
             method=args.method,
@@ -143,16 +160,22 @@ def main() -> None:
         ).with_settings(**parse_settings(args.setting))
     )
     print(
-        f"torch threads: {torch.get_num_threads()}; method {config.method}, B = {config.batch}, sampler "
+        f"device {describe(device)}; torch threads: {torch.get_num_threads()}; method {config.method}, "
+        f"B = {config.batch}, sampler "
         f"{config.denoising.sampler}, {config.guide_steps} guide steps, {'eager' if args.eager else 'traced'}"
     )
-    record = {"threads": torch.get_num_threads(), "settings": recorded_settings(config), "robots": {}}
+    record = {
+        "threads": torch.get_num_threads(),
+        "device": describe(device),
+        "settings": recorded_settings(config),
+        "robots": {},
+    }
     for robot in envs.ROBOTS:
         folder = checkpoint_root(args.checkpoints) / robot
         if not folder.is_dir():
             print(f"\n{robot}: no models in {folder}, skipped (--checkpoints names the folder of every robot's)")
             continue
-        models = Models.load(folder, robot, "states", dynamics=args.method in NEEDS_DYNAMICS)
+        models = Models.load(folder, robot, "states", dynamics=args.method in NEEDS_DYNAMICS).to(device)
         total, parts = control_step_parts(models, config, args.steps)
         split = ", ".join(f"{name} {seconds * 1e3:.1f} ms ({seconds / total:.0%})" for name, seconds in parts.items())
         print(f"\n{robot}: median control step {total * 1e3:.1f} ms; medians of its stages: {split}")

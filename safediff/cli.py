@@ -16,6 +16,7 @@ from envs.video import caption_episode, record_episode, write_video
 from safediff import __version__, paths
 from safediff.data import minari
 from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
+from safediff.devices import DEVICE_HELP, DEVICES, torch_device
 from safediff.planning.config import PlannerConfig
 from safediff.planning.methods import METHODS, NEEDS_DYNAMICS, methods_help
 from safediff.reproduce.config import SAFETY_METHODS
@@ -67,6 +68,10 @@ def _add_overwrite(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--overwrite", action="store_true", help="replace existing output files (default: refuse, before any work)"
     )
+
+
+def _add_device(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--device", choices=DEVICES, default="cpu", help=DEVICE_HELP)
 
 
 PLANNER_GROUP = "planner"  # the settings every method shares; each method's own are grouped by their field
@@ -277,6 +282,7 @@ def _add_train(commands: argparse._SubParsersAction) -> None:
         "--batch", type=int, help="batch per process (default: the preset's); N torchrun processes train on N x this"
     )
     train.add_argument("--resume", action="store_true", help="continue from <out>/<model>.resume.pt")
+    _add_device(train)
     train.add_argument(
         "--overwrite", action="store_true", help="replace another run's model of this kind in --out (default: refuse)"
     )
@@ -289,6 +295,7 @@ def _train(args: argparse.Namespace) -> int:
 
     if args.actions:
         raise ValueError("--actions is spelled --trajectory states-actions now, as in evaluate")
+    torch_device(args.device)  # refused here, before any work, where there is no such device
     chosen = preset(args.preset)
     if args.prediction:
         chosen = replace(chosen, diffusion=replace(chosen.diffusion, prediction=args.prediction))
@@ -313,6 +320,7 @@ def _train(args: argparse.Namespace) -> int:
         trajectory=args.trajectory,
         resume=args.resume,
         overwrite=args.overwrite,
+        device=args.device,
     )
     if Processes.from_environment().main:  # under torchrun, one report
         print(f"best held-out loss {checkpoint.held_out_loss:.5f} at step {checkpoint.step}; checkpoint in {out}")
@@ -367,6 +375,7 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
     )
     evaluate.add_argument("--video-episodes", type=int, default=1, help="how many episodes --video records (default 1)")
     _add_ray(evaluate, "chunks of the episodes (as many as the cluster runs at once)")
+    _add_device(evaluate)
     _add_overwrite(evaluate)
     evaluate.set_defaults(run=_evaluate)
 
@@ -406,6 +415,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     from safediff.reproduce.tables import success_with_interval
     from safediff.evaluation.videos import record
 
+    device = torch_device(args.device)  # refused here, before any work, where there is no such device
+    if device.type != "cpu" and args.ray is not None:
+        raise ValueError(
+            f"--device {args.device} plans on this machine's GPU, --ray on the cluster's CPUs: leave one out"
+        )
     robot = envs.robot_spec(args.robot)
     scenario = envs.scenario(args.scenario)
     args.scenario = scenario.name
@@ -434,7 +448,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             f"--video-episodes must be in [0, {args.episodes}] (the episodes evaluated), got {args.video_episodes}"
         )
     config = _planner_config(args)
-    models = _models_of(method, robot, args)
+    models = _models_of(method, robot, args).to(device)
     config.check(models.diffusion.diffusion.steps if models.diffusion else None)
     if args.json:
         paths.check_output_file(args.json, "results file", args.overwrite)

@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 import envs
 from safediff.reproduce.cells import recorded_settings
+from safediff.devices import describe
 from safediff.models.checkpoint import Models
 from safediff.planning import PlannerConfig, get_method, make_planner
 from safediff.planning.methods import with_method_sampler
@@ -259,6 +260,8 @@ def evaluate(
         **summarise(results, limit),
         "settings": recorded_settings(config),
         "torch_threads": torch.get_num_threads(),  # torch's last bits depend on it (safediff.threads)
+        # the device where it is a GPU, so that a CPU summary keeps the bytes it had before there was a choice
+        **({} if models.device.type == "cpu" else {"device": describe(models.device)}),
         "checkpoint": None if models.diffusion_path is None else str(models.diffusion_path),
         "models": models.fingerprint,
         **({} if method.source is None else {"method_source": method.source}),

@@ -152,7 +152,7 @@ class SampledMPC:
         """Actions (E, action_dim) for the observations of `episodes` (default: all, in order): the
         task's dictionaries or flat Gymnasium observations, as `Planner.act` takes them."""
         observations, episodes = episode_observations(self.robot, observations, episodes, len(self.means))
-        timer, count, steps = StageTimer(), len(episodes), self.horizon - 1
+        timer, count, steps = StageTimer(self.device), len(episodes), self.horizon - 1
         with timer("initialise"):
             start = self._start(observations, episodes)
             regions = unsafe_regions(self.robot, observations, self.horizon, self.config.margin, self.device)

@@ -132,7 +132,7 @@ class Planner:
     def act(self, observations, episodes: list[int] | None = None) -> np.ndarray:
         """Actions (E, action_dim) for the observations of `episodes` (default: all, in order)."""
         observations, episodes = episode_observations(self.robot, observations, episodes, len(self.noise))
-        timer = StageTimer()
+        timer = StageTimer(self.device)
         with timer("initialise"):
             step = self._control_step(observations, episodes)
             x, level, passes = self.warm_start.initial(episodes, self.noise.draw(episodes, self.shape))

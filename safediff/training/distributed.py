@@ -2,7 +2,7 @@
 
 `torchrun --nproc_per_node N -m safediff train ...` starts N processes and tells each its
 rank through the environment (RANK, WORLD_SIZE, LOCAL_RANK, MASTER_ADDR, MASTER_PORT).
-Each joins one process group (NCCL on GPUs, one GPU per process; gloo on the CPU), wraps its
+Each joins one process group (with `--device cuda` NCCL, one GPU per process; gloo on the CPU), wraps its
 network in DistributedDataParallel, which averages the gradients of every step over the
 processes, so N processes of batch B train as one process of batch N x B. Without torchrun
 there is one process and nothing here does anything.
@@ -17,6 +17,8 @@ from typing import Any
 import torch
 import torch.distributed as dist
 from torch import nn
+
+from safediff.devices import torch_device
 
 
 @dataclass(frozen=True)
@@ -44,9 +46,10 @@ class Processes:
     def several(self) -> bool:
         return self.world_size > 1
 
-    def start(self) -> torch.device:
-        """Join the process group (if there are several processes); the device this process trains on."""
-        cuda = torch.cuda.is_available()
+    def start(self, device: str = "cpu") -> torch.device:
+        """Join the process group (if there are several processes); the device this process trains on:
+        the CPU, or for `device` "cuda" the local rank's GPU (refused where torch finds none)."""
+        cuda = torch_device(device).type == "cuda"
         if self.several and not dist.is_initialized():
             dist.init_process_group("nccl" if cuda else "gloo", rank=self.rank, world_size=self.world_size)
         if not cuda:

@@ -360,10 +360,12 @@ def train(
     resume: bool = False,
     progress: bool = True,
     overwrite: bool = False,
+    device: str = "cpu",
 ) -> Checkpoint:
     """Train one model into `out`. Files there that this run did not make (another run's
     checkpoint, curves or resume state) are replaced only with `overwrite`; `resume` continues
-    the run whose `<name>.resume.pt` is there. The shipped checkpoints are never written."""
+    the run whose `<name>.resume.pt` is there. The shipped checkpoints are never written.
+    `device` "cuda" trains on the GPU (under torchrun, the local rank's); checkpoints hold CPU weights."""
     trajectory = _trajectory_of(kind, trajectory)
     out = Path(out)
     dataset.check(robot)
@@ -382,7 +384,7 @@ def train(
     settings = preset.training[kind]
     horizon = preset.horizon(robot)
     processes = Processes.from_environment()
-    device = processes.start()
+    device = processes.start(device)
     objective = OBJECTIVES[kind](Rows.of(robot, dataset, horizon, NoiseSchedule(preset.diffusion), device), trajectory)
     batches = Batches(objective, dataset, processes)
     config = _recorded(preset, settings, objective)

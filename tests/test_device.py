@@ -1,0 +1,125 @@
+"""`--device`: cuda is refused with its reason where torch finds no GPU, before any work; an explicit
+cpu is the default bit for bit; models moved to a device keep their weights; on a GPU, the planner
+plans there and acts as on the CPU."""
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import envs
+from safediff.cli import main
+from safediff.planning import PlannerConfig, make_planner
+from safediff.training.distributed import Processes
+
+ROOT = Path(__file__).resolve().parents[1]
+NO_GPU = pytest.mark.skipif(torch.cuda.is_available(), reason="torch finds a CUDA GPU here")
+GPU = pytest.mark.skipif(not torch.cuda.is_available(), reason="torch finds no CUDA GPU here")
+REFUSED = (
+    r"--device cuda: torch finds no CUDA GPU here \(torch .*torch.cuda.is_available\(\) is False\); install a CUDA"
+)
+DEVICES = ["cpu", pytest.param("cuda", marks=GPU)]
+
+
+def _evaluate(folder: Path, out: Path, *options: str) -> int:
+    return main(
+        [
+            "evaluate",
+            "--robot",
+            "point_mass",
+            "--episodes",
+            "2",
+            "--max-steps",
+            "4",
+            "--batch",
+            "2",
+            "--warm-start",
+            "2",
+            "--models",
+            str(folder),
+            "--json",
+            str(out),
+            *options,
+        ]
+    )
+
+
+@NO_GPU
+def test_evaluate_and_train_refuse_cuda_before_any_work(smoke_models, tmp_path, capsys):
+    folder = smoke_models["states"].diffusion_path.parent
+    assert _evaluate(folder, tmp_path / "result.json", "--device", "cuda") == 2
+    assert not (tmp_path / "result.json").exists()
+    assert re.fullmatch(f"safediff evaluate: error: {REFUSED}.*\n", capsys.readouterr().err)
+    out = tmp_path / "trained"
+    train = ["train", "value", "--robot", "point_mass", "--data", str(tmp_path / "none.npz"), "--out", str(out)]
+    assert main(train) == 2 and "none.npz" in capsys.readouterr().err  # on the CPU: the missing dataset
+    assert main([*train, "--device", "cuda"]) == 2 and not out.exists()
+    assert re.fullmatch(f"safediff train: error: {REFUSED}.*\n", capsys.readouterr().err)  # refused first
+
+
+@NO_GPU
+def test_the_models_the_trainer_and_the_latency_benchmark_refuse_cuda(smoke_models, tmp_path):
+    with pytest.raises(ValueError, match=REFUSED):
+        smoke_models["states"].to("cuda")
+    with pytest.raises(ValueError, match=REFUSED):
+        Processes().start("cuda")
+    run = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "planning_latency.py"), "--device", "cuda"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert run.returncode == 2 and run.stdout == ""
+    assert re.search(REFUSED, run.stderr)
+
+
+def test_an_unknown_device_says_which_there_are(smoke_models):
+    with pytest.raises(ValueError, match=r"unknown device 'tpu'; valid devices: \['cpu', 'cuda'\]"):
+        smoke_models["states"].to("tpu")
+
+
+def test_an_explicit_cpu_evaluation_is_the_default_bit_for_bit(smoke_models, tmp_path):
+    folder = smoke_models["states"].diffusion_path.parent
+    summaries = []
+    for name, options in (("default", ()), ("cpu", ("--device", "cpu"))):
+        assert _evaluate(folder, tmp_path / f"{name}.json", *options, "--method", "feasible") == 0
+        summary = json.loads((tmp_path / f"{name}.json").read_text())
+        summary.pop("latency_ms")  # wall time
+        summaries.append(summary)
+    assert "device" not in summaries[0]  # a CPU summary has the keys it had before there was a choice
+    assert summaries[0] == summaries[1]
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_models_moved_to_a_device_keep_their_weights(smoke_models, device):
+    models = smoke_models["states"]
+    moved = models.to(device)
+    assert moved.device == torch.device(device) and models.device == torch.device("cpu")
+    assert moved.fingerprint == models.fingerprint
+    for name in ("diffusion", "value", "inverse_dynamics", "dynamics"):
+        network = getattr(moved, name).network(moved.device)
+        weights = network.state_dict()
+        assert all(tensor.device.type == device for tensor in weights.values())
+        original = getattr(models, name).network().state_dict()
+        assert weights.keys() == original.keys()
+        for key, tensor in weights.items():
+            assert torch.equal(tensor.cpu(), original[key]), f"{name}.{key}"
+
+
+@GPU
+@pytest.mark.parametrize("method", ["projection", "feasible", "cbf", "mppi"])
+def test_planning_on_a_gpu_acts_as_on_the_cpu(smoke_models, method):
+    """Same seeds draw the same noise on both devices; the kernels round differently, so to a tolerance."""
+    config = PlannerConfig(method=method, batch=4, warm_start=2)
+    runs = []
+    for device in ("cpu", "cuda"):
+        env = envs.load("point_mass", "dynamic", task_kwargs={"random": 1})
+        planner = make_planner(smoke_models["states"].to(device), config, [0])
+        runs.append(planner.act([env.reset().observation]))
+        assert isinstance(runs[-1], np.ndarray) and isinstance(planner.last.plans, np.ndarray)
+    np.testing.assert_allclose(runs[1], runs[0], atol=1e-3)
