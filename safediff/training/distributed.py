@@ -2,10 +2,10 @@
 
 `torchrun --nproc_per_node N -m safediff train ...` starts N processes and tells each its
 rank through the environment (RANK, WORLD_SIZE, LOCAL_RANK, MASTER_ADDR, MASTER_PORT).
-Each joins one process group (with `--device cuda` NCCL, one GPU per process; gloo on the CPU), wraps its
-network in DistributedDataParallel, which averages the gradients of every step over the
-processes, so N processes of batch B train as one process of batch N x B. Without torchrun
-there is one process and nothing here does anything.
+Each joins one process group (NCCL with `--device cuda`, one GPU per process; gloo on the
+CPU, the default), wraps its network in DistributedDataParallel, which averages the gradients
+of every step over the processes, so N processes of batch B train as one process of batch
+N x B. Without torchrun there is one process and nothing here does anything.
 """
 
 from __future__ import annotations
