@@ -6,11 +6,13 @@ import json
 import re
 import subprocess
 import sys
+import traceback
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from torch.overrides import TorchFunctionMode
 
 import envs
 from safediff.cli import main
@@ -109,6 +111,45 @@ def test_models_moved_to_a_device_keep_their_weights(smoke_models, device):
         assert weights.keys() == original.keys()
         for key, tensor in weights.items():
             assert torch.equal(tensor.cpu(), original[key]), f"{name}.{key}"
+
+
+FACTORIES = {torch.zeros, torch.ones, torch.empty, torch.full, torch.arange, torch.tensor, torch.as_tensor}
+FACTORIES |= {torch.asarray, torch.randn, torch.rand, torch.randint, torch.linspace, torch.eye, torch.from_numpy}
+PLANNING = str(ROOT / "safediff" / "planning")
+
+
+class DevicelessTensors(TorchFunctionMode):
+    """Records the planning package's calls of torch's factories that name no device: on a GPU they
+    would make CPU tensors. A tensor made from a tensor keeps its device, and a draw from a (CPU)
+    generator is moved by design (`EpisodeNoise`)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.found: set[str] = set()
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        inherited = bool(args) and isinstance(args[0], torch.Tensor)
+        if func in FACTORIES and "device" not in kwargs and "generator" not in kwargs and not inherited:
+            ours = [f for f in traceback.extract_stack()[:-1] if f.filename.startswith(str(ROOT / "safediff"))]
+            if ours and ours[-1].filename.startswith(PLANNING):
+                self.found.add(f"{Path(ours[-1].filename).name}:{ours[-1].lineno} {ours[-1].line}")
+        return func(*args, **kwargs)
+
+
+@pytest.mark.parametrize("trajectory", ["states", "states-actions"])
+def test_the_planners_make_every_tensor_on_the_models_device(smoke_models, trajectory):
+    """What a GPU run needs, checked on any machine: no tensor of a control step is made on the CPU by default."""
+    methods = ["diffuser", "projection", "feasible", "cbf"] + (["mppi"] if trajectory == "states" else [])
+    with DevicelessTensors() as audit:
+        for method in methods:
+            environments = [envs.load("point_mass", "dynamic", task_kwargs={"random": seed}) for seed in (0, 1)]
+            observations = [env.reset().observation for env in environments]
+            planner = make_planner(smoke_models[trajectory], PlannerConfig(method=method, batch=4), [0, 1])
+            for _ in range(2):
+                actions = planner.act(observations)
+                observations = [env.step(a).observation for env, a in zip(environments, actions)]
+    assert not audit.found, "\n".join(sorted(audit.found))
 
 
 @GPU
