@@ -153,14 +153,26 @@ def test_the_planners_make_every_tensor_on_the_models_device(smoke_models, traje
 
 
 @GPU
-@pytest.mark.parametrize("method", ["projection", "feasible", "cbf", "mppi"])
-def test_planning_on_a_gpu_acts_as_on_the_cpu(smoke_models, method):
-    """Same seeds draw the same noise on both devices; the kernels round differently, so to a tolerance."""
+@pytest.mark.parametrize("method", ["diffuser", "projection", "feasible", "cbf", "mppi"])
+def test_planning_on_a_gpu_keeps_the_guarantees_and_the_cpus_noise(smoke_models, method):
+    """A seed draws the same noise on both devices, so the unprojected plans (diffuser's) agree to the
+    kernels' rounding; a safety stage's thresholds and the selection may turn on that rounding, so
+    there the guarantees are checked: plans start at the current state, actions inside the action set."""
     config = PlannerConfig(method=method, batch=4, warm_start=2)
-    runs = []
+    robot = envs.ROBOTS["point_mass"]
+    first = {}  # each device's first record: later steps start where the (maybe different) chosen plans led
     for device in ("cpu", "cuda"):
         env = envs.load("point_mass", "dynamic", task_kwargs={"random": 1})
+        observation = env.reset().observation
         planner = make_planner(smoke_models["states"].to(device), config, [0])
-        runs.append(planner.act([env.reset().observation]))
-        assert isinstance(runs[-1], np.ndarray) and isinstance(planner.last.plans, np.ndarray)
-    np.testing.assert_allclose(runs[1], runs[0], atol=1e-3)
+        for _ in range(3):
+            action = planner.act([observation])[0]
+            assert isinstance(planner.last.plans, np.ndarray) and robot.actions.contains(action)
+            if method != "mppi":
+                np.testing.assert_allclose(
+                    planner.last.plans[0, :, 0, :4], np.tile(observation["state"], (4, 1)), atol=1e-5
+                )
+            first.setdefault(device, planner.last)
+            observation = env.step(action).observation
+    if method == "diffuser":
+        np.testing.assert_allclose(first["cuda"].plans, first["cpu"].plans, atol=1e-3)
