@@ -10,7 +10,7 @@ from safediff.planning import PlannerConfig
 
 # Commands that plan, with their required arguments and whether they choose one method.
 PLANNING_COMMANDS = {"evaluate": (["--robot", "point_mass"], True), "reproduce": ([], False), "demo": ([], False)}
-OTHER_TEXT = {"method": "cbf", "selection": "unmoved", "sampler": "ddim"}  # a text setting's non-default value (a new one: add it)
+OTHER_TEXT = {"method": "cbf", "selection": "unmoved", "sampler": "ddim", "ddim_guide": "input"}  # a text setting's non-default value (a new one: add it)
 
 
 def _flat(config: PlannerConfig) -> dict:

@@ -13,7 +13,9 @@ from safediff.planning.step import ControlStep
 class ValueGuidance:
     """mean + s * Sigma_k * grad V(mean, g), `guide_steps` times; none in the last `unguided_last`
     network passes of a control step. Sigma_k is DDPM's posterior variance at the pass's level k,
-    so a DDIM jump from level k is guided as DDPM's step from it would be."""
+    so a DDIM jump from level k is guided as DDPM's step from it would be. With `noisy`, the
+    plans guided are the pass's noisy input, read by the value model at its level k, and the
+    U-Net then denoises the guided plans (classifier guidance on x_k)."""
 
     def __init__(
         self, value: torch.nn.Module, state_dim: int, config: PlannerConfig, schedule: NoiseSchedule, unguided_last: int
@@ -26,15 +28,16 @@ class ValueGuidance:
         config = self.config
         return config.guidance and config.guide_steps > 0 and remaining >= self.unguided_last
 
-    def __call__(self, mean: torch.Tensor, jump: Jump, step: ControlStep) -> torch.Tensor:
+    def __call__(self, mean: torch.Tensor, jump: Jump, step: ControlStep, noisy: bool = False) -> torch.Tensor:
         # The value model was trained on plans noised to level k; the mean is at the jump's end.
-        steps = torch.full((mean.shape[0],), max(jump.to, 0), device=mean.device)
+        steps = torch.full((mean.shape[0],), jump.level if noisy else max(jump.to, 0), device=mean.device)
         log_variance = self.log_variances[jump.level]
         for _ in range(self.config.guide_steps):
-            with torch.enable_grad():
-                point = mean.detach().requires_grad_(True)
+            # The planner runs in inference mode; its tensors are cloned into ones autograd may record.
+            with torch.inference_mode(False), torch.enable_grad():
+                point = mean.clone().requires_grad_(True)
                 (gradient,) = torch.autograd.grad(
-                    self.value(point[..., : self.state_dim], step.goals, steps).sum(), point
+                    self.value(point[..., : self.state_dim], step.goals.clone(), steps.clone()).sum(), point
                 )
             if self.config.scale_by_variance:
                 gradient = gradient * log_variance.exp()

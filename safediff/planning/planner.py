@@ -77,6 +77,7 @@ class Planner:
                 self.schedule, denoising.ddim_level, denoising.ddim_steps, denoising.ddim_cold_steps, len(seeds)
             )
             unguided_last = denoising.ddim_unguided_last
+        self.guide_input = denoising.sampler == "ddim" and denoising.ddim_guide == "input"
         self.denoiser = Denoiser(self.unet, self.sampler)
         self.guidance = ValueGuidance(self.value, self.state_dim, config, self.schedule, unguided_last)
         action_set = ActionSetProjection(self.robot, action_normaliser)
@@ -129,6 +130,7 @@ class Planner:
             unsafe_regions(self.robot, observations, self.models.horizon, self.config.margin, self.device),
         )
 
+    @torch.inference_mode()  # no autograd bookkeeping but in the guidance, which turns it back on
     def act(self, observations, episodes: list[int] | None = None) -> np.ndarray:
         """Actions (E, action_dim) for the observations of `episodes` (default: all, in order)."""
         observations, episodes = episode_observations(self.robot, observations, episodes, len(self.noise))
@@ -140,9 +142,13 @@ class Planner:
             jumps = self.sampler.jumps(level, passes)
         # `remaining`: the passes after this one, which stages and guidance count from the end (DDPM: the level).
         for remaining, jump in zip(reversed(range(passes)), jumps):
+            guided = self.guidance.active(remaining)
+            if guided and self.guide_input:
+                with timer("guide"):
+                    x = self.guidance(x, jump, step, noisy=True)
             with timer("denoise"):
                 mean, log_variance = self.denoiser(x, jump)
-            if self.guidance.active(remaining):
+            if guided and not self.guide_input:
                 with timer("guide"):
                     mean = self.guidance(mean, jump, step)
             with timer("sample"):

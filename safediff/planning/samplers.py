@@ -20,6 +20,7 @@ from safediff.models.schedule import NoiseSchedule
 from safediff.planning.settings import as_floats, check_limits, check_numbers
 
 SAMPLERS = ("ddpm", "ddim")
+DDIM_GUIDES = ("mean", "input")
 
 
 @dataclass(frozen=True)
@@ -48,12 +49,23 @@ class SamplerSettings:
         default=0, metadata={"help": "ddim: passes at the end of a control step that run without guidance"}
     )
 
+    ddim_guide: str = field(
+        default="mean",
+        metadata={
+            "help": "ddim: what the value gradient moves, mean: the pass's denoised plans (as DDPM); input: its "
+            "noisy plans, before the U-Net denoises them",
+            "choices": DDIM_GUIDES,
+        },
+    )
+
     def __post_init__(self) -> None:
         as_floats(self, "ddim_eta")
 
     def check(self, diffusion_steps: int) -> None:
         if self.sampler is not None and self.sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {self.sampler!r}; valid samplers: {list(SAMPLERS)}")
+        if self.ddim_guide not in DDIM_GUIDES:
+            raise ValueError(f"unknown ddim_guide {self.ddim_guide!r}; valid: {list(DDIM_GUIDES)}")
         check_limits(
             {
                 "ddim_level": (self.ddim_level, 0, diffusion_steps - 1),

@@ -50,7 +50,7 @@ SETTING_RULES: dict[str, SettingRule] = {
     "sampler": SettingRule(added=True, before="ddpm"),  # resolved first (`methods.with_method_sampler`)
     **{
         name: SettingRule(read_with=("sampler", "ddim"))
-        for name in ("ddim_steps", "ddim_level", "ddim_cold_steps", "ddim_eta", "ddim_unguided_last")
+        for name in ("ddim_steps", "ddim_level", "ddim_cold_steps", "ddim_eta", "ddim_unguided_last", "ddim_guide")
     },
 }
 # The methods whose cells `read_by` describes; a method added later keys every setting: its
