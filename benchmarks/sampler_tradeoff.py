@@ -1,11 +1,14 @@
 """Success against latency of `feasible` under each sampler setting, on development seeds.
 
-For every setting of `SETTINGS` and both robots: the dynamic scenario's success, collisions and
-time-outs over `--episodes` episodes from seed `--seed` (development seeds, never the 0-99 the
-results are tested on), and the median warm-started control step of one episode (B 16,
-`planning_latency.control_step_parts`). Each (setting, robot) is written to its own JSON file
-under `--out` and kept, so an interrupted run goes on where it stopped; the plot
-`success_vs_latency.png` is drawn from the files there.
+For both robots and every setting of `SETTINGS`:
+- success, collisions and time-outs in the dynamic scenario over `--episodes` episodes from seed
+  `--seed` (development seeds, never the 0-99 the results are tested on), written as
+  `safediff evaluate` writes its summary, to `<out>/<setting>-<robot>.json`, and kept: a rerun
+  evaluates only what is missing;
+- the median warm-started control step of one episode (B 16), every setting's planner taking one
+  step in turn, so that the machine's drift falls on all of them alike (`latency-<robot>.json`,
+  measured again on every run);
+then the plot `success_vs_latency.png` and a markdown table of both.
 
     OMP_NUM_THREADS=2 python benchmarks/sampler_tradeoff.py --out runs/sampler-tradeoff
 """
@@ -14,55 +17,104 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 
 import numpy as np
 
-from planning_latency import control_step_parts
+import envs
 from safediff.evaluation.episodes import evaluate
 from safediff.figures import pyplot, save
 from safediff.models.checkpoint import Models
 from safediff.paths import checkpoint_root
-from safediff.planning import PlannerConfig
+from safediff.planning import PlannerConfig, make_planner
 from safediff.planning.methods import with_method_sampler
+from safediff.reproduce.cells import recorded_settings
 
-# name -> `feasible`'s sampler settings, from the paper's sampler to the fewest passes
+# name -> `feasible`'s sampler settings; (U-Net passes, value gradients) of a warm step in the name
 SETTINGS = {
-    "ddpm K~3 (paper's sampler)": dict(sampler="ddpm"),
-    "ddpm K~2": dict(sampler="ddpm", warm_start=2, unguided_last=1),
-    "ddim 2 passes from level 2, eta 1": dict(sampler="ddim", ddim_steps=2, ddim_level=2, ddim_eta=1.0),
-    "ddim 2 passes from level 3": dict(sampler="ddim", ddim_steps=2, ddim_level=3),
-    "ddim 1 pass from level 2": dict(sampler="ddim", ddim_steps=1, ddim_level=2),
-    "ddim 1 pass from level 1": dict(sampler="ddim", ddim_steps=1, ddim_level=1),
+    "ddpm K~3 (3, 1): the paper's": dict(sampler="ddpm"),
+    "ddpm K~2 (2, 1)": dict(sampler="ddpm", warm_start=2, unguided_last=1),
+    "ddim from 3 (2, 2)": dict(sampler="ddim", ddim_steps=2, ddim_level=3),
+    "ddim from 3 (2, 1)": dict(sampler="ddim", ddim_steps=2, ddim_level=3, ddim_unguided_last=1),
+    "ddim from 2, eta 1 (2, 2)": dict(sampler="ddim", ddim_steps=2, ddim_level=2, ddim_eta=1.0),
+    "ddim from 2, eta 1 (2, 1)": dict(sampler="ddim", ddim_steps=2, ddim_level=2, ddim_eta=1.0, ddim_unguided_last=1),
+    "ddim from 3 (1, 1)": dict(sampler="ddim", ddim_steps=1, ddim_level=3),
+    "ddim from 2 (1, 1)": dict(sampler="ddim", ddim_steps=1, ddim_level=2),
+    "ddim from 1 (1, 1)": dict(sampler="ddim", ddim_steps=1, ddim_level=1),
+    "ddim from 2, input guided (1, 1)": dict(sampler="ddim", ddim_steps=1, ddim_level=2, ddim_guide="input"),
+    "ddim from 2, s 200 (1, 1)": dict(sampler="ddim", ddim_steps=1, ddim_level=2, scale=200.0),
 }
 ROBOTS = ("point_mass", "quadrotor2d")
 
 
-def measure(models: Models, config: PlannerConfig, episodes: int, seed: int, steps: int) -> dict:
-    summary = evaluate(models, "dynamic", config, episodes, seed=seed, progress=True)
-    latency, stages = control_step_parts(models, config, steps)
+def config_of(name: str) -> PlannerConfig:
+    return with_method_sampler(PlannerConfig(method="feasible").with_settings(**SETTINGS[name]))
+
+
+def slug(name: str) -> str:
+    """The setting's name in file names: ddim-from-3-2-2."""
+    return re.sub(r"[^a-z0-9]+", "-", name.split(":")[0].lower().replace("~", "")).strip("-")
+
+
+def check_kept(path: Path, config: PlannerConfig, args: argparse.Namespace) -> None:
+    """Refuse a kept summary of other settings, episodes or seeds than asked (it would be plotted as these)."""
+    summary = json.loads(path.read_text())
+    expected = recorded_settings(config)
+    other = {k: v for k, v in summary["settings"].items() if expected.get(k, v) != v}
+    if other or (len(summary["per_episode"]), summary["seed"]) != (args.episodes, args.seed):
+        raise SystemExit(
+            f"{path} holds {len(summary['per_episode'])} episodes from seed {summary['seed']} with settings {other}, "
+            f"not {args.episodes} from {args.seed} with {[expected.get(k) for k in other]}: delete it to evaluate again"
+        )
+
+
+def interleaved_latency(models: Models, names: list[str], steps: int) -> dict[str, dict]:
+    """Each setting's median warm control step and stage medians (ms), one step of each in turn."""
+    runs = {}
+    for name in names:
+        env = envs.load(models.robot.name, "dynamic", task_kwargs={"random": 0})
+        runs[name] = {"env": env, "planner": make_planner(models, config_of(name), [0]), "first": True}
+        runs[name]["observation"] = env.reset().observation
+    totals: dict[str, list[float]] = {name: [] for name in names}
+    stages: dict[str, dict[str, list[float]]] = {name: {} for name in names}
+    while min(len(t) for t in totals.values()) < steps:
+        for name, run in runs.items():
+            action = run["planner"].act([run["observation"]])[0]
+            timings = run["planner"].last.timings
+            if not run["first"]:  # an episode's first step starts from noise
+                totals[name].append(sum(timings.values()) * 1e3)
+                for stage, seconds in timings.items():
+                    stages[name].setdefault(stage, []).append(seconds * 1e3)
+            time_step = run["env"].step(action)
+            run["first"] = time_step.last()
+            if run["first"]:
+                run["observation"] = run["env"].reset().observation
+                run["planner"].reset()
+            else:
+                run["observation"] = time_step.observation
     return {
-        "settings": summary["settings"],
-        "episodes": episodes,
-        "seed": seed,
-        **{key: summary[key] for key in ("success_rate", "collisions", "timeouts", "out_of_bounds", "mean_timesteps")},
-        "latency_ms": latency * 1e3,
-        "stages_ms": {name: seconds * 1e3 for name, seconds in stages.items()},
+        name: {
+            "step_ms": float(np.median(totals[name])),
+            "stages_ms": {stage: float(np.median(v)) for stage, v in stages[name].items()},
+        }
+        for name in names
     }
 
 
-def plot(records: dict[str, dict[str, dict]], path: Path) -> Path:
-    figure, axes = pyplot().subplots(1, len(ROBOTS), figsize=(6 * len(ROBOTS), 4.5))
+def plot(points: dict[str, dict[str, tuple[float, float]]], path: Path) -> Path:
+    figure, axes = pyplot().subplots(1, len(ROBOTS), figsize=(7 * len(ROBOTS), 5))
     for axis, robot in zip(np.atleast_1d(axes), ROBOTS):
-        for name, by_robot in records.items():
-            if robot in by_robot:
-                record = by_robot[robot]
-                axis.scatter(record["latency_ms"], record["success_rate"])
-                axis.annotate(name, (record["latency_ms"], record["success_rate"]), fontsize=7, xytext=(4, 2),
-                              textcoords="offset points")
+        for name, (latency, success) in points[robot].items():
+            axis.scatter(latency, success, color="C3" if "paper" in name else "C0")
+            axis.annotate(name, (latency, success), fontsize=7, xytext=(4, 2), textcoords="offset points")
         axis.axvline(20, color="grey", linestyle=":", linewidth=1)
-        axis.set(title=f"{robot}: feasible, dynamic", xlabel="median warm control step, ms (B 16)",
-                 ylabel="success (development seeds)", ylim=(0, 1.05))
+        axis.set(
+            title=f"{robot}: feasible, dynamic scenario",
+            xlabel="median warm-started control step, ms (B 16)",
+            ylabel="success on development seeds",
+            ylim=(0, 1.05),
+        )
     return save(figure, path)
 
 
@@ -72,26 +124,37 @@ def main() -> None:
     parser.add_argument("--checkpoints", type=Path, help="folder with one checkpoint folder per robot")
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=1000, help="the first development seed")
-    parser.add_argument("--steps", type=int, default=30, help="warm control steps the latency is the median of")
+    parser.add_argument("--steps", type=int, default=30, help="warm control steps each latency is the median of")
     parser.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=list(SETTINGS))
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    records: dict[str, dict[str, dict]] = {}
+    points: dict[str, dict[str, tuple[float, float]]] = {}
+    rows = [
+        "| setting (U-Net passes, value gradients) | robot | success | collisions | time-outs | mean steps | step ms |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for robot in ROBOTS:
         models = Models.load(checkpoint_root(args.checkpoints) / robot, robot, "states", dynamics=True)
         for name in args.settings:
-            path = args.out / f"{name.replace(' ', '_').replace('~', '')}-{robot}.json"
+            path = args.out / f"{slug(name)}-{robot}.json"
             if not path.exists():
-                config = with_method_sampler(PlannerConfig(method="feasible").with_settings(**SETTINGS[name]))
-                record = measure(models, config, args.episodes, args.seed, args.steps)
-                path.write_text(json.dumps({"name": name, "robot": robot, **record}, indent=2) + "\n")
-            record = json.loads(path.read_text())
-            records.setdefault(name, {})[robot] = record
-            print(
-                f"{robot:12s} {name:36s} success {record['success_rate']:.2f} ({record['collisions']} collisions, "
-                f"{record['timeouts']} time-outs), {record['latency_ms']:.1f} ms"
+                summary = evaluate(models, "dynamic", config_of(name), args.episodes, seed=args.seed)
+                path.write_text(json.dumps(summary, indent=2) + "\n")
+            check_kept(path, config_of(name), args)
+        latency = interleaved_latency(models, args.settings, args.steps)
+        (args.out / f"latency-{robot}.json").write_text(json.dumps(latency, indent=2) + "\n")
+        points[robot] = {}
+        for name in args.settings:
+            summary = json.loads((args.out / f"{slug(name)}-{robot}.json").read_text())
+            step = latency[name]["step_ms"]
+            points[robot][name] = (step, summary["success_rate"])
+            rows.append(
+                f"| {name} | {robot} | {summary['success_rate']:.2f} | {summary['collisions']} | "
+                f"{summary['timeouts']} | {summary['mean_timesteps']:.1f} | {step:.1f} |"
             )
-    print(f"plot: {plot(records, args.out / 'success_vs_latency.png')}")
+    print("\n".join(rows))
+    (args.out / "table.md").write_text("\n".join(rows) + "\n")
+    print(f"plot: {plot(points, args.out / 'success_vs_latency.png')}")
 
 
 if __name__ == "__main__":

@@ -37,16 +37,17 @@ class SamplerSettings:
             "choices": SAMPLERS,
         },
     )
-    ddim_steps: int = field(default=1, metadata={"help": "ddim: network passes of a warm-started control step"})
+    # the defaults: docs/speed.md, "Samplers" (development seeds)
+    ddim_steps: int = field(default=2, metadata={"help": "ddim: network passes of a warm-started control step"})
     ddim_level: int = field(
-        default=2, metadata={"help": "ddim: the noise level (0 the least noisy) a warm start re-noises the plans to"}
+        default=3, metadata={"help": "ddim: the noise level (0 the least noisy) a warm start re-noises the plans to"}
     )
     ddim_cold_steps: int = field(default=5, metadata={"help": "ddim: network passes of an episode's first step"})
     ddim_eta: float = field(
         default=0.0, metadata={"help": "ddim: the share of DDPM's noise each jump adds, 0 (none) to 1 (DDPM's)"}
     )
     ddim_unguided_last: int = field(
-        default=0, metadata={"help": "ddim: passes at the end of a control step that run without guidance"}
+        default=1, metadata={"help": "ddim: passes at the end of a control step that run without guidance"}
     )
 
     ddim_guide: str = field(
