@@ -19,6 +19,7 @@ import argparse
 import ast
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,7 @@ from safediff.models.checkpoint import Models
 from safediff.planning import METHODS, MPC_METHODS, NEEDS_DYNAMICS, Planner, PlannerConfig, make_planner
 from safediff.planning.base import bind_environments
 from safediff.planning.methods import with_method_sampler
+from safediff.planning.samplers import SamplerSettings
 from safediff.reproduce.cells import recorded_settings
 
 
@@ -48,27 +50,50 @@ def parse_settings(items: list[str]) -> dict:
     return settings
 
 
-def control_step_parts(models: Models, config: PlannerConfig, steps: int) -> tuple[float, dict[str, float]]:
-    """The median warm-started control step, and the median of each of its stages, in seconds."""
-    env = envs.load(models.robot.name, "dynamic", task_kwargs={"random": 0})
-    planner = make_planner(models, config, [0])
-    bind_environments(planner, [env])
-    observation = env.reset().observation
-    totals, parts, first = [], {}, True
-    while len(totals) < steps:
-        action = planner.act([observation])[0]
-        if not first:  # an episode's first step denoises from noise; the rest are warm starts
-            totals.append(sum(planner.last.timings.values()))
-            for name, seconds in planner.last.timings.items():
-                parts.setdefault(name, []).append(seconds)
-        time_step = env.step(action)
-        first = time_step.last()
-        if first:
-            observation = env.reset().observation
-            planner.reset()
-        else:
-            observation = time_step.observation
-    return float(np.median(totals)), {name: float(np.median(values)) for name, values in parts.items()}
+class Episode:
+    """One planner driving its own episodes of the dynamic scenario (seeds 0..count-1), as evaluation does."""
+
+    def __init__(self, models: Models, config: PlannerConfig, count: int):
+        self.environments = [envs.load(models.robot.name, "dynamic", task_kwargs={"random": s}) for s in range(count)]
+        self.planner = make_planner(models, config, list(range(count)))
+        bind_environments(self.planner, self.environments)
+        self.observations = [env.reset().observation for env in self.environments]
+        self.starting = [True] * count  # the next step is an episode's first, from noise
+
+    def step(self) -> bool:
+        """One control step of every episode; whether it was warm-started for all of them."""
+        actions, warm = self.planner.act(self.observations), not any(self.starting)
+        for e, env in enumerate(self.environments):
+            time_step = env.step(actions[e])
+            self.starting[e] = time_step.last()
+            if time_step.last():
+                self.observations[e] = env.reset().observation
+                self.planner.reset([e])
+            else:
+                self.observations[e] = time_step.observation
+        return warm
+
+
+def control_step_parts(
+    models: Models, configs: list[PlannerConfig], steps: int
+) -> list[tuple[float, dict[str, float]]]:
+    """For each configuration, the median warm-started control step of one episode and the median of
+    each of its stages, in seconds; the configurations take one step each in turn, so the machine's
+    drift falls on all alike."""
+    runs = [Episode(models, config, 1) for config in configs]
+    totals: list[list[float]] = [[] for _ in configs]
+    parts: list[dict[str, list[float]]] = [{} for _ in configs]
+    while min(map(len, totals)) < steps:
+        for run, total, part in zip(runs, totals, parts):
+            if run.step():  # an episode's first step denoises from noise; the rest are warm starts
+                timings = run.planner.last.timings
+                total.append(sum(timings.values()))
+                for name, seconds in timings.items():
+                    part.setdefault(name, []).append(seconds)
+    return [
+        (float(np.median(total)), {name: float(np.median(v)) for name, v in part.items()})
+        for total, part in zip(totals, parts)
+    ]
 
 
 def bare_passes(models: Models, config: PlannerConfig, repeats: int = 30) -> float:
@@ -104,23 +129,41 @@ def synchronise(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def evaluation_throughput(models: Models, config: PlannerConfig, episodes: int, steps: int) -> tuple[float, float]:
-    """Episode-steps per second with `episodes` planned together, and with one."""
+def evaluation_throughput(
+    models: Models, configs: list[PlannerConfig], episodes: int, steps: int, rounds: int = 3
+) -> list[tuple[float, float]]:
+    """For each configuration, episode-steps per second with `episodes` planned together and with one:
+    `rounds` blocks of `steps` control steps each, the configurations' blocks in turn."""
     rates = []
     for count in (episodes, 1):
-        environments = [envs.load(models.robot.name, "dynamic", task_kwargs={"random": s}) for s in range(count)]
-        observations = [env.reset().observation for env in environments]
-        planner = make_planner(models, config, list(range(count)))
-        bind_environments(planner, environments)
-        planner.act(observations)
-        start = time.perf_counter()
-        for _ in range(steps):
-            actions = planner.act(observations)
-            for e, env in enumerate(environments):
-                time_step = env.step(actions[e])
-                observations[e] = env.reset().observation if time_step.last() else time_step.observation
-        rates.append(count * steps / (time.perf_counter() - start))
-    return rates[0], rates[1]
+        runs = [Episode(models, config, count) for config in configs]
+        for run in runs:
+            run.step()  # the first step, from noise, is not timed
+        seconds = [0.0] * len(runs)
+        for _ in range(rounds):
+            for i, run in enumerate(runs):
+                start = time.perf_counter()
+                for _ in range(steps):
+                    run.step()
+                seconds[i] += time.perf_counter() - start
+        rates.append([count * steps * rounds / s for s in seconds])
+    return list(zip(*rates))
+
+
+def report(title: str, numbers: dict) -> None:
+    total = numbers["step_ms"]
+    split = ", ".join(f"{name} {ms:.1f} ms ({ms / total:.0%})" for name, ms in numbers["stages_ms"].items())
+    print(f"\n{title}: median control step {total:.1f} ms; medians of its stages: {split}")
+    if "bare_passes_ms" in numbers:
+        print(
+            f"  bare network passes in it: {numbers['bare_passes_ms']:.1f} ms; step / bare passes = "
+            f"{numbers['step_over_bare']:.2f}"
+        )
+    rate = numbers["episode_steps_per_s"]
+    print(
+        f"  evaluation: {rate['together']:.1f} episode-steps/s with {rate['episodes']} episodes together, "
+        f"{rate['alone']:.1f} one at a time ({rate['together'] / rate['alone']:.1f}x)"
+    )
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -143,6 +186,13 @@ def main(argv: list[str] | None = None) -> None:
         metavar="NAME=VALUE",
         help="any other planner setting, as `safediff evaluate` names it: sampler=ddpm ddim_steps=2",
     )
+    parser.add_argument(
+        "--baseline",
+        nargs="+",
+        metavar="NAME=VALUE",
+        help="settings of a second configuration measured beside the first, step for step, and the ratios of the "
+        "two: sampler=ddpm gives feasible as it planned before DDIM",
+    )
     parser.add_argument("--device", choices=DEVICES, default="cpu", help=DEVICE_HELP)
     parser.add_argument("--json", type=Path, help="also write the numbers here")
     args = parser.parse_args(argv)
@@ -159,10 +209,20 @@ def main(argv: list[str] | None = None) -> None:
             trace=not args.eager,
         ).with_settings(**parse_settings(args.setting))
     )
+    configs = [config]
+    if args.baseline:
+        configs.append(
+            with_method_sampler(
+                replace(config, denoising=SamplerSettings()).with_settings(
+                    **parse_settings(args.setting), **parse_settings(args.baseline)
+                )
+            )
+        )
     print(
         f"device {describe(device)}; torch threads: {torch.get_num_threads()}; method {config.method}, "
         f"B = {config.batch}, sampler "
         f"{config.denoising.sampler}, {config.guide_steps} guide steps, {'eager' if args.eager else 'traced'}"
+        + (f"; baseline: {' '.join(args.baseline)}" if args.baseline else "")
     )
     record = {
         "threads": torch.get_num_threads(),
@@ -176,22 +236,31 @@ def main(argv: list[str] | None = None) -> None:
             print(f"\n{robot}: no models in {folder}, skipped (--checkpoints names the folder of every robot's)")
             continue
         models = Models.load(folder, robot, "states", dynamics=args.method in NEEDS_DYNAMICS).to(device)
-        total, parts = control_step_parts(models, config, args.steps)
-        split = ", ".join(f"{name} {seconds * 1e3:.1f} ms ({seconds / total:.0%})" for name, seconds in parts.items())
-        print(f"\n{robot}: median control step {total * 1e3:.1f} ms; medians of its stages: {split}")
-        numbers = {"step_ms": total * 1e3, "stages_ms": {name: seconds * 1e3 for name, seconds in parts.items()}}
+        measured = [{} for _ in configs]
+        for numbers, (total, parts) in zip(measured, control_step_parts(models, configs, args.steps)):
+            numbers |= {"step_ms": total * 1e3, "stages_ms": {name: seconds * 1e3 for name, seconds in parts.items()}}
         if config.method not in MPC_METHODS:  # the MPC methods run no diffusion network
-            bare = bare_passes(models, config)
-            print(f"  bare network passes in it: {bare * 1e3:.1f} ms; step / bare passes = {total / bare:.2f}")
-            numbers |= {"bare_passes_ms": bare * 1e3, "step_over_bare": total / bare}
-        together, alone = evaluation_throughput(models, config, args.episodes, max(3, args.steps // 5))
-        print(
-            f"  evaluation: {together:.1f} episode-steps/s with {args.episodes} episodes together, {alone:.1f} one at "
-            f"a time ({together / alone:.1f}x)"
-        )
-        record["robots"][robot] = numbers | {
-            "episode_steps_per_s": {"together": together, "alone": alone, "episodes": args.episodes}
-        }
+            for numbers, each in zip(measured, configs):
+                bare = bare_passes(models, each) * 1e3
+                numbers |= {"bare_passes_ms": bare, "step_over_bare": numbers["step_ms"] / bare}
+        rates = evaluation_throughput(models, configs, args.episodes, max(3, args.steps // 5))
+        for numbers, (together, alone) in zip(measured, rates):
+            numbers["episode_steps_per_s"] = {"together": together, "alone": alone, "episodes": args.episodes}
+        for title, numbers in zip((robot, f"{robot}, baseline"), measured):
+            report(title, numbers)
+        record["robots"][robot] = measured[0]
+        if args.baseline:
+            baseline = measured[1]
+            ratios = {
+                "step": baseline["step_ms"] / measured[0]["step_ms"],
+                "together": measured[0]["episode_steps_per_s"]["together"]
+                / baseline["episode_steps_per_s"]["together"],
+            }
+            print(
+                f"  against the baseline: control step {ratios['step']:.2f}x faster, evaluation "
+                f"{ratios['together']:.2f}x"
+            )
+            record["robots"][robot] |= {"baseline": baseline, "speed_up": ratios}
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(record, indent=2) + "\n")

@@ -22,28 +22,34 @@ from pathlib import Path
 
 import numpy as np
 
-import envs
+from planning_latency import control_step_parts
 from safediff.evaluation.episodes import evaluate
 from safediff.figures import pyplot, save
 from safediff.models.checkpoint import Models
 from safediff.paths import checkpoint_root
-from safediff.planning import PlannerConfig, make_planner
+from safediff.planning import PlannerConfig
 from safediff.planning.methods import with_method_sampler
 from safediff.reproduce.cells import recorded_settings
+
+
+def ddim(passes: int, level: int, guided: int, **more) -> dict:
+    """DDIM's settings: `passes` from `level`, the first `guided` of them guided."""
+    return dict(sampler="ddim", ddim_steps=passes, ddim_level=level, ddim_unguided_last=passes - guided, **more)
+
 
 # name -> `feasible`'s sampler settings; (U-Net passes, value gradients) of a warm step in the name
 SETTINGS = {
     "ddpm K~3 (3, 1): the paper's": dict(sampler="ddpm"),
     "ddpm K~2 (2, 1)": dict(sampler="ddpm", warm_start=2, unguided_last=1),
-    "ddim from 3 (2, 2)": dict(sampler="ddim", ddim_steps=2, ddim_level=3),
-    "ddim from 3 (2, 1)": dict(sampler="ddim", ddim_steps=2, ddim_level=3, ddim_unguided_last=1),
-    "ddim from 2, eta 1 (2, 2)": dict(sampler="ddim", ddim_steps=2, ddim_level=2, ddim_eta=1.0),
-    "ddim from 2, eta 1 (2, 1)": dict(sampler="ddim", ddim_steps=2, ddim_level=2, ddim_eta=1.0, ddim_unguided_last=1),
-    "ddim from 3 (1, 1)": dict(sampler="ddim", ddim_steps=1, ddim_level=3),
-    "ddim from 2 (1, 1)": dict(sampler="ddim", ddim_steps=1, ddim_level=2),
-    "ddim from 1 (1, 1)": dict(sampler="ddim", ddim_steps=1, ddim_level=1),
-    "ddim from 2, input guided (1, 1)": dict(sampler="ddim", ddim_steps=1, ddim_level=2, ddim_guide="input"),
-    "ddim from 2, s 200 (1, 1)": dict(sampler="ddim", ddim_steps=1, ddim_level=2, scale=200.0),
+    "ddim from 3 (2, 2)": ddim(2, 3, 2),
+    "ddim from 3 (2, 1): feasible's": ddim(2, 3, 1),
+    "ddim from 2, eta 1 (2, 2)": ddim(2, 2, 2, ddim_eta=1.0),
+    "ddim from 2, eta 1 (2, 1)": ddim(2, 2, 1, ddim_eta=1.0),
+    "ddim from 3 (1, 1)": ddim(1, 3, 1),
+    "ddim from 2 (1, 1)": ddim(1, 2, 1),
+    "ddim from 1 (1, 1)": ddim(1, 1, 1),
+    "ddim from 2, input guided (1, 1)": ddim(1, 2, 1, ddim_guide="input"),
+    "ddim from 2, s 200 (1, 1)": ddim(1, 2, 1, scale=200.0),
 }
 ROBOTS = ("point_mass", "quadrotor2d")
 
@@ -69,44 +75,11 @@ def check_kept(path: Path, config: PlannerConfig, args: argparse.Namespace) -> N
         )
 
 
-def interleaved_latency(models: Models, names: list[str], steps: int) -> dict[str, dict]:
-    """Each setting's median warm control step and stage medians (ms), one step of each in turn."""
-    runs = {}
-    for name in names:
-        env = envs.load(models.robot.name, "dynamic", task_kwargs={"random": 0})
-        runs[name] = {"env": env, "planner": make_planner(models, config_of(name), [0]), "first": True}
-        runs[name]["observation"] = env.reset().observation
-    totals: dict[str, list[float]] = {name: [] for name in names}
-    stages: dict[str, dict[str, list[float]]] = {name: {} for name in names}
-    while min(len(t) for t in totals.values()) < steps:
-        for name, run in runs.items():
-            action = run["planner"].act([run["observation"]])[0]
-            timings = run["planner"].last.timings
-            if not run["first"]:  # an episode's first step starts from noise
-                totals[name].append(sum(timings.values()) * 1e3)
-                for stage, seconds in timings.items():
-                    stages[name].setdefault(stage, []).append(seconds * 1e3)
-            time_step = run["env"].step(action)
-            run["first"] = time_step.last()
-            if run["first"]:
-                run["observation"] = run["env"].reset().observation
-                run["planner"].reset()
-            else:
-                run["observation"] = time_step.observation
-    return {
-        name: {
-            "step_ms": float(np.median(totals[name])),
-            "stages_ms": {stage: float(np.median(v)) for stage, v in stages[name].items()},
-        }
-        for name in names
-    }
-
-
 def plot(points: dict[str, dict[str, tuple[float, float]]], path: Path) -> Path:
     figure, axes = pyplot().subplots(1, len(ROBOTS), figsize=(7 * len(ROBOTS), 5))
     for axis, robot in zip(np.atleast_1d(axes), ROBOTS):
         for name, (latency, success) in points[robot].items():
-            axis.scatter(latency, success, color="C3" if "paper" in name else "C0")
+            axis.scatter(latency, success, color="C3" if ":" in name else "C0")
             axis.annotate(name, (latency, success), fontsize=7, xytext=(4, 2), textcoords="offset points")
         axis.axvline(20, color="grey", linestyle=":", linewidth=1)
         axis.set(
@@ -141,7 +114,11 @@ def main() -> None:
                 summary = evaluate(models, "dynamic", config_of(name), args.episodes, seed=args.seed)
                 path.write_text(json.dumps(summary, indent=2) + "\n")
             check_kept(path, config_of(name), args)
-        latency = interleaved_latency(models, args.settings, args.steps)
+        measured = control_step_parts(models, [config_of(name) for name in args.settings], args.steps)
+        latency = {
+            name: {"step_ms": step * 1e3, "stages_ms": {stage: seconds * 1e3 for stage, seconds in stages.items()}}
+            for name, (step, stages) in zip(args.settings, measured)
+        }
         (args.out / f"latency-{robot}.json").write_text(json.dumps(latency, indent=2) + "\n")
         points[robot] = {}
         for name in args.settings:
