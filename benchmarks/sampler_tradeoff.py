@@ -20,7 +20,6 @@ import json
 import re
 from pathlib import Path
 
-import numpy as np
 
 from planning_latency import control_step_parts
 from safediff.evaluation.episodes import evaluate
@@ -76,11 +75,12 @@ def check_kept(path: Path, config: PlannerConfig, args: argparse.Namespace) -> N
 
 
 def plot(points: dict[str, dict[str, tuple[float, float]]], path: Path) -> Path:
-    figure, axes = pyplot().subplots(1, len(ROBOTS), figsize=(7 * len(ROBOTS), 5))
-    for axis, robot in zip(np.atleast_1d(axes), ROBOTS):
-        for name, (latency, success) in points[robot].items():
-            axis.scatter(latency, success, color="C3" if ":" in name else "C0")
-            axis.annotate(name, (latency, success), fontsize=7, xytext=(4, 2), textcoords="offset points")
+    """Success against latency, one panel per robot, one marker per setting (named in the legend)."""
+    figure, axes = pyplot().subplots(1, len(ROBOTS), figsize=(6 * len(ROBOTS), 4.5), squeeze=False)
+    markers = "os^vD<>pXP*h"
+    for axis, robot in zip(axes[0], ROBOTS):
+        for i, (name, (latency, success)) in enumerate(points[robot].items()):
+            axis.scatter(latency, success, marker=markers[i % len(markers)], color=f"C{i % 10}", s=60, label=name)
         axis.axvline(20, color="grey", linestyle=":", linewidth=1)
         axis.set(
             title=f"{robot}: feasible, dynamic scenario",
@@ -88,6 +88,8 @@ def plot(points: dict[str, dict[str, tuple[float, float]]], path: Path) -> Path:
             ylabel="success on development seeds",
             ylim=(0, 1.05),
         )
+    # below every point: the settings' success on development seeds is over 0.5 on both robots
+    axes[0][0].legend(loc="lower left", fontsize=7, title="sampler (U-Net passes, value gradients)", title_fontsize=8)
     return save(figure, path)
 
 
