@@ -51,27 +51,42 @@ def parse_settings(items: list[str]) -> dict:
 
 
 class Episode:
-    """One planner driving its own episodes of the dynamic scenario (seeds 0..count-1), as evaluation does."""
+    """One planner driving `count` episodes of the dynamic scenario (seeds 0..count-1) together.
 
-    def __init__(self, models: Models, config: PlannerConfig, count: int):
+    As in evaluation (`run_episodes`), an episode that ends leaves the batch, so a batched step
+    starts from noise only when they all start; with `restart` (one episode, for the latency) an
+    episode that ends starts again at once, and its first step is not a warm start."""
+
+    def __init__(self, models: Models, config: PlannerConfig, count: int, restart: bool = False):
+        self.models, self.restart = models, restart
         self.environments = [envs.load(models.robot.name, "dynamic", task_kwargs={"random": s}) for s in range(count)]
         self.planner = make_planner(models, config, list(range(count)))
         bind_environments(self.planner, self.environments)
-        self.observations = [env.reset().observation for env in self.environments]
-        self.starting = [True] * count  # the next step is an episode's first, from noise
+        self.start()
 
-    def step(self) -> bool:
-        """One control step of every episode; whether it was warm-started for all of them."""
-        actions, warm = self.planner.act(self.observations), not any(self.starting)
-        for e, env in enumerate(self.environments):
-            time_step = env.step(actions[e])
-            self.starting[e] = time_step.last()
-            if time_step.last():
-                self.observations[e] = env.reset().observation
-                self.planner.reset([e])
-            else:
+    def start(self) -> None:
+        self.observations = {e: env.reset().observation for e, env in enumerate(self.environments)}
+        self.planner.reset()
+        self.warm = False  # the next step starts from noise
+
+    def step(self) -> tuple[int, bool]:
+        """One control step of every running episode: how many stepped, and whether the step was warm-started."""
+        if not self.observations:
+            self.start()
+        running, warm = list(self.observations), self.warm
+        actions = self.planner.act([self.observations[e] for e in running], running)
+        self.warm = True
+        for e, action in zip(running, actions):
+            time_step = self.environments[e].step(action)
+            if not time_step.last():
                 self.observations[e] = time_step.observation
-        return warm
+            elif self.restart:
+                self.observations[e] = self.environments[e].reset().observation
+                self.planner.reset([e])
+                self.warm = False
+            else:
+                del self.observations[e]
+        return len(running), warm
 
 
 def control_step_parts(
@@ -80,12 +95,12 @@ def control_step_parts(
     """For each configuration, the median warm-started control step of one episode and the median of
     each of its stages, in seconds; the configurations take one step each in turn, so the machine's
     drift falls on all alike."""
-    runs = [Episode(models, config, 1) for config in configs]
+    runs = [Episode(models, config, 1, restart=True) for config in configs]
     totals: list[list[float]] = [[] for _ in configs]
     parts: list[dict[str, list[float]]] = [{} for _ in configs]
     while min(map(len, totals)) < steps:
         for run, total, part in zip(runs, totals, parts):
-            if run.step():  # an episode's first step denoises from noise; the rest are warm starts
+            if run.step()[1]:  # an episode's first step denoises from noise; the rest are warm starts
                 timings = run.planner.last.timings
                 total.append(sum(timings.values()))
                 for name, seconds in timings.items():
@@ -133,20 +148,21 @@ def evaluation_throughput(
     models: Models, configs: list[PlannerConfig], episodes: int, steps: int, rounds: int = 3
 ) -> list[tuple[float, float]]:
     """For each configuration, episode-steps per second with `episodes` planned together and with one:
-    `rounds` blocks of `steps` control steps each, the configurations' blocks in turn."""
+    `rounds` blocks of `steps` control steps each, the configurations' blocks in turn, after the first
+    step (from noise), which is not timed."""
     rates = []
     for count in (episodes, 1):
         runs = [Episode(models, config, count) for config in configs]
         for run in runs:
-            run.step()  # the first step, from noise, is not timed
-        seconds = [0.0] * len(runs)
+            run.step()
+        seconds, stepped = [0.0] * len(runs), [0] * len(runs)
         for _ in range(rounds):
             for i, run in enumerate(runs):
                 start = time.perf_counter()
                 for _ in range(steps):
-                    run.step()
+                    stepped[i] += run.step()[0]
                 seconds[i] += time.perf_counter() - start
-        rates.append([count * steps * rounds / s for s in seconds])
+        rates.append([n / s for n, s in zip(stepped, seconds)])
     return list(zip(*rates))
 
 

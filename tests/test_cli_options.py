@@ -10,7 +10,8 @@ from safediff.planning import PlannerConfig
 
 # Commands that plan, with their required arguments and whether they choose one method.
 PLANNING_COMMANDS = {"evaluate": (["--robot", "point_mass"], True), "reproduce": ([], False), "demo": ([], False)}
-OTHER_TEXT = {"method": "cbf", "selection": "unmoved", "sampler": "ddim", "ddim_guide": "input"}  # a text setting's non-default value (a new one: add it)
+# a text setting's non-default value (a new one: add it)
+OTHER_TEXT = {"method": "cbf", "selection": "unmoved", "sampler": "ddim", "ddim_guide": "input"}
 
 
 def _flat(config: PlannerConfig) -> dict:

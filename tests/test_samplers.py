@@ -19,9 +19,9 @@ ROBOT = envs.ROBOTS["point_mass"]
 # Every sampler setting the planner offers: the paper's DDPM, and DDIM with one and two passes, with and without noise.
 SAMPLER_SETTINGS = {
     "ddpm": dict(sampler="ddpm", warm_start=2),
-    "ddim one pass": dict(sampler="ddim", ddim_steps=1, ddim_level=2),
+    "ddim one pass": dict(sampler="ddim", ddim_steps=1, ddim_level=2, ddim_unguided_last=0),
     "ddim two passes": dict(sampler="ddim", ddim_cold_steps=3),
-    "ddim input guided": dict(sampler="ddim", ddim_steps=1, ddim_guide="input"),
+    "ddim input guided": dict(sampler="ddim", ddim_steps=1, ddim_unguided_last=0, ddim_guide="input"),
     "ddim eta 1": dict(sampler="ddim", ddim_eta=1.0, ddim_unguided_last=1, ddim_steps=2),
 }
 
