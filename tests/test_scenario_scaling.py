@@ -7,6 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import torch
 
 import envs
 from envs import SCENARIOS, Layout, ObstacleSchedule
@@ -79,7 +80,9 @@ def test_the_layouts_drawn_for_a_small_slow_robot_keep_to_the_scaled_rules(small
 
 
 def test_an_evaluation_records_the_rules_its_episodes_were_drawn_by(small_slow):
-    models = SimpleNamespace(robot=small_slow, trajectory="states", diffusion_path="none", fingerprint="none")
+    models = SimpleNamespace(
+        robot=small_slow, trajectory="states", diffusion_path="none", fingerprint="none", device=torch.device("cpu")
+    )
     results = [EpisodeResult(0, "success", 3, 0.4, 0.4, 0, [0.0], [0.0], [1])]
     summary = evaluate(models, "static", PlannerConfig(), 1, runner=lambda *args, **kwargs: results)
     assert summary["scenario"] == "static"
