@@ -19,7 +19,6 @@ import argparse
 import ast
 import json
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +31,6 @@ from safediff.models.checkpoint import Models
 from safediff.planning import METHODS, MPC_METHODS, NEEDS_DYNAMICS, Planner, PlannerConfig, make_planner
 from safediff.planning.base import bind_environments
 from safediff.planning.methods import with_method_sampler
-from safediff.planning.samplers import SamplerSettings
 from safediff.reproduce.cells import recorded_settings
 
 
@@ -216,24 +214,18 @@ def main(argv: list[str] | None = None) -> None:
         device = torch_device(args.device)  # refused before any work
     except ValueError as error:
         parser.error(str(error))
-    config = with_method_sampler(
-        PlannerConfig(
-            method=args.method,
-            batch=args.batch,
-            warm_start=args.warm_start,
-            guide_steps=args.guide_steps,
-            trace=not args.eager,
-        ).with_settings(**parse_settings(args.setting))
-    )
-    configs = [config]
+    given = PlannerConfig(
+        method=args.method,
+        batch=args.batch,
+        warm_start=args.warm_start,
+        guide_steps=args.guide_steps,
+        trace=not args.eager,
+    ).with_settings(**parse_settings(args.setting))
+    # each resolved to its method's sampler where it names none
+    configs = [with_method_sampler(given)]
     if args.baseline:
-        configs.append(
-            with_method_sampler(
-                replace(config, denoising=SamplerSettings()).with_settings(
-                    **parse_settings(args.setting), **parse_settings(args.baseline)
-                )
-            )
-        )
+        configs.append(with_method_sampler(given.with_settings(**parse_settings(args.baseline))))
+    config = configs[0]
     print(
         f"device {describe(device)}; torch threads: {torch.get_num_threads()}; method {config.method}, "
         f"B = {config.batch}, sampler "

@@ -166,10 +166,9 @@ class Planner:
         else:
             unsafe = found.unsafe
         with timer("select"):
-            with torch.no_grad():
-                values = self.value(
-                    x[..., : self.state_dim], step.goals, torch.zeros(x.shape[0], dtype=torch.long, device=self.device)
-                ).reshape(step.count, -1)
+            values = self.value(
+                x[..., : self.state_dim], step.goals, torch.zeros(x.shape[0], dtype=torch.long, device=self.device)
+            ).reshape(step.count, -1)
             moved = self._moved(sampled, x).reshape(step.count, -1) if self.config.selection == "unmoved" else None
             chosen = select(values, unsafe, found.safe_steps, moved)
         with timer("decode"):

@@ -14,6 +14,7 @@ from dataclasses import dataclass, fields, is_dataclass
 from typing import Any
 
 from safediff.planning import PlannerConfig
+from safediff.planning.samplers import SamplerSettings
 
 
 @dataclass(frozen=True)
@@ -49,8 +50,9 @@ SETTING_RULES: dict[str, SettingRule] = {
     "selection": SettingRule(added=True),
     "sampler": SettingRule(added=True, before="ddpm"),  # resolved first (`methods.with_method_sampler`)
     **{
-        name: SettingRule(read_with=("sampler", "ddim"))
-        for name in ("ddim_steps", "ddim_level", "ddim_cold_steps", "ddim_eta", "ddim_unguided_last", "ddim_guide")
+        setting.name: SettingRule(read_with=("sampler", "ddim"))
+        for setting in fields(SamplerSettings)
+        if setting.name.startswith("ddim_")
     },
 }
 # The methods whose cells `read_by` describes; a method added later keys every setting: its
