@@ -115,13 +115,13 @@ def bare_passes(models: Models, config: PlannerConfig, repeats: int = 30) -> flo
     x = torch.randn(config.batch, models.horizon, planner.channels).to(device)
     goal = torch.zeros(config.batch, 2, device=device)
     steps = torch.zeros(config.batch, dtype=torch.long, device=device)
-    passes = planner.warm_start.warm_passes
-    guided = sum(planner.guidance.active(remaining) for remaining in range(passes)) * config.guide_steps
+    passes, distilled = planner.warm_start.warm_passes, planner.denoiser.distilled
+    guided = 0 if distilled else sum(map(planner.guidance.active, range(passes))) * config.guide_steps
 
     def once() -> None:
         with torch.no_grad():
             for _ in range(passes):
-                planner.unet(x, steps)
+                planner.unet(x, steps) if distilled is None else distilled(x, goal, steps)
             planner.value(x[..., : planner.state_dim], goal, steps)
         for _ in range(guided):
             point = x.detach().requires_grad_(True)
@@ -185,6 +185,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--checkpoints", type=Path, help="folder with one checkpoint folder per robot (default: the shipped models)"
     )
+    parser.add_argument(
+        "--robot", nargs="+", choices=sorted(envs.ROBOTS), help="the robots measured (default: every one with models)"
+    )
     parser.add_argument("--steps", type=int, default=30)
     parser.add_argument("--episodes", type=int, default=100)
     defaults = PlannerConfig()
@@ -238,7 +241,7 @@ def main(argv: list[str] | None = None) -> None:
         "settings": recorded_settings(config),
         "robots": {},
     }
-    for robot in envs.ROBOTS:
+    for robot in args.robot or envs.ROBOTS:
         folder = checkpoint_root(args.checkpoints) / robot
         if not folder.is_dir():
             print(f"\n{robot}: no models in {folder}, skipped (--checkpoints names the folder of every robot's)")

@@ -246,7 +246,11 @@ def _export_minari(args: argparse.Namespace) -> int:
 
 
 def _add_train(commands: argparse._SubParsersAction) -> None:
-    train = commands.add_parser("train", help="train a diffusion, value, inverse-dynamics or forward dynamics model")
+    train = commands.add_parser(
+        "train",
+        help="train a diffusion, value, inverse-dynamics or forward dynamics model, or distil the guided sampler into "
+        "one network pass",
+    )
     train.add_argument("model", choices=MODEL_KINDS)
     train.add_argument("--robot", required=True, help=ROBOT_HELP)
     train.add_argument(
@@ -282,6 +286,11 @@ def _add_train(commands: argparse._SubParsersAction) -> None:
         "--batch", type=int, help="batch per process (default: the preset's); N torchrun processes train on N x this"
     )
     train.add_argument("--resume", action="store_true", help="continue from <out>/<model>.resume.pt")
+    train.add_argument(
+        "--teacher",
+        type=Path,
+        help="distilled: the checkpoint folder of the diffusion and value models it learns from (default: --out)",
+    )
     _add_device(train)
     train.add_argument(
         "--overwrite", action="store_true", help="replace another run's model of this kind in --out (default: refuse)"
@@ -321,6 +330,7 @@ def _train(args: argparse.Namespace) -> int:
         resume=args.resume,
         overwrite=args.overwrite,
         device=args.device,
+        teacher=args.teacher,
     )
     if Processes.from_environment().main:  # under torchrun, one report
         print(f"best held-out loss {checkpoint.held_out_loss:.5f} at step {checkpoint.step}; checkpoint in {out}")

@@ -11,7 +11,7 @@ if TYPE_CHECKING:
     from envs import RobotSpec
 
 TRAJECTORY_KINDS = ("states", "states-actions")  # the paper's "w/ ID" and "w/o ID"
-MODEL_KINDS = ("diffusion", "value", "inverse-dynamics", "dynamics")
+MODEL_KINDS = ("diffusion", "value", "inverse-dynamics", "dynamics", "distilled")
 PREDICTIONS = ("epsilon", "x0")
 
 
@@ -128,6 +128,8 @@ PRESETS: dict[str, Preset] = {
             "value": TrainConfig(steps=8_000, batch=128, learning_rate=5e-4, eval_every=500),
             "inverse-dynamics": TrainConfig(steps=5_000, batch=256, learning_rate=1e-3, eval_every=500),
             "dynamics": TrainConfig(steps=5_000, batch=256, learning_rate=1e-3, eval_every=500),
+            # fine-tuned from the diffusion model, against its guided sampler's plans (docs/speed.md)
+            "distilled": TrainConfig(steps=4_000, batch=128, learning_rate=2e-4, eval_every=250),
         },
     ),
     "paper": Preset(

@@ -44,7 +44,7 @@ def data_file(tmp_path_factory):
 @pytest.fixture(scope="session")
 def smoke_models(tmp_path_factory) -> dict[str, Models]:
     """Point-mass models of every kind trained for seconds (the `smoke` preset), by trajectory kind,
-    with the forward dynamics model loaded."""
+    with the forward dynamics model loaded (and the plans of states' distilled model)."""
     smoke = preset("smoke")
     folder = tmp_path_factory.mktemp("checkpoints") / "point_mass"
     robot = envs.ROBOTS["point_mass"]
@@ -55,6 +55,7 @@ def smoke_models(tmp_path_factory) -> dict[str, Models]:
         ("value", None),
         ("inverse-dynamics", None),
         ("dynamics", None),
+        ("distilled", "states"),  # from the models above
     ):
         train(kind, robot, smoke, dataset, folder, trajectory=trajectory, progress=False)
     return {

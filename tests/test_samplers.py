@@ -1,5 +1,8 @@
-"""The samplers: DDIM against the DDPM it replaces, the method's own sampler, and the planner's
-guarantees, batching and determinism under every sampler setting."""
+"""The samplers: DDIM against the DDPM it replaces, the distilled model against the sampler it
+learns, the method's own sampler, and the planner's guarantees, batching and determinism under
+every sampler setting."""
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,7 +15,7 @@ from safediff.planning import Planner, PlannerConfig
 from safediff.planning.base import unsafe_regions
 from safediff.planning.methods import with_method_sampler
 from safediff.planning.regions import segment_distance, signed_distance
-from safediff.planning.samplers import DDIM, DDPM, Jump
+from safediff.planning.samplers import DDIM, DDPM, Distilled, Jump
 
 SCHEDULE = NoiseSchedule(DiffusionConfig(steps=20, prediction="epsilon", clip_denoised=True))
 ROBOT = envs.ROBOTS["point_mass"]
@@ -23,6 +26,7 @@ SAMPLER_SETTINGS = {
     "ddim two passes": dict(sampler="ddim", ddim_cold_steps=3),
     "ddim input guided": dict(sampler="ddim", ddim_steps=1, ddim_unguided_last=0, ddim_guide="input"),
     "ddim eta 1": dict(sampler="ddim", ddim_eta=1.0, ddim_unguided_last=1, ddim_steps=2),
+    "distilled": dict(sampler="distilled"),
 }
 
 
@@ -133,3 +137,42 @@ def test_batched_planning_equals_one_episode_at_a_time_under_every_sampler(smoke
 def test_bad_sampler_settings_are_refused_naming_the_range(smoke_models, settings, message):
     with pytest.raises(ValueError, match=message):
         Planner(smoke_models["states"], PlannerConfig(method="feasible").with_settings(**settings))
+
+
+def test_the_distilled_sampler_takes_one_distilled_pass_from_its_level_and_ddim_s_passes_elsewhere():
+    distilled = Distilled(SCHEDULE, eta=0.0, level=3)
+    assert distilled.jumps(3, 1) == [Jump(3, -1, distilled=True)]
+    assert distilled.jumps(19, 5) == DDIM(SCHEDULE, eta=0.0).jumps(19, 5)  # an episode's first step
+
+
+def test_the_distilled_sampler_plans_one_pass_of_the_distilled_model_without_guidance(smoke_models, monkeypatch):
+    """A warm-started control step takes one network pass, of the distilled model, and no value gradient."""
+    planner = Planner(
+        smoke_models["states"], PlannerConfig(method="feasible", batch=4).with_settings(sampler="distilled")
+    )
+    env = envs.load("point_mass", "dynamic", task_kwargs={"random": 1})
+    observation = env.reset().observation
+    planner.act([observation])  # from noise: DDIM's passes
+    passes = []
+    for name in ("unet", "distilled"):
+        network = getattr(planner.denoiser, name)
+        monkeypatch.setattr(planner.denoiser, name, lambda *a, n=network, name=name: passes.append(name) or n(*a))
+    value = planner.guidance.value
+    monkeypatch.setattr(planner.guidance, "value", lambda *a: passes.append("value") or value(*a))
+    planner.act([env.step(np.zeros(2)).observation])
+    assert passes == ["distilled"]
+    assert "guide" not in planner.last.timings
+
+
+def test_the_distilled_sampler_needs_a_distilled_model_of_these_models_and_this_sampler(smoke_models):
+    models = smoke_models["states"]
+    config = PlannerConfig(method="feasible").with_settings(sampler="distilled")
+    with pytest.raises(ValueError, match="needs distilled-states.pt beside the diffusion model"):
+        Planner(replace(models, distilled=None), config)
+    other_value = replace(models.value, weights={k: v + 1 for k, v in models.value.weights.items()})
+    with pytest.raises(ValueError, match="distilled from another diffusion or value model"):
+        Planner(replace(models, value=other_value), config)
+    with pytest.raises(
+        ValueError, match=r"learned another sampler than this configuration's: scale 100.0 \(asked: 50.0\)"
+    ):
+        Planner(models, config.with_settings(scale=50.0))

@@ -264,6 +264,7 @@ def evaluate(
         **({} if models.device.type == "cpu" else {"device": describe(models.device)}),
         "checkpoint": None if models.diffusion_path is None else str(models.diffusion_path),
         "models": models.fingerprint,
+        **({"distilled_model": models.fingerprint_of("distilled")} if config.denoising.sampler == "distilled" else {}),
         **({} if method.source is None else {"method_source": method.source}),
         **protocol_record(layouts, terminate_on_collision, perturb),
     }

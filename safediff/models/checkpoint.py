@@ -29,14 +29,17 @@ from safediff.config import (
 )
 from safediff.devices import torch_device
 from safediff.models.normaliser import Normaliser
-from safediff.models.networks import ForwardDynamics, InverseDynamics, TemporalUNet, ValueNetwork
+from safediff.models.networks import ForwardDynamics, GoalConditionedUNet, InverseDynamics, TemporalUNet, ValueNetwork
 
 FORMAT = "safediff-checkpoint/1"
 
 
+TRAJECTORY_MODELS = ("diffusion", "distilled")  # the model kinds of a trajectory kind, which names their files
+
+
 def checkpoint_name(kind: str, trajectory: str | None = None) -> str:
-    """File stem of a model: diffusion-states, diffusion-states-actions, value, inverse-dynamics, dynamics."""
-    return f"diffusion-{trajectory}" if kind == "diffusion" else kind
+    """File stem of a model: diffusion-states, diffusion-states-actions, distilled-states, value, ..."""
+    return f"{kind}-{trajectory}" if kind in TRAJECTORY_MODELS else kind
 
 
 def channels(robot: envs.RobotSpec, trajectory: str) -> int:
@@ -46,6 +49,8 @@ def channels(robot: envs.RobotSpec, trajectory: str) -> int:
 def build_network(kind: str, robot: envs.RobotSpec, horizon: int, trajectory: str | None, config: dict) -> nn.Module:
     if kind == "diffusion":
         return TemporalUNet(channels(robot, trajectory), UNetConfig(**_tuples(config["unet"])))
+    if kind == "distilled":
+        return GoalConditionedUNet(channels(robot, trajectory), UNetConfig(**_tuples(config["unet"])))
     if kind == "value":
         value = config["value"]
         return ValueNetwork(
@@ -157,6 +162,8 @@ class Models:
     inverse_dynamics: Checkpoint | None
     diffusion_path: Path | None
     dynamics: Checkpoint | None = None  # the forward model, for methods that roll plans out
+    # The guided sampler distilled into one pass (`safediff train distilled`), where the folder has one.
+    distilled: Checkpoint | None = None
     # Where the planners build the networks and plan; the checkpoints' weights stay on the CPU as read.
     device: torch.device = field(default_factory=lambda: torch.device("cpu"))
 
@@ -175,7 +182,15 @@ class Models:
             else None
         )
         forward = Checkpoint.load(folder / "dynamics.pt", kind="dynamics", robot=robot) if dynamics else None
-        return cls(envs.robot_spec(robot), trajectory, diffusion, value, inverse, diffusion_path, forward)
+        distilled_path = folder / f"{checkpoint_name('distilled', trajectory)}.pt"
+        distilled = (
+            Checkpoint.load(
+                distilled_path, kind="distilled", robot=robot, horizon=diffusion.horizon, trajectory=trajectory
+            )
+            if distilled_path.is_file()
+            else None
+        )
+        return cls(envs.robot_spec(robot), trajectory, diffusion, value, inverse, diffusion_path, forward, distilled)
 
     def to(self, device: torch.device | str) -> Models:
         """The same models, planned with on `device` (`safediff.devices.torch_device` checks it)."""

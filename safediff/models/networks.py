@@ -1,5 +1,6 @@
 """The networks of the paper (section VI-B): Diffuser's temporal U-Net, the value model that
-shares its encoder, and the inverse-dynamics MLP.
+shares its encoder, and the inverse-dynamics MLP; and ours: the goal-conditioned U-Net a
+guided sampler is distilled into, and the forward-dynamics MLP.
 
 Trajectories are tensors (batch, horizon, channels). The U-Net halves the horizon at every
 level with a strided convolution (rounding up) and crops the upsampled features back to the
@@ -95,11 +96,12 @@ class Encoder(nn.Module):
 
 
 class TemporalUNet(nn.Module):
-    """Predicts noise or the clean trajectory from a noisy trajectory and its diffusion step."""
+    """Predicts noise or the clean trajectory from a noisy trajectory and its diffusion step.
+    `inputs`: channels read, where more than the `channels` predicted."""
 
-    def __init__(self, channels: int, config: UNetConfig):
+    def __init__(self, channels: int, config: UNetConfig, inputs: int | None = None):
         super().__init__()
-        self.encoder = Encoder(channels, config)
+        self.encoder = Encoder(inputs or channels, config)
         widths, time_dim = self.encoder.widths, config.width
         block = lambda a, b: ResidualBlock(a, b, time_dim, config.kernel, config.groups)  # noqa: E731
         self.middle = nn.ModuleList([block(widths[-1], widths[-1]), block(widths[-1], widths[-1])])
@@ -129,6 +131,34 @@ class TemporalUNet(nn.Module):
             x = x[..., : skips[-1].shape[-1]]
         x = torch.cat([x, skips.pop()], dim=1)
         return self.head(x).transpose(1, 2)
+
+
+class GoalConditionedUNet(nn.Module):
+    """The temporal U-Net with the goal as two extra input channels at every time step (as the
+    value model reads it): what a value-guided sampler is distilled into, since the guidance it
+    replaces is the goal's."""
+
+    def __init__(self, channels: int, config: UNetConfig):
+        super().__init__()
+        self.unet = TemporalUNet(channels, config, inputs=channels + 2)
+
+    def forward(self, trajectory: torch.Tensor, goal: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
+        goal_channels = goal[:, None, :].expand(-1, trajectory.shape[1], -1)
+        return self.unet(torch.cat([trajectory, goal_channels], dim=-1), steps)
+
+    @torch.no_grad()
+    def start_from(self, unet: TemporalUNet) -> None:
+        """The U-Net's weights, the goal read with zero weights: it starts as the U-Net itself."""
+        own, given = self.unet.state_dict(), unet.state_dict()
+        for name, weight in own.items():
+            weight.zero_()
+            if name not in given:  # a skip the U-Net's input did not need (as many channels as its width)
+                if name.endswith("weight"):
+                    weight[:, :, 0].copy_(torch.eye(*weight.shape[:2]))
+            elif weight.shape == given[name].shape:
+                weight.copy_(given[name])
+            else:  # a layer that reads the input: the goal's channels come last
+                weight[:, : given[name].shape[1]].copy_(given[name])
 
 
 class ValueNetwork(nn.Module):

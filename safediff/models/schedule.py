@@ -56,14 +56,17 @@ class NoiseSchedule:
         """What the network is trained to predict."""
         return noise if self.config.prediction == "epsilon" else x0
 
-    def predicted_x0(self, xk: torch.Tensor, steps: torch.Tensor, output: torch.Tensor) -> torch.Tensor:
+    def predicted_x0(
+        self, xk: torch.Tensor, steps: torch.Tensor, output: torch.Tensor, clip: bool = True
+    ) -> torch.Tensor:
+        """x_0 from the network's output, clipped to [-1, 1] where the configuration says so and `clip`."""
         if self.config.prediction == "epsilon":
             x0 = (xk - self._at(self.sqrt_one_minus_cumprod, steps, xk) * output) / self._at(
                 self.sqrt_cumprod, steps, xk
             )
         else:
             x0 = output
-        return x0.clamp(-1, 1) if self.config.clip_denoised else x0
+        return x0.clamp(-1, 1) if self.config.clip_denoised and clip else x0
 
     def posterior(self, x0: torch.Tensor, xk: torch.Tensor, steps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean and log variance of q(x_k-1 | x_k, x_0)."""

@@ -68,11 +68,16 @@ class WarmStart:
 
 
 class Denoiser:
-    """The U-Net's prediction turned by the sampler into the mean and log variance of the next, less noisy plan."""
+    """The U-Net's prediction turned by the sampler into the mean and log variance of the next, less
+    noisy plan; a distilled jump's prediction is the distilled model's, which reads the goals."""
 
-    def __init__(self, unet: torch.nn.Module, sampler: Sampler):
-        self.unet, self.sampler = unet, sampler
+    def __init__(self, unet: torch.nn.Module, sampler: Sampler, distilled: torch.nn.Module | None = None):
+        self.unet, self.sampler, self.distilled = unet, sampler, distilled
 
-    def __call__(self, x: torch.Tensor, jump: Jump) -> tuple[torch.Tensor, torch.Tensor]:
+    def __call__(
+        self, x: torch.Tensor, jump: Jump, goals: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        levels = torch.full((x.shape[0],), jump.level, device=x.device)
         with torch.no_grad():
-            return self.sampler.step(x, jump, self.unet(x, torch.full((x.shape[0],), jump.level, device=x.device)))
+            output = self.distilled(x, goals, levels) if jump.distilled else self.unet(x, levels)
+            return self.sampler.step(x, jump, output)

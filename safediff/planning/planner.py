@@ -18,11 +18,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from safediff.models.checkpoint import Models, channels
+from safediff.models.checkpoint import Models, channels, checkpoint_name
 from safediff.models.schedule import NoiseSchedule
 from safediff.planning.base import PlanRecord, clearance, episode_observations, forward_model, prepare, unsafe_regions
 from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import Denoiser, EpisodeNoise, WarmStart
+from safediff.planning.distillation import teacher_fingerprint, teacher_settings
 from safediff.planning.feasibility import RescaledActions
 from safediff.planning.guidance import ValueGuidance
 from safediff.planning.methods import diffusion_method, with_method_sampler
@@ -48,14 +49,14 @@ class Planner:
         self.state_dim, self.channels = self.robot.state_dim, channels(self.robot, models.trajectory)
         self.shape = (config.batch, models.horizon, self.channels)
         self.device = device = models.device  # every tensor of a control step lives there; its results come back
-        plans, steps = (
+        plans, steps_of_plans = (
             torch.zeros(self.shape, device=device),
             torch.zeros(config.batch, dtype=torch.long, device=device),
         )
         states, goals = plans[..., : self.state_dim], torch.zeros(config.batch, 2, device=device)
-        self.unet = prepare(models.diffusion.network(device), (plans, steps), config.trace, freeze=True)
+        self.unet = prepare(models.diffusion.network(device), (plans, steps_of_plans), config.trace, freeze=True)
         self.value = prepare(
-            models.value.network(device), (states, goals, steps), config.trace, freeze=False
+            models.value.network(device), (states, goals, steps_of_plans), config.trace, freeze=False
         )  # guidance differentiates it
         inverse = models.inverse_dynamics and prepare(
             models.inverse_dynamics.network(device), (states[:, 0], states[:, 0]), config.trace, freeze=True
@@ -68,17 +69,21 @@ class Planner:
 
         self.noise = EpisodeNoise(seeds, device)
         denoising, steps = config.denoising, self.schedule.steps
-        self.sampler = sampler_for(denoising.sampler, self.schedule, denoising.ddim_eta)
+        distilled = denoising.sampler == "distilled"
+        level = self._distilled_level(models, config) if distilled else denoising.ddim_level
+        self.sampler = sampler_for(denoising.sampler, self.schedule, denoising.ddim_eta, level)
         if denoising.sampler == "ddpm":
             self.warm_start = WarmStart(self.schedule, config.warm_start - 1, config.warm_start, steps, len(seeds))
             unguided_last = config.unguided_last
-        else:
-            self.warm_start = WarmStart(
-                self.schedule, denoising.ddim_level, denoising.ddim_steps, denoising.ddim_cold_steps, len(seeds)
-            )
+        else:  # the distilled model's warm start: one pass of it from the level it learned
+            passes = 1 if distilled else denoising.ddim_steps
+            self.warm_start = WarmStart(self.schedule, level, passes, denoising.ddim_cold_steps, len(seeds))
             unguided_last = denoising.ddim_unguided_last
-        self.guide_input = denoising.sampler == "ddim" and denoising.ddim_guide == "input"
-        self.denoiser = Denoiser(self.unet, self.sampler)
+        self.guide_input = denoising.sampler != "ddpm" and denoising.ddim_guide == "input"
+        student = distilled and prepare(
+            models.distilled.network(device), (plans, goals, steps_of_plans), config.trace, freeze=True
+        )
+        self.denoiser = Denoiser(self.unet, self.sampler, student or None)
         self.guidance = ValueGuidance(self.value, self.state_dim, config, self.schedule, unguided_last)
         action_set = ActionSetProjection(self.robot, action_normaliser)
         projection = ProjectPositions(
@@ -98,6 +103,31 @@ class Planner:
         self.first_action = FirstAction(self.robot, inverse, action_normaliser)
         self.position = list(self.robot.position_indices)
         self.last: PlanRecord | None = None
+
+    @staticmethod
+    def _distilled_level(models: Models, config: PlannerConfig) -> int:
+        """The noise level the distilled model learned to plan from, once it is checked to be of these
+        models and of this configuration's sampler."""
+        student = models.distilled
+        if student is None:
+            raise ValueError(
+                f"sampler distilled needs {checkpoint_name('distilled', models.trajectory)}.pt beside the diffusion "
+                f"model in {models.diffusion_path.parent}: train one with `safediff train distilled --robot "
+                f"{models.robot.name}`"
+            )
+        if student.extra["teacher"] != teacher_fingerprint(models):
+            raise ValueError(
+                "the distilled model was distilled from another diffusion or value model than these: distil it "
+                "again from them"
+            )
+        settings, learned = teacher_settings(config), student.extra["sampler"]
+        differ = {name: (learned[name], asked) for name, asked in settings.items() if learned.get(name) != asked}
+        if differ:
+            raise ValueError(
+                "the distilled model learned another sampler than this configuration's: "
+                + ", ".join(f"{name} {was} (asked: {asked})" for name, (was, asked) in differ.items())
+            )
+        return learned["ddim_level"]
 
     def _forward_model(self, models: Models) -> torch.nn.Module:
         """The forward dynamics model on normalised plans: their states' scaling, and their actions'."""
@@ -142,12 +172,12 @@ class Planner:
             jumps = self.sampler.jumps(level, passes)
         # `remaining`: the passes after this one, which stages and guidance count from the end (DDPM: the level).
         for remaining, jump in zip(reversed(range(passes)), jumps):
-            guided = self.guidance.active(remaining)
+            guided = self.guidance.active(remaining) and not jump.distilled
             if guided and self.guide_input:
                 with timer("guide"):
                     x = self.guidance(x, jump, step, noisy=True)
             with timer("denoise"):
-                mean, log_variance = self.denoiser(x, jump)
+                mean, log_variance = self.denoiser(x, jump, step.goals)
             if guided and not self.guide_input:
                 with timer("guide"):
                     mean = self.guidance(mean, jump, step)

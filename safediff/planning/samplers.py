@@ -1,6 +1,7 @@
 """How a control step walks down the noise levels: the paper's DDPM sampler, one level per network
-pass, or DDIM's (Song, Meng and Ermon 2021), which jumps between levels of the same trained model
-and so plans with fewer passes.
+pass, DDIM's (Song, Meng and Ermon 2021), which jumps between levels of the same trained model
+and so plans with fewer passes, or one pass of a model distilled from the guided DDIM sampler
+(`safediff.planning.distillation`), which needs no guidance.
 
 A sampler lists the jumps of a control step (`jumps`) and turns the U-Net's output at a jump's
 level into the mean and log variance of the plan at the level it lands on (`step`). The noise
@@ -19,7 +20,7 @@ import torch
 from safediff.models.schedule import NoiseSchedule
 from safediff.planning.settings import as_floats, check_limits, check_numbers
 
-SAMPLERS = ("ddpm", "ddim")
+SAMPLERS = ("ddpm", "ddim", "distilled")
 DDIM_GUIDES = ("mean", "input")
 
 
@@ -32,8 +33,9 @@ class SamplerSettings:
         default=None,
         metadata={
             "help": "ddpm, the paper's: one network pass per noise level, warm_start of them after the first "
-            "control step; ddim: jumps between levels, ddim_steps passes; default: the method's (ddim for "
-            "feasible, ddpm for the others)",
+            "control step; ddim: jumps between levels, ddim_steps passes; distilled: after the first control "
+            "step, one pass of the distilled model (distilled-states.pt, `safediff train distilled`) and no "
+            "guidance, the first step as ddim; default: the method's (ddim for feasible, ddpm for the others)",
             "choices": SAMPLERS,
         },
     )
@@ -80,10 +82,12 @@ class SamplerSettings:
 
 @dataclass(frozen=True)
 class Jump:
-    """One network pass: from the noise level `level` to `to` (-1: the clean plan)."""
+    """One network pass: from the noise level `level` to `to` (-1: the clean plan). `distilled`:
+    a pass of the distilled model, whose plan is the guided sampler's, so it is not guided again."""
 
     level: int
     to: int
+    distilled: bool = False
 
 
 class Sampler(Protocol):
@@ -136,5 +140,23 @@ class DDIM:
         return mean, torch.full((x.shape[0], 1, 1), math.log(max(variance, 1e-20)), device=x.device)
 
 
-def sampler_for(name: str, schedule: NoiseSchedule, eta: float) -> Sampler:
-    return DDPM(schedule) if name == "ddpm" else DDIM(schedule, eta)
+class Distilled(DDIM):
+    """DDIM, but from the level the distilled model learned (`level`) one pass of it to the clean
+    plan: its output is the noise that takes its input to the guided sampler's plan, and DDIM's
+    jump to the clean plan (deterministic at any eta) turns it into that plan."""
+
+    def __init__(self, schedule: NoiseSchedule, eta: float, level: int):
+        super().__init__(schedule, eta)
+        self.level = level
+
+    def jumps(self, start: int, passes: int) -> list[Jump]:
+        if start == self.level and passes == 1:
+            return [Jump(start, -1, distilled=True)]
+        return super().jumps(start, passes)
+
+
+def sampler_for(name: str, schedule: NoiseSchedule, eta: float, distilled_level: int = 0) -> Sampler:
+    """`distilled_level`: the level the distilled model learned, for the distilled sampler."""
+    if name == "ddpm":
+        return DDPM(schedule)
+    return DDIM(schedule, eta) if name == "ddim" else Distilled(schedule, eta, distilled_level)

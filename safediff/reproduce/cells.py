@@ -24,13 +24,13 @@ class SettingRule:
     `read_by`: the methods (of `KEYED_METHODS`) that read it; it enters only their cells' keys.
     `added`: added after results were written, `before` (default: its default) doing what the
     planner did before it: it is recorded, and enters a key, only away from `before`, so older
-    cells keep their names. `read_with`: (setting, value) where it is read only when that other
-    setting has that value (the DDIM sampler's settings); it is recorded only then, and then always."""
+    cells keep their names. `read_with`: (setting, values) where it is read only when that other
+    setting has one of those values (the DDIM sampler's settings); it is recorded only then, and then always."""
 
     read_by: tuple[str, ...] | None = None  # None: every method
     added: bool = False
     before: Any = None
-    read_with: tuple[str, Any] | None = None
+    read_with: tuple[str, tuple[Any, ...]] | None = None
 
 
 _MPC = ("mppi", "oracle")
@@ -50,7 +50,7 @@ SETTING_RULES: dict[str, SettingRule] = {
     "selection": SettingRule(added=True),
     "sampler": SettingRule(added=True, before="ddpm"),  # resolved first (`methods.with_method_sampler`)
     **{
-        setting.name: SettingRule(read_with=("sampler", "ddim"))
+        setting.name: SettingRule(read_with=("sampler", ("ddim", "distilled")))
         for setting in fields(SamplerSettings)
         if setting.name.startswith("ddim_")
     },
@@ -82,7 +82,7 @@ def recorded_settings(config: PlannerConfig) -> dict:
         rule = SETTING_RULES.get(name, SettingRule())
         if rule.read_with is not None:
             other, needed = rule.read_with
-            return settings[other][0] == needed
+            return settings[other][0] in needed
         # None: the method's own (the sampler), as before the setting existed
         return not (rule.added and value in (None, default if rule.before is None else rule.before))
 

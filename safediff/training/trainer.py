@@ -36,10 +36,12 @@ import envs
 from safediff.config import TRAJECTORY_KINDS, Preset, TrainConfig
 from safediff.data.dataset import Dataset
 from safediff.training.distributed import Processes
-from safediff.models.checkpoint import Checkpoint, atomic_save, build_network, checkpoint_name, read
+from safediff.models.checkpoint import Checkpoint, Models, atomic_save, build_network, checkpoint_name, read
 from safediff.models.normaliser import Normaliser
 from safediff.models.schedule import NoiseSchedule
 from safediff.paths import check_output_folder, check_replaceable
+from safediff.planning.denoising import shift_plans
+from safediff.planning.distillation import GuidedSampler
 from safediff import figures
 
 NEAR_GOAL_SPREAD = 1.0  # m, spread of the value model's goals drawn near a window's path
@@ -87,6 +89,17 @@ class Rows:
         """The rows of the windows of `horizon` steps that start at `first`, one window a line."""
         return first[:, None] + torch.arange(self.horizon, device=first.device)
 
+    def goals(self, random: np.random.Generator, first: torch.Tensor) -> torch.Tensor:
+        """Goals (m) for the windows that start at `first`: half uniform over the arena, half near a
+        point of the window's own path (the value model's, `Value`)."""
+        arena, count = self.robot.arena, len(first)
+        uniform = random.uniform(-arena, arena, size=(count, 2))
+        offsets = torch.as_tensor(random.integers(self.horizon, size=count), device=first.device)
+        on_path = self.positions[first + offsets]
+        near = np.clip(on_path.cpu().numpy() + random.normal(0.0, NEAR_GOAL_SPREAD, size=uniform.shape), -arena, arena)
+        goals = np.where(random.random(count)[:, None] < 0.5, near, uniform)
+        return torch.as_tensor(goals, dtype=torch.float32, device=first.device)
+
     def noise_steps(self, size: int, generator: torch.Generator) -> torch.Tensor:
         """Diffusion steps k drawn uniformly, one per window."""
         return torch.randint(0, self.schedule.steps, (size,), generator=generator).to(self.states.device)
@@ -100,7 +113,7 @@ class Objective(ABC):
     sections: tuple[str, ...] = ()  # preset sections recorded besides RECORDED_SECTIONS
     of_trajectories = False  # whether the model is of a trajectory kind (TRAJECTORY_KINDS)
 
-    def __init__(self, rows: Rows, trajectory: str | None = None):
+    def __init__(self, rows: Rows, trajectory: str | None = None, teacher: Path | None = None):
         self.rows, self.trajectory = rows, trajectory
 
     def length(self) -> int:
@@ -115,6 +128,13 @@ class Objective(ABC):
 
     def extra(self) -> dict:
         return {}
+
+    def recorded(self) -> dict:
+        """What its runs record besides the preset's sections, and resume only with."""
+        return {}
+
+    def start(self, network: nn.Module) -> None:
+        """Set the network's first weights; the default keeps its random ones."""
 
 
 class Diffusion(Objective):
@@ -160,7 +180,7 @@ class Value(Objective):
     def draw(self, first: torch.Tensor, random: np.random.Generator, generator: torch.Generator) -> Batch:
         rows, steps = self.rows.window(first), self.rows.noise_steps(len(first), generator)
         arena, positions = self.rows.robot.arena, self.rows.positions
-        goal = torch.as_tensor(self._goals(random, first.cpu().numpy()), dtype=torch.float32, device=first.device)
+        goal = self.rows.goals(random, first)
         distance = ((positions[rows] - goal[:, None]) ** 2).sum(-1)
         states = self.rows.states[rows]
         return {
@@ -170,16 +190,6 @@ class Value(Objective):
             "target": -distance.mean(-1).sqrt() / arena,
             "noise": torch.randn(states.shape, generator=generator).to(states.device),
         }
-
-    def _goals(self, random: np.random.Generator, first: np.ndarray) -> np.ndarray:
-        """Half uniform over the arena, half near a point of the window's own path."""
-        arena, positions = self.rows.robot.arena, self.rows.positions
-        uniform = random.uniform(-arena, arena, size=(len(first), 2))
-        on_path = positions[
-            torch.as_tensor(first + random.integers(self.rows.horizon, size=len(first)), device=positions.device)
-        ]
-        near = np.clip(on_path.cpu().numpy() + random.normal(0.0, NEAR_GOAL_SPREAD, size=uniform.shape), -arena, arena)
-        return np.where(random.random(len(first))[:, None] < 0.5, near, uniform)
 
     def loss(self, network: nn.Module, batch: Batch) -> torch.Tensor:
         noisy = self.rows.schedule.noise(batch["states"], batch["steps"], batch["noise"])
@@ -216,11 +226,71 @@ class Dynamics(Transition):
         return ((network(batch["state"], batch["action"]) - batch["next_state"]) ** 2).mean()
 
 
+class Distillation(Objective):
+    """A goal-conditioned U-Net learns in one pass the plan the guided DDIM sampler (`GuidedSampler`,
+    `feasible`'s defaults) makes from the diffusion and value models in the `teacher` folder. Its
+    inputs are what the planner's warm start gives it: windows noised to the sampler's level, each
+    with a goal drawn as the value model's; and, for half the windows, the sampler's plan shifted by
+    one step and noised again, as the next control step starts from it. It predicts the noise
+    that takes its input to the sampler's plan, so it starts as the U-Net's own one-pass DDIM jump
+    (its weights, `GoalConditionedUNet.start_from`), and is scored on the plans, less their given
+    first state."""
+
+    of_trajectories = True
+
+    def __init__(self, rows: Rows, trajectory: str | None = None, teacher: Path | None = None):
+        super().__init__(rows, trajectory)
+        models = Models.load(teacher, rows.robot.name, trajectory).to(rows.states.device)
+        if models.horizon != rows.horizon:
+            raise ValueError(
+                f"the teacher in {teacher} plans {models.horizon} steps, the preset {rows.horizon}: distil with the "
+                "teacher's preset"
+            )
+        self.sampler = GuidedSampler(models)
+
+    def draw(self, first: torch.Tensor, random: np.random.Generator, generator: torch.Generator) -> Batch:
+        rows, sampler = self.rows.window(first), self.sampler
+        x0 = self.rows.states[rows]
+        if self.trajectory == "states-actions":
+            x0 = torch.cat([x0, self.rows.actions[rows]], dim=-1)
+        goals = self.rows.goals(random, first) * sampler.goal_scale
+        noise = torch.randn((2, *x0.shape), generator=generator).to(x0.device)
+        noisy = self._noised(x0, noise[0])
+        plans = sampler(noisy, goals)
+        again = torch.as_tensor(random.random(len(first)) < 0.5, device=x0.device)
+        noisy[again] = self._noised(shift_plans(plans[again]), noise[1][again])
+        plans[again] = sampler(noisy[again], goals[again])
+        return {"noisy": noisy, "goals": goals, "plans": plans}
+
+    def _noised(self, plans: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """The plans at the sampler's level, their first state given."""
+        levels = torch.full((len(plans),), self.sampler.level, device=plans.device)
+        noisy = self.rows.schedule.noise(plans, levels, noise)
+        noisy[:, 0, : self.rows.robot.state_dim] = plans[:, 0, : self.rows.robot.state_dim]
+        return noisy
+
+    def loss(self, network: nn.Module, batch: Batch) -> torch.Tensor:
+        noisy = batch["noisy"]
+        levels = torch.full((len(noisy),), self.sampler.level, device=noisy.device)
+        plans = self.rows.schedule.predicted_x0(noisy, levels, network(noisy, batch["goals"], levels), clip=False)
+        return ((plans - batch["plans"])[:, 1:] ** 2).mean()
+
+    def start(self, network: nn.Module) -> None:
+        network.start_from(self.sampler.unet)
+
+    def recorded(self) -> dict:
+        return {"distillation": {"sampler": self.sampler.settings, "teacher": self.sampler.fingerprint}}
+
+    def extra(self) -> dict:
+        return {"sampler": self.sampler.settings, "teacher": self.sampler.fingerprint}
+
+
 OBJECTIVES: dict[str, type[Objective]] = {
     "diffusion": Diffusion,
     "value": Value,
     "inverse-dynamics": InverseDynamics,
     "dynamics": Dynamics,
+    "distilled": Distillation,
 }
 
 
@@ -340,7 +410,7 @@ def _recorded(preset: Preset, settings: TrainConfig, objective: Objective) -> di
     """The configuration a run records, in its checkpoints and resume state, and resumes only with."""
     sections = {name: asdict(getattr(preset, name)) for name in RECORDED_SECTIONS}
     own = {name: asdict(getattr(preset, name)) for name in objective.sections}
-    return {"preset": preset.name, **sections, "training": asdict(settings), **own}
+    return {"preset": preset.name, **sections, "training": asdict(settings), **own, **objective.recorded()}
 
 
 def _random_stream(seed: int, processes: Processes, step: int = 0) -> np.random.Generator:
@@ -361,11 +431,13 @@ def train(
     progress: bool = True,
     overwrite: bool = False,
     device: str = "cpu",
+    teacher: Path | None = None,
 ) -> Checkpoint:
     """Train one model into `out`. Files there that this run did not make (another run's
     checkpoint, curves or resume state) are replaced only with `overwrite`; `resume` continues
     the run whose `<name>.resume.pt` is there. The shipped checkpoints are never written.
-    `device` "cuda" trains on the GPU (under torchrun, the local rank's); checkpoints hold CPU weights."""
+    `device` "cuda" trains on the GPU (under torchrun, the local rank's); checkpoints hold CPU weights.
+    `teacher`: the folder of the models a distilled model learns from (default: `out`)."""
     trajectory = _trajectory_of(kind, trajectory)
     out = Path(out)
     dataset.check(robot)
@@ -385,11 +457,13 @@ def train(
     horizon = preset.horizon(robot)
     processes = Processes.from_environment()
     device = processes.start(device)
-    objective = OBJECTIVES[kind](Rows.of(robot, dataset, horizon, NoiseSchedule(preset.diffusion), device), trajectory)
+    rows = Rows.of(robot, dataset, horizon, NoiseSchedule(preset.diffusion), device)
+    objective = OBJECTIVES[kind](rows, trajectory, Path(teacher or out))
     batches = Batches(objective, dataset, processes)
     config = _recorded(preset, settings, objective)
     torch.manual_seed(settings.seed)
     network = build_network(kind, robot, horizon, trajectory, config).to(device)
+    objective.start(network)
     ema = copy.deepcopy(network).requires_grad_(False)
     optimiser = torch.optim.Adam(network.parameters(), lr=settings.learning_rate)
     random = _random_stream(settings.seed, processes)
