@@ -121,7 +121,7 @@ def bare_passes(models: Models, config: PlannerConfig, repeats: int = 30) -> flo
     def once() -> None:
         with torch.no_grad():
             for _ in range(passes):
-                planner.unet(x, steps) if distilled is None else distilled(x, goal, steps)
+                planner.unet(x, steps) if distilled is None else distilled(x, goal)
             planner.value(x[..., : planner.state_dim], goal, steps)
         for _ in range(guided):
             point = x.detach().requires_grad_(True)
@@ -224,30 +224,24 @@ def main(argv: list[str] | None = None) -> None:
         guide_steps=args.guide_steps,
         trace=not args.eager,
     ).with_settings(**parse_settings(args.setting))
-    # each resolved to its method's sampler where it names none
-    configs = [with_method_sampler(given)]
-    if args.baseline:
-        configs.append(with_method_sampler(given.with_settings(**parse_settings(args.baseline))))
-    config = configs[0]
+    given_configs = [given, *([given.with_settings(**parse_settings(args.baseline))] if args.baseline else [])]
     print(
-        f"device {describe(device)}; torch threads: {torch.get_num_threads()}; method {config.method}, "
-        f"B = {config.batch}, sampler "
-        f"{config.denoising.sampler}, {config.guide_steps} guide steps, {'eager' if args.eager else 'traced'}"
+        f"device {describe(device)}; torch threads: {torch.get_num_threads()}; method {given.method}, "
+        f"B = {given.batch}, {given.guide_steps} guide steps, {'eager' if args.eager else 'traced'}"
         + (f"; baseline: {' '.join(args.baseline)}" if args.baseline else "")
     )
-    record = {
-        "threads": torch.get_num_threads(),
-        "device": describe(device),
-        "settings": recorded_settings(config),
-        "robots": {},
-    }
+    record = {"threads": torch.get_num_threads(), "device": describe(device), "robots": {}}
     for robot in args.robot or envs.ROBOTS:
         folder = checkpoint_root(args.checkpoints) / robot
         if not folder.is_dir():
             print(f"\n{robot}: no models in {folder}, skipped (--checkpoints names the folder of every robot's)")
             continue
         models = Models.load(folder, robot, "states", dynamics=args.method in NEEDS_DYNAMICS).to(device)
-        measured = [{} for _ in configs]
+        # each resolved to its method's sampler where it names none, as these models have it
+        configs = [with_method_sampler(each, models) for each in given_configs]
+        config = configs[0]
+        print(f"\n{robot}: sampler {' against '.join(c.denoising.sampler for c in configs)}")
+        measured = [{"settings": recorded_settings(each)} for each in configs]
         for numbers, (total, parts) in zip(measured, control_step_parts(models, configs, args.steps)):
             numbers |= {"step_ms": total * 1e3, "stages_ms": {name: seconds * 1e3 for name, seconds in parts.items()}}
         if config.method not in MPC_METHODS:  # the MPC methods run no diffusion network

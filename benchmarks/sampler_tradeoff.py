@@ -27,7 +27,6 @@ from safediff.figures import pyplot, save
 from safediff.models.checkpoint import Models
 from safediff.paths import checkpoint_root
 from safediff.planning import PlannerConfig
-from safediff.planning.methods import with_method_sampler
 from safediff.reproduce.cells import recorded_settings
 
 
@@ -49,12 +48,13 @@ SETTINGS = {
     "ddim from 1 (1, 1)": ddim(1, 1, 1),
     "ddim from 2, input guided (1, 1)": ddim(1, 2, 1, ddim_guide="input"),
     "ddim from 2, s 200 (1, 1)": ddim(1, 2, 1, scale=200.0),
+    "distilled from 3 (1, 0)": dict(sampler="distilled"),
 }
 ROBOTS = ("point_mass", "quadrotor2d")
 
 
 def config_of(name: str) -> PlannerConfig:
-    return with_method_sampler(PlannerConfig(method="feasible").with_settings(**SETTINGS[name]))
+    return PlannerConfig(method="feasible").with_settings(**SETTINGS[name])  # each names its sampler
 
 
 def slug(name: str) -> str:

@@ -13,7 +13,8 @@ from safediff.data.dataset import Dataset
 from safediff.models.checkpoint import Checkpoint
 from safediff.models.networks import GoalConditionedUNet, TemporalUNet
 from safediff.planning import Planner, PlannerConfig
-from safediff.planning.distillation import GuidedSampler
+from safediff.planning.base import prepare
+from safediff.planning.distillation import AtLevel, GuidedSampler
 from safediff.training.trainer import Distillation, Rows
 from safediff.models.schedule import NoiseSchedule
 
@@ -30,6 +31,16 @@ def test_the_distilled_model_starts_as_the_u_net_it_is_distilled_from(channels, 
     student.start_from(unet)
     x, goals, steps = torch.randn(5, 12, channels), 3 * torch.randn(5, 2), torch.tensor([0, 3, 7, 12, 19])
     torch.testing.assert_close(student(x, goals, steps), unet(x, steps), atol=1e-5, rtol=1e-5)
+
+
+def test_the_distilled_model_at_its_level_traced_is_the_model_at_that_level(smoke_models):
+    """Its step embedding computed once for the batch and folded into the traced network: the same
+    numbers to float32 rounding."""
+    network = smoke_models["states"].distilled.network()
+    x, goals = torch.randn(6, smoke_models["states"].horizon, 4), torch.randn(6, 2)
+    traced = prepare(AtLevel(network, 3), (x, goals), trace=True, freeze=True)
+    with torch.no_grad():
+        torch.testing.assert_close(traced(x, goals), network(x, goals, torch.full((6,), 3)), atol=1e-5, rtol=1e-5)
 
 
 def test_the_sampler_distilled_is_the_planner_s_denoising_without_safety_stages(smoke_models):

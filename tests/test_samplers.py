@@ -82,11 +82,16 @@ def test_ddim_with_ddpm_s_levels_and_noise_plans_as_ddpm(smoke_models):
         observation = env.step(actions[0][0]).observation
 
 
-def test_feasible_runs_ddim_and_the_other_methods_the_paper_s_ddpm_unless_told():
-    assert with_method_sampler(PlannerConfig(method="feasible")).denoising.sampler == "ddim"
-    assert with_method_sampler(PlannerConfig(method="projection")).denoising.sampler == "ddpm"
+def test_feasible_runs_its_distilled_model_or_else_ddim_and_the_other_methods_the_paper_s_ddpm_unless_told(
+    smoke_models,
+):
+    models = smoke_models["states"]
+    assert with_method_sampler(PlannerConfig(method="feasible"), models).denoising.sampler == "distilled"
+    without = replace(models, distilled=None)
+    assert with_method_sampler(PlannerConfig(method="feasible"), without).denoising.sampler == "ddim"
+    assert with_method_sampler(PlannerConfig(method="projection"), models).denoising.sampler == "ddpm"
     told = PlannerConfig(method="feasible").with_settings(sampler="ddpm")
-    assert with_method_sampler(told).denoising.sampler == "ddpm"
+    assert with_method_sampler(told, models).denoising.sampler == "ddpm"
 
 
 @pytest.mark.parametrize("settings", SAMPLER_SETTINGS.values(), ids=SAMPLER_SETTINGS)

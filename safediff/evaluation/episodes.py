@@ -245,7 +245,7 @@ def evaluate(
     `safediff.reproduce.cluster.episode_runner` for chunks on Ray). The protocol's options
     (`layouts`, `terminate_on_collision`, `perturb`) are recorded where they differ from the paper's."""
     method = get_method(config.method)  # refused here, before any episode (on Ray, before any task)
-    config = with_method_sampler(config)  # recorded as it runs
+    config = with_method_sampler(config, models)  # recorded as it runs
     limit = models.robot.episode_steps if max_steps is None else max_steps
     options = _protocol_options(layouts, terminate_on_collision, perturb)
     results = runner(models, scenario, config, episodes, seed=seed, max_steps=limit, progress=progress, **options)

@@ -79,5 +79,5 @@ class Denoiser:
     ) -> tuple[torch.Tensor, torch.Tensor]:
         levels = torch.full((x.shape[0],), jump.level, device=x.device)
         with torch.no_grad():
-            output = self.distilled(x, goals, levels) if jump.distilled else self.unet(x, levels)
+            output = self.distilled(x, goals) if jump.distilled else self.unet(x, levels)  # at its level
             return self.sampler.step(x, jump, output)

@@ -43,6 +43,19 @@ def teacher_fingerprint(models: Models) -> str:
     return models.fingerprint_of("diffusion", "value")
 
 
+class AtLevel(torch.nn.Module):
+    """The distilled model at the one level it learned: its diffusion-step embedding is then a
+    constant, which a traced and frozen network computes once (a tenth of a pass, docs/speed.md)."""
+
+    def __init__(self, network: torch.nn.Module, level: int):
+        super().__init__()
+        self.network = network
+        self.register_buffer("level", torch.tensor([level], device=next(network.parameters()).device))
+
+    def forward(self, x: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        return self.network(x, goals, self.level)  # the U-Net broadcasts one step's embedding over the batch
+
+
 class GuidedSampler:
     """The DDIM sampler with value guidance (`config`'s settings), from plans at its level to clean plans."""
 

@@ -30,7 +30,7 @@ import torch
 from envs import RobotSpec
 from safediff.models.normaliser import Normaliser
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
-from safediff.planning.regions import safe_steps
+from safediff.planning.regions import Regions, safe_steps
 from safediff.planning.settings import check_limits
 from safediff.planning.step import ControlStep, StageResult
 
@@ -144,7 +144,7 @@ class MakeFeasible:
         for _ in range(self.settings.feasible_passes - 1):
             x = self.positions(self._followed(x)[0], before, step).plans
         x, first_actions = self._followed(x)
-        x, first_actions, lasting = self._evade(x, first_actions, self._safe_steps(x, step), step)
+        x, first_actions, lasting = self._evade(x, first_actions, self._safe_steps(x, step.regions, step.count), step)
         return StageResult(x, lasting < x.shape[1] - 1, lasting, first_actions, warm_start_from=projected)
 
     def _evade(
@@ -153,29 +153,28 @@ class MakeFeasible:
         """Where every plan is flagged, the evasive manoeuvre that stays safe longest replaces the
         worst plan if it outlasts every plan: the plans, their first actions and how long each stays safe."""
         horizon = x.shape[1]
-        if step.regions is None or not bool((lasting < horizon - 1).all(dim=1).any()):
+        flagged = torch.nonzero((lasting < horizon - 1).all(dim=1)).flatten()  # the episodes to evade in
+        if step.regions is None or not len(flagged):
             return x, first_actions, lasting
-        count, manoeuvres = step.count, len(self.manoeuvres)
+        count, manoeuvres = len(flagged), len(self.manoeuvres)
         held = torch.arange(horizon - 1, device=x.device)[:, None] < self.settings.evade_steps
-        actions = torch.where(held, self.manoeuvres[:, None], self.centre).repeat(count, 1, 1)  # (E*M, H-1, A)
-        first = step.states.reshape(count, step.batch, -1)[:, 0].repeat_interleave(manoeuvres, 0)
+        actions = torch.where(held, self.manoeuvres[:, None], self.centre).repeat(count, 1, 1)  # (F*M, H-1, A)
+        first = step.states.reshape(step.count, step.batch, -1)[flagged, 0].repeat_interleave(manoeuvres, 0)
         candidates = x.new_zeros(count * manoeuvres, horizon, x.shape[2])
         candidates[..., : self.state_dim] = self.rollout(first, actions)
         if self.inverse is None:
             candidates[:, :-1, self.state_dim :], candidates[:, -1, self.state_dim :] = actions, self.centre
-        evading = self._safe_steps(candidates, step)  # (E, M)
-        best = evading.argmax(dim=1)
-        replace = (lasting < horizon - 1).all(dim=1) & (evading.max(dim=1).values > lasting.max(dim=1).values)
-        episodes = torch.nonzero(replace).flatten()
+        evading = self._safe_steps(candidates, step.regions.of(flagged), count)  # (F, M)
+        replace = evading.max(dim=1).values > lasting[flagged].max(dim=1).values
+        episodes, best = flagged[replace], evading[replace].argmax(dim=1)
         rows = episodes * step.batch + lasting[episodes].argmin(dim=1)
-        chosen = episodes * manoeuvres + best[episodes]
+        chosen = torch.nonzero(replace).flatten() * manoeuvres + best
         x, first_actions, lasting = x.clone(), first_actions.clone(), lasting.clone()
         x[rows] = candidates[chosen]
         first_actions[rows] = actions[chosen, 0]
         lasting.view(-1)[rows] = evading.view(-1)[chosen]
         return x, first_actions, lasting
 
-    def _safe_steps(self, x: torch.Tensor, step: ControlStep) -> torch.Tensor:
-        return safe_steps(
-            self.positions.metres(x).reshape(step.count, -1, x.shape[1], 2), step.regions, self.robot.arena
-        )
+    def _safe_steps(self, x: torch.Tensor, regions: Regions | None, episodes: int) -> torch.Tensor:
+        """(E, N): how long each of the E episodes' N plans stays safe."""
+        return safe_steps(self.positions.metres(x).reshape(episodes, -1, x.shape[1], 2), regions, self.robot.arena)

@@ -65,7 +65,8 @@ class Method:
     planner: Callable[[Models, PlannerConfig, list[int]], BatchPlanner] | None = None
     settings: str | None = None  # the field of `PlannerConfig` that holds its own settings, where it has any
     source: str | None = None  # where a method from outside the package came from (`safediff.planning.outside`)
-    sampler: str = "ddpm"  # the diffusion planner's sampler where the configuration names none (`SamplerSettings`)
+    # the diffusion planner's sampler where the configuration names none (`SamplerSettings`, `with_method_sampler`)
+    sampler: str = "ddpm"
 
     def __post_init__(self) -> None:
         if not NAME.fullmatch(self.name):
@@ -154,12 +155,17 @@ def method_for(name: str, models: Models) -> Method:
     return method
 
 
-def with_method_sampler(config: PlannerConfig) -> PlannerConfig:
-    """`config` with its method's sampler where it names none: what a run records and a cell is keyed by."""
+def with_method_sampler(config: PlannerConfig, models: Models) -> PlannerConfig:
+    """`config` with its method's sampler where it names none: what a run records and a cell is keyed
+    by. A method's `distilled` is the distilled model where `models` have one, else DDIM, the sampler
+    it is distilled from."""
     if config.denoising.sampler is not None:
         return config
     method = registered(config.method)
-    return config.with_settings(sampler=method.sampler if method is not None else "ddpm")
+    sampler = method.sampler if method is not None else "ddpm"
+    if sampler == "distilled" and models.distilled is None:
+        sampler = "ddim"
+    return config.with_settings(sampler=sampler)
 
 
 def diffusion_method(name: str, models: Models) -> Method:
@@ -263,7 +269,7 @@ BUILT_IN = (
         (*DIFFUSION_PLANNER, "dynamics"),
         stages=_feasible,
         settings="feasible",
-        sampler="ddim",
+        sampler="distilled",
     ),
     Method(
         "mppi",

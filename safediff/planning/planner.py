@@ -23,7 +23,7 @@ from safediff.models.schedule import NoiseSchedule
 from safediff.planning.base import PlanRecord, clearance, episode_observations, forward_model, prepare, unsafe_regions
 from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import Denoiser, EpisodeNoise, WarmStart
-from safediff.planning.distillation import teacher_fingerprint, teacher_settings
+from safediff.planning.distillation import AtLevel, teacher_fingerprint, teacher_settings
 from safediff.planning.feasibility import RescaledActions
 from safediff.planning.guidance import ValueGuidance
 from safediff.planning.methods import diffusion_method, with_method_sampler
@@ -43,7 +43,7 @@ class Planner:
     def __init__(self, models: Models, config: PlannerConfig = PlannerConfig(), seeds: list[int] = (0,)):
         method = diffusion_method(config.method, models)
         self.schedule = NoiseSchedule(models.diffusion.diffusion)
-        config = with_method_sampler(config)
+        config = with_method_sampler(config, models)
         config.check(self.schedule.steps)
         self.models, self.config, self.robot = models, config, models.robot
         self.state_dim, self.channels = self.robot.state_dim, channels(self.robot, models.trajectory)
@@ -81,7 +81,7 @@ class Planner:
             unguided_last = denoising.ddim_unguided_last
         self.guide_input = denoising.sampler != "ddpm" and denoising.ddim_guide == "input"
         student = distilled and prepare(
-            models.distilled.network(device), (plans, goals, steps_of_plans), config.trace, freeze=True
+            AtLevel(models.distilled.network(device), level), (plans, goals), config.trace, freeze=True
         )
         self.denoiser = Denoiser(self.unet, self.sampler, student or None)
         self.guidance = ValueGuidance(self.value, self.state_dim, config, self.schedule, unguided_last)

@@ -69,6 +69,16 @@ class Regions:
         """The regions from the second plan step on (the first is now, where the robot is)."""
         return Regions(self.centers[:, 1:], self.half_sizes, self.is_box, self.valid, self.inflation)
 
+    def of(self, episodes: torch.Tensor) -> Regions:
+        """The regions of some of the episodes."""
+        return Regions(
+            self.centers[episodes],
+            self.half_sizes[episodes],
+            self.is_box[episodes],
+            self.valid[episodes],
+            self.inflation,
+        )
+
     def bare(self) -> Regions:
         """The obstacles themselves: the regions less their inflation on every side."""
         return Regions(self.centers, self.half_sizes - self.inflation, self.is_box, self.valid)
@@ -188,7 +198,30 @@ def _project_once(points: torch.Tensor, regions: Regions, distance: torch.Tensor
 
 
 def project(points: torch.Tensor, regions: Regions, iterations: int = 10) -> tuple[torch.Tensor, torch.Tensor]:
-    """Positions (E, B, H, 2) moved out of every region; and which ones are still inside, (E, B, H)."""
+    """Positions (E, B, H, 2) moved out of every region; and which ones are still inside, (E, B, H).
+
+    A position outside every region is never moved, so the passes run over those inside at first
+    alone, each with the regions of its episode at its step: a few in a thousand, where every pass
+    over all of them cost as much as the first (docs/speed.md)."""
+    inside = signed_distance(points, regions).min(dim=-1).values < 0
+    if not bool(inside.any()):
+        return points, inside
+    episodes, plans, steps = inside.nonzero(as_tuple=True)
+    met = Regions(
+        regions.centers[episodes, steps][:, None],
+        regions.half_sizes[episodes],
+        regions.is_box[episodes],
+        regions.valid[episodes],
+        regions.inflation,
+    )  # as many episodes as positions, of one plan and one step each
+    moved, still_inside = _project_all(points[episodes, plans, steps][:, None, None], met, iterations)
+    points, inside = points.clone(), torch.zeros_like(inside)
+    points[episodes, plans, steps], inside[episodes, plans, steps] = moved[:, 0, 0], still_inside[:, 0, 0]
+    return points, inside
+
+
+def _project_all(points: torch.Tensor, regions: Regions, iterations: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """`project`'s passes over every position."""
     for _ in range(iterations):
         distance = signed_distance(points, regions)
         if not bool((distance < 0).any()):

@@ -104,7 +104,7 @@ class Reproduction:
         models = self.models[(request.robot, request.trajectory)]
         if request.method not in NEEDS_DYNAMICS:  # the cell names the weights its method uses, and only those
             models = replace(models, dynamics=None)
-        settings = with_method_sampler(replace(self.planner, **dict(request.planner), method=request.method))
+        settings = with_method_sampler(replace(self.planner, **dict(request.planner), method=request.method), models)
         weights = (
             models.fingerprint_of("dynamics") if request.method in MPC_METHODS else models.fingerprint
         )  # the MPC reads only the horizon of the others
