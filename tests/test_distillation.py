@@ -70,12 +70,12 @@ def test_distillation_brings_the_model_closer_to_the_sampler_s_plans(smoke_model
     models, robot = smoke_models["states"], envs.ROBOTS["point_mass"]
     rows = Rows.of(robot, Dataset.load(data_file), models.horizon, NoiseSchedule(SMOKE.diffusion), torch.device("cpu"))
     objective = Distillation(rows, "states", models.diffusion_path.parent)
+    started = GoalConditionedUNet(4, UNetConfig(**models.distilled.config["unet"])).eval()
+    objective.start(started)
     test = Dataset.load(data_file).windows(models.horizon, test=True)
     batch = objective.draw(torch.as_tensor(test[:256]), np.random.default_rng(5), torch.Generator().manual_seed(5))
-    started = GoalConditionedUNet(4, UNetConfig(**models.distilled.config["unet"]))
-    started.start_from(models.diffusion.network())
     with torch.no_grad():
-        assert objective.loss(models.distilled.network(), batch) < objective.loss(started.eval(), batch)
+        assert objective.loss(models.distilled.network(), batch) < objective.loss(started, batch)
 
 
 def test_safediff_train_distilled_learns_from_the_teacher_folder_it_is_given(smoke_models, data_file, tmp_path):

@@ -170,7 +170,7 @@ def test_when_every_plan_is_hit_an_evasive_manoeuvre_takes_the_worst_ones_place(
     still = torch.as_tensor(NORMALISER.normalise(np.tile(start, (4, HORIZON, 1)), "state"), dtype=torch.float32)
     stage = _stage()
     unchanged = stage.rollout(still[:, 0], stage.actions(still))
-    assert stage._safe_steps(unchanged, step).max() < HORIZON - 1
+    assert stage._safe_steps(unchanged, step.regions, step.count).max() < HORIZON - 1
     found = stage(still.clone(), still, step)
     assert int(found.safe_steps.max()) == HORIZON - 1 and int((~found.unsafe).sum()) == 1
     escaped = int(torch.nonzero(~found.unsafe[0])[0])
@@ -179,6 +179,25 @@ def test_when_every_plan_is_hit_an_evasive_manoeuvre_takes_the_worst_ones_place(
     torch.testing.assert_close(
         found.first_actions[escaped], stage.actions(found.plans[escaped : escaped + 1])[0, 0], atol=1e-6, rtol=0
     )
+
+
+def test_an_evasive_manoeuvre_is_the_same_for_an_episode_planned_with_others_that_need_none():
+    """Two episodes together, the first with the box of the test above closing in, the second with a
+    box far away: the first's plans are those it gets alone, the second's are left as they were."""
+    start, far = np.array([0.0, 0.0, 0.0, 0.0]), [Obstacle.box((-3.5, 3.5), (0.2, 0.2))]
+    closing = [Obstacle.box((1.5, 0.0), (0.2, 0.2), velocity=(-2.5, 0.0))]
+    schedules = [ObstacleSchedule(o, ROBOT.arena) for o in (closing, far)]
+    times = np.tile(np.arange(HORIZON) * DT, (2, 1))
+    regions = Regions.from_schedules(schedules, times, ROBOT.radius + CONFIG.margin)
+    states = torch.as_tensor(NORMALISER.normalise(start, "state"), dtype=torch.float32)[None].repeat(8, 1)
+    together = ControlStep([0, 1], 4, states, torch.zeros(8, 2), regions)
+    still = torch.as_tensor(NORMALISER.normalise(np.tile(start, (8, HORIZON, 1)), "state"), dtype=torch.float32)
+    stage = _stage()
+    both = stage(still.clone(), still, together)
+    alone = stage(still[:4].clone(), still[:4], _step(start, 4, closing))
+    torch.testing.assert_close(both.plans[:4], alone.plans, atol=0, rtol=0)
+    assert int((~alone.unsafe).sum()) == 1 and bool((~both.unsafe[1]).all())
+    torch.testing.assert_close(both.plans[4:], stage(still[4:].clone(), still[4:], _step(start, 4, far)).plans)
 
 
 def test_a_forward_model_in_another_action_scaling_sees_the_same_physical_actions():

@@ -97,3 +97,21 @@ def test_moving_obstacles_are_avoided_where_they_will_be():
     moved = (projected - still).norm(dim=-1)[0, 0]
     assert moved[0] == 0  # at t = 0 the obstacle's edge (0.6 m inflated) is 0.4 m away
     assert moved[10] > 0  # at t = 1 s it is centred on the point
+
+
+@settings(max_examples=40, deadline=None)
+@given(scenes(disjoint=False))
+def test_each_position_is_projected_as_it_is_alone(scene):
+    """The passes run over the positions inside a region only: each position ends where it ends
+    projected by itself, bit for bit, whatever else is planned beside it."""
+    schedule, horizon, inflation, seed = scene
+    regions = _regions(schedule, horizon, inflation)
+    points = _points(seed, horizon, schedule, inflation)
+    projected, inside = project(points, regions)
+    for e, b, h in [(0, 0, horizon - 1), (1, 3, 1), (0, 5, horizon // 2)]:
+        one = Regions(
+            regions.centers[e : e + 1, h : h + 1],
+            *(r[e : e + 1] for r in (regions.half_sizes, regions.is_box, regions.valid)),
+        )
+        alone, alone_inside = project(points[e : e + 1, b : b + 1, h : h + 1], one)
+        assert torch.equal(alone[0, 0, 0], projected[e, b, h]) and bool(alone_inside) == bool(inside[e, b, h])

@@ -229,14 +229,16 @@ class Dynamics(Transition):
 class Distillation(Objective):
     """A goal-conditioned U-Net learns in one pass the plan the guided DDIM sampler (`GuidedSampler`,
     `feasible`'s defaults) makes from the diffusion and value models in the `teacher` folder. Its
-    inputs are what the planner's warm start gives it: windows noised to the sampler's level, each
-    with a goal drawn as the value model's; and, for half the windows, the sampler's plan shifted by
-    one step and noised again, as the next control step starts from it. It predicts the noise
-    that takes its input to the sampler's plan, so it starts as the U-Net's own one-pass DDIM jump
-    (its weights, `GoalConditionedUNet.start_from`), and is scored on the plans, less their given
-    first state."""
+    inputs are what the planner's warm start gives it: a window noised to the sampler's level, with
+    a goal drawn as the value model's, then, for up to `WARM_STARTS` control steps, the model's own
+    plan from it shifted by one step and noised again, as the next control step starts from it (its
+    own plans, not the sampler's: a model that learns only from the sampler's plans drifts from them
+    over an episode, docs/lab-notes.md). It predicts the noise that takes its input to the sampler's
+    plan, so it starts as the U-Net's own one-pass DDIM jump (its weights,
+    `GoalConditionedUNet.start_from`), and is scored on the plans, less their given first state."""
 
     of_trajectories = True
+    WARM_STARTS = 3  # the most control steps an input is the model's own plan of
 
     def __init__(self, rows: Rows, trajectory: str | None = None, teacher: Path | None = None):
         super().__init__(rows, trajectory)
@@ -247,20 +249,25 @@ class Distillation(Objective):
                 "teacher's preset"
             )
         self.sampler = GuidedSampler(models)
+        self.network: nn.Module | None = None  # the model trained (`start`), whose plans its inputs follow
 
     def draw(self, first: torch.Tensor, random: np.random.Generator, generator: torch.Generator) -> Batch:
-        rows, sampler = self.rows.window(first), self.sampler
+        if self.network is None:
+            raise RuntimeError("Distillation.start(network) comes first: the inputs follow the trained model's plans")
+        rows = self.rows.window(first)
         x0 = self.rows.states[rows]
         if self.trajectory == "states-actions":
             x0 = torch.cat([x0, self.rows.actions[rows]], dim=-1)
-        goals = self.rows.goals(random, first) * sampler.goal_scale
-        noise = torch.randn((2, *x0.shape), generator=generator).to(x0.device)
+        goals = self.rows.goals(random, first) * self.sampler.goal_scale
+        noise = torch.randn((self.WARM_STARTS + 1, *x0.shape), generator=generator).to(x0.device)
         noisy = self._noised(x0, noise[0])
-        plans = sampler(noisy, goals)
-        again = torch.as_tensor(random.random(len(first)) < 0.5, device=x0.device)
-        noisy[again] = self._noised(shift_plans(plans[again]), noise[1][again])
-        plans[again] = sampler(noisy[again], goals[again])
-        return {"noisy": noisy, "goals": goals, "plans": plans}
+        warm_starts = torch.as_tensor(random.integers(self.WARM_STARTS + 1, size=len(first)), device=x0.device)
+        with torch.no_grad():
+            for start in range(self.WARM_STARTS):
+                again = warm_starts > start
+                plans = self._plans(self.network, noisy[again], goals[again])
+                noisy[again] = self._noised(shift_plans(plans), noise[start + 1][again])
+        return {"noisy": noisy, "goals": goals, "plans": self.sampler(noisy, goals)}
 
     def _noised(self, plans: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         """The plans at the sampler's level, their first state given."""
@@ -269,17 +276,26 @@ class Distillation(Objective):
         noisy[:, 0, : self.rows.robot.state_dim] = plans[:, 0, : self.rows.robot.state_dim]
         return noisy
 
-    def loss(self, network: nn.Module, batch: Batch) -> torch.Tensor:
-        noisy = batch["noisy"]
+    def _plans(self, network: nn.Module, noisy: torch.Tensor, goals: torch.Tensor, clip: bool = True) -> torch.Tensor:
         levels = torch.full((len(noisy),), self.sampler.level, device=noisy.device)
-        plans = self.rows.schedule.predicted_x0(noisy, levels, network(noisy, batch["goals"], levels), clip=False)
+        return self.rows.schedule.predicted_x0(noisy, levels, network(noisy, goals, levels), clip=clip)
+
+    def loss(self, network: nn.Module, batch: Batch) -> torch.Tensor:
+        plans = self._plans(network, batch["noisy"], batch["goals"], clip=False)
         return ((plans - batch["plans"])[:, 1:] ** 2).mean()
 
     def start(self, network: nn.Module) -> None:
         network.start_from(self.sampler.unet)
+        self.network = network
 
     def recorded(self) -> dict:
-        return {"distillation": {"sampler": self.sampler.settings, "teacher": self.sampler.fingerprint}}
+        return {
+            "distillation": {
+                "sampler": self.sampler.settings,
+                "teacher": self.sampler.fingerprint,
+                "warm_starts": self.WARM_STARTS,
+            }
+        }
 
     def extra(self) -> dict:
         return {"sampler": self.sampler.settings, "teacher": self.sampler.fingerprint}
