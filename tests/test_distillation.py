@@ -78,10 +78,11 @@ def test_distillation_brings_the_model_closer_to_the_sampler_s_plans(smoke_model
         assert objective.loss(models.distilled.network(), batch) < objective.loss(started, batch)
 
 
-def test_safediff_train_distilled_learns_from_the_teacher_folder_it_is_given(smoke_models, data_file, tmp_path):
+def test_safediff_train_distilled_learns_from_the_teacher_folder_it_is_given(smoke_models, data_file, tmp_path, capsys):
     teacher = smoke_models["states"].diffusion_path.parent
     args = ["train", "distilled", "--robot", "point_mass", "--preset", "smoke", "--data", str(data_file)]
     assert main([*args, "--out", str(tmp_path / "alone")]) == 2  # no diffusion model there to learn from
+    assert "its teacher folder (--teacher, default --out)" in capsys.readouterr().err
     assert not (tmp_path / "alone" / "distilled-states.pt").exists()
     assert main([*args, "--out", str(tmp_path / "student"), "--teacher", str(teacher), "--steps", "5"]) == 0
     student = Checkpoint.load(tmp_path / "student" / "distilled-states.pt", kind="distilled")

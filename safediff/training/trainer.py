@@ -108,7 +108,8 @@ class Rows:
 class Objective(ABC):
     """What one model kind learns. `draw` makes a batch from the first rows of its windows (with
     the numpy stream for choices, the torch generator for noise), `loss` scores a network on a
-    batch; `extra` is what its checkpoint keeps besides the weights."""
+    batch; `extra` is what its checkpoint keeps besides the weights. `teacher`: the checkpoint
+    folder of the models an objective learns from, where it learns from models (`Distillation`)."""
 
     sections: tuple[str, ...] = ()  # preset sections recorded besides RECORDED_SECTIONS
     of_trajectories = False  # whether the model is of a trajectory kind (TRAJECTORY_KINDS)
@@ -242,7 +243,13 @@ class Distillation(Objective):
 
     def __init__(self, rows: Rows, trajectory: str | None = None, teacher: Path | None = None):
         super().__init__(rows, trajectory)
-        models = Models.load(teacher, rows.robot.name, trajectory).to(rows.states.device)
+        try:
+            models = Models.load(teacher, rows.robot.name, trajectory).to(rows.states.device)
+        except FileNotFoundError as error:
+            raise FileNotFoundError(
+                f"{error}: a distilled model learns from the diffusion and value models of its teacher folder "
+                "(--teacher, default --out)"
+            ) from None
         if models.horizon != rows.horizon:
             raise ValueError(
                 f"the teacher in {teacher} plans {models.horizon} steps, the preset {rows.horizon}: distil with the "
