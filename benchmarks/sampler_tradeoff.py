@@ -40,7 +40,7 @@ SETTINGS = {
     "ddpm K~3 (3, 1): the paper's": dict(sampler="ddpm"),
     "ddpm K~2 (2, 1)": dict(sampler="ddpm", warm_start=2, unguided_last=1),
     "ddim from 3 (2, 2)": ddim(2, 3, 2),
-    "ddim from 3 (2, 1): feasible's": ddim(2, 3, 1),
+    "ddim from 3 (2, 1): feasible's, no distilled model": ddim(2, 3, 1),
     "ddim from 2, eta 1 (2, 2)": ddim(2, 2, 2, ddim_eta=1.0),
     "ddim from 2, eta 1 (2, 1)": ddim(2, 2, 1, ddim_eta=1.0),
     "ddim from 3 (1, 1)": ddim(1, 3, 1),
@@ -48,7 +48,7 @@ SETTINGS = {
     "ddim from 1 (1, 1)": ddim(1, 1, 1),
     "ddim from 2, input guided (1, 1)": ddim(1, 2, 1, ddim_guide="input"),
     "ddim from 2, s 200 (1, 1)": ddim(1, 2, 1, scale=200.0),
-    "distilled from 3 (1, 0)": dict(sampler="distilled"),
+    "distilled from 3 (1, 0): feasible's": dict(sampler="distilled"),
 }
 ROBOTS = ("point_mass", "quadrotor2d")
 
