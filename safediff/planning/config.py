@@ -41,7 +41,7 @@ class PlannerConfig:
     consistent_velocities: bool = field(
         default=True, metadata={"help": "move the planned velocities with the projected positions"}
     )
-    denoising: SamplerSettings = SamplerSettings()  # the sampler, the paper's DDPM or DDIM
+    denoising: SamplerSettings = SamplerSettings()  # the sampler: the paper's DDPM, DDIM or a distilled model
     feasible: FeasibleSettings = FeasibleSettings()  # the `feasible` method's
     cbf: BarrierSettings = BarrierSettings()  # the `cbf` method's
     mpc: MPCSettings = MPCSettings()  # the `mppi` and `oracle` methods' MPPI update

@@ -26,8 +26,9 @@ DDIM_GUIDES = ("mean", "input")
 
 @dataclass(frozen=True)
 class SamplerSettings:
-    """How the plans are denoised. `sampler` None is the method's own (`Method.sampler`): DDIM for
-    `feasible`, the paper's DDPM for the others; the `ddim_` settings are read under DDIM only."""
+    """How the plans are denoised. `sampler` None is the method's own (`Method.sampler`): for `feasible`
+    its distilled model where there is one, else DDIM; the paper's DDPM for the others. The `ddim_`
+    settings are read under DDIM and the distilled sampler only."""
 
     sampler: str | None = field(
         default=None,
