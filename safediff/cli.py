@@ -717,6 +717,7 @@ def _add_demo(commands: argparse._SubParsersAction) -> None:
         "--out", type=Path, default=paths.RUNS_FOLDER / "demo", help="video folder (default: %(default)s)"
     )
     _add_overwrite(demo)
+    _add_device(demo)
     _add_planner_options(demo)
     demo.set_defaults(run=_demo)
 
@@ -726,11 +727,17 @@ def _demo(args: argparse.Namespace) -> int:
 
     _at_least(args.episodes, 1, "--episodes")
     _at_least(args.search, args.episodes, "--search", " (--episodes)")
+    device = torch_device(args.device)  # refused here, before any work, where there is no such device
     config = DemoConfig(episodes=args.episodes, search=args.search, seed=args.seed, methods=tuple(args.methods))
     if args.robots:
         config = replace(config, robots=_robot_names(args.robots))
     table, videos, _ = demo(
-        config, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args), overwrite=args.overwrite
+        config,
+        args.out,
+        paths.checkpoint_root(args.checkpoints),
+        _planner_config(args),
+        overwrite=args.overwrite,
+        device=device,
     )
     print(table)
     print("\n".join(videos))

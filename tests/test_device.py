@@ -65,6 +65,15 @@ def test_evaluate_and_train_refuse_cuda_before_any_work(smoke_models, tmp_path, 
 
 
 @NO_GPU
+def test_the_demo_refuses_cuda_before_any_work(smoke_models, tmp_path, capsys):
+    checkpoints = smoke_models["states"].diffusion_path.parent.parent
+    out = tmp_path / "demo"
+    demo = ["demo", "--robots", "point_mass", "--checkpoints", str(checkpoints), "--out", str(out), "--episodes", "1"]
+    assert main([*demo, "--search", "1", "--device", "cuda"]) == 2 and not out.exists()
+    assert re.fullmatch(f"safediff demo: error: {REFUSED}.*\n", capsys.readouterr().err)
+
+
+@NO_GPU
 def test_the_models_the_trainer_and_the_latency_benchmark_refuse_cuda(smoke_models, tmp_path):
     with pytest.raises(ValueError, match=REFUSED):
         smoke_models["states"].to("cuda")

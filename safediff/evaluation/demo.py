@@ -14,6 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import torch
+
 from envs.video import write_video
 from safediff.models.checkpoint import Models
 from safediff.evaluation.episodes import EpisodeResult, method_config, run_episodes, summarise
@@ -76,17 +78,25 @@ def showcase(results: dict[str, list[EpisodeResult]], methods: tuple[str, ...]) 
     return Showcase(row[methods[0]].seed, {m: r.outcome for m, r in row.items()}, reason)
 
 
-def demo(config: DemoConfig, out: Path, checkpoints: Path, planner: PlannerConfig = PlannerConfig(), overwrite=False):
+def demo(
+    config: DemoConfig,
+    out: Path,
+    checkpoints: Path,
+    planner: PlannerConfig = PlannerConfig(),
+    overwrite=False,
+    device: torch.device | str = "cpu",
+):
     """A Markdown table of the results, a line per video saying what it shows, and the files written.
 
     Every input is checked before any episode runs: the settings, each robot's models and the output
-    folder, where earlier demo videos are replaced only with `overwrite`."""
+    folder, where earlier demo videos are replaced only with `overwrite`. The planners plan on `device`."""
     config.check()
     out = check_output_folder(out, "demo folder")
     check_replaceable(sorted(p for robot in config.robots for p in out.glob(f"demo_{robot}_seed*")), "demo", overwrite)
     dynamics = any(m in NEEDS_DYNAMICS for m in config.methods)
     loaded = {
-        robot: Models.load(Path(checkpoints) / robot, robot, "states", dynamics=dynamics) for robot in config.robots
+        robot: Models.load(Path(checkpoints) / robot, robot, "states", dynamics=dynamics).to(device)
+        for robot in config.robots
     }
     for models in loaded.values():
         planner.check(models.diffusion.diffusion.steps)
