@@ -80,10 +80,12 @@ class Planner:
             self.warm_start = WarmStart(self.schedule, level, passes, denoising.ddim_cold_steps, len(seeds))
             unguided_last = denoising.ddim_unguided_last
         self.guide_input = denoising.sampler != "ddpm" and denoising.ddim_guide == "input"
-        student = distilled and prepare(
-            AtLevel(models.distilled.network(device), level), (plans, goals), config.trace, freeze=True
+        student = (
+            prepare(AtLevel(models.distilled.network(device), level), (plans, goals), config.trace, freeze=True)
+            if distilled
+            else None
         )
-        self.denoiser = Denoiser(self.unet, self.sampler, student or None)
+        self.denoiser = Denoiser(self.unet, self.sampler, student)
         self.guidance = ValueGuidance(self.value, self.state_dim, config, self.schedule, unguided_last)
         action_set = ActionSetProjection(self.robot, action_normaliser)
         projection = ProjectPositions(

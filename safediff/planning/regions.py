@@ -69,15 +69,11 @@ class Regions:
         """The regions from the second plan step on (the first is now, where the robot is)."""
         return Regions(self.centers[:, 1:], self.half_sizes, self.is_box, self.valid, self.inflation)
 
-    def of(self, episodes: torch.Tensor) -> Regions:
-        """The regions of some of the episodes."""
-        return Regions(
-            self.centers[episodes],
-            self.half_sizes[episodes],
-            self.is_box[episodes],
-            self.valid[episodes],
-            self.inflation,
-        )
+    def of(self, episodes: torch.Tensor, steps: torch.Tensor | None = None) -> Regions:
+        """The regions of some of the episodes; with `steps` (one for each of `episodes`), only at that
+        step of its episode: as many episodes as given, of one step each."""
+        centers = self.centers[episodes] if steps is None else self.centers[episodes, steps][:, None]
+        return Regions(centers, self.half_sizes[episodes], self.is_box[episodes], self.valid[episodes], self.inflation)
 
     def bare(self) -> Regions:
         """The obstacles themselves: the regions less their inflation on every side."""
@@ -207,13 +203,7 @@ def project(points: torch.Tensor, regions: Regions, iterations: int = 10) -> tup
     if not bool(inside.any()):
         return points, inside
     episodes, plans, steps = inside.nonzero(as_tuple=True)
-    met = Regions(
-        regions.centers[episodes, steps][:, None],
-        regions.half_sizes[episodes],
-        regions.is_box[episodes],
-        regions.valid[episodes],
-        regions.inflation,
-    )  # as many episodes as positions, of one plan and one step each
+    met = regions.of(episodes, steps)  # as many episodes as positions, of one plan and one step each
     moved, still_inside = _project_all(points[episodes, plans, steps][:, None, None], met, iterations)
     points, inside = points.clone(), torch.zeros_like(inside)
     points[episodes, plans, steps], inside[episodes, plans, steps] = moved[:, 0, 0], still_inside[:, 0, 0]

@@ -295,17 +295,12 @@ class Distillation(Objective):
         network.start_from(self.sampler.unet)
         self.network = network
 
-    def recorded(self) -> dict:
-        return {
-            "distillation": {
-                "sampler": self.sampler.settings,
-                "teacher": self.sampler.fingerprint,
-                "warm_starts": self.WARM_STARTS,
-            }
-        }
-
     def extra(self) -> dict:
+        """The sampler learned and its teacher's weights, which the planner checks."""
         return {"sampler": self.sampler.settings, "teacher": self.sampler.fingerprint}
+
+    def recorded(self) -> dict:
+        return {"distillation": {**self.extra(), "warm_starts": self.WARM_STARTS}}
 
 
 OBJECTIVES: dict[str, type[Objective]] = {
