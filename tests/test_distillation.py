@@ -24,13 +24,17 @@ SMOKE = preset("smoke")
 @pytest.mark.parametrize("channels, width", [(4, 8), (8, 8)], ids=["skip convolution", "identity skip"])
 def test_the_distilled_model_starts_as_the_u_net_it_is_distilled_from(channels, width):
     """Whatever the goal: its channels are read with zero weights (a skip the U-Net did not need, where
-    its input has as many channels as its width, starts as the identity)."""
+    its input has as many channels as its width, starts as the identity); and read once training
+    moves those weights."""
     torch.manual_seed(0)
     config = UNetConfig(width=width, multipliers=(1, 2))
     unet, student = TemporalUNet(channels, config).eval(), GoalConditionedUNet(channels, config).eval()
     student.start_from(unet)
     x, goals, steps = torch.randn(5, 12, channels), 3 * torch.randn(5, 2), torch.tensor([0, 3, 7, 12, 19])
     torch.testing.assert_close(student(x, goals, steps), unet(x, steps), atol=1e-5, rtol=1e-5)
+    with torch.no_grad():
+        student.unet.encoder.levels[0][0].first[0].weight[:, -2:].normal_()  # the goal's channels
+        assert not torch.allclose(student(x, goals, steps), student(x, goals.flip(0), steps), atol=1e-3)
 
 
 def test_the_distilled_model_at_its_level_traced_is_the_model_at_that_level(smoke_models):
