@@ -612,6 +612,7 @@ def _add_reproduce(commands: argparse._SubParsersAction) -> None:
         "would change in --out (exit 1 if any, 0 if none)",
     )
     _add_ray(reproduce, "every missing cell")
+    _add_device(reproduce)
     _add_planner_options(reproduce)
     reproduce.set_defaults(run=_reproduce)
 
@@ -621,6 +622,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     from safediff.reproduce.config import REPRODUCE_PRESETS
     from safediff.reproduce.driver import check, reproduce
 
+    torch_device(args.device)  # refused here, before any work, where there is no such device
     config = REPRODUCE_PRESETS["quick" if args.quick else "full"]
     if args.robots:
         config = replace(config, robots=_robot_names(args.robots))
@@ -653,7 +655,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     if args.check:
         if args.overwrite or args.ray is not None:
             raise ValueError("--check runs and writes nothing: leave out --overwrite and --ray")
-        problems = check(config, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args))
+        problems = check(config, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args), args.device)
         for problem in problems:
             print(problem)
         print(
@@ -674,6 +676,7 @@ def _reproduce(args: argparse.Namespace) -> int:
         _planner_config(args),
         overwrite=args.overwrite,
         ray=args.ray,
+        device=args.device,
     ):
         print(f"wrote {path}")
     print((args.out / "table_iii.md").read_text())

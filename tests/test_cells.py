@@ -65,8 +65,18 @@ def test_every_committed_cell_is_found_again_by_its_key(runs):
             key["models"],
             tuple(sorted(key.get("perturb", {}).items())),
             key.get("layouts", ""),
+            key.get("device", "cpu"),
         )
         assert cell.key() == key and path.name == f"{cell.name}.json"
+
+
+def test_a_cell_run_on_a_gpu_is_kept_apart_from_the_cpus():
+    """A GPU's arithmetic is not the CPU's bit for bit: its cells are never read back as the CPU's, and the
+    CPU's keep the names they had before there was a choice."""
+    cpu = Cell("point_mass", "dynamic", "feasible", "states", PlannerConfig(method="feasible"), 100, 60, "abc")
+    gpu = replace(cpu, device="cuda")
+    assert "device" not in cpu.key() and gpu.key() == {**cpu.key(), "device": "cuda"}
+    assert gpu.name != cpu.name
 
 
 def test_a_methods_own_setting_enters_only_its_own_cells_key():

@@ -74,6 +74,16 @@ def test_the_demo_refuses_cuda_before_any_work(smoke_models, tmp_path, capsys):
 
 
 @NO_GPU
+def test_reproduce_refuses_cuda_before_any_work(smoke_models, tmp_path, capsys):
+    checkpoints = smoke_models["states"].diffusion_path.parent.parent
+    out = tmp_path / "reproduce"
+    reproduce = ["reproduce", "--quick", "--robots", "point_mass", "--checkpoints", str(checkpoints), "--out", str(out)]
+    for options in (("--device", "cuda"), ("--device", "cuda", "--check")):
+        assert main([*reproduce, *options]) == 2 and not out.exists()
+        assert re.fullmatch(f"safediff reproduce: error: {REFUSED}.*\n", capsys.readouterr().err)
+
+
+@NO_GPU
 def test_the_models_the_trainer_and_the_latency_benchmark_refuse_cuda(smoke_models, tmp_path):
     with pytest.raises(ValueError, match=REFUSED):
         smoke_models["states"].to("cuda")
@@ -185,3 +195,32 @@ def test_planning_on_a_gpu_keeps_the_guarantees_and_the_cpus_noise(smoke_models,
             observation = env.step(action).observation
     if method == "diffuser":
         np.testing.assert_allclose(first["cuda"].plans, first["cpu"].plans, atol=1e-3)
+
+
+@GPU
+def test_reproduce_on_a_gpu_keys_its_cells_by_the_device_and_refuses_ray(smoke_models, tmp_path):
+    from safediff.reproduce.config import ReproduceConfig
+    from safediff.reproduce.driver import reproduce
+
+    checkpoints = smoke_models["states"].diffusion_path.parent.parent
+    config = ReproduceConfig(
+        "test",
+        episodes=1,
+        sweep_episodes=1,
+        robots=("point_mass",),
+        trajectories=("states",),
+        sweep_robots=(),
+        safety_methods=("feasible",),
+        stress_scenarios=(),
+        perturbations=(),
+        videos=False,
+        max_steps=4,
+    )
+    planner = PlannerConfig(batch=2, warm_start=2)
+    with pytest.raises(ValueError, match="device cuda plans on this machine's GPU, ray on the cluster's CPUs"):
+        reproduce(config, tmp_path / "ray", checkpoints, planner, progress=False, ray="local", device="cuda")
+    assert not (tmp_path / "ray").exists()
+    reproduce(config, tmp_path / "gpu", checkpoints, planner, progress=False, device="cuda")
+    cells = [json.loads(path.read_text()) for path in (tmp_path / "gpu" / "runs").glob("*.json")]
+    assert cells and all(cell["key"]["device"] == "cuda" and cell["device"].startswith("cuda") for cell in cells)
+    assert json.loads((tmp_path / "gpu" / "reproduce.json").read_text())["device"] == "cuda"

@@ -35,14 +35,18 @@ class Cell:
     models: str  # fingerprint of the weights
     perturb: tuple[tuple[str, float], ...] = ()  # the simulated robot's mismatch (`envs.Perturbation.describe`)
     layouts: str = ""  # the fixed layouts' digest (`layouts_digest`); "": layouts drawn by the seeds
+    device: str = "cpu"  # where the networks ran, by type: a GPU's arithmetic is not the CPU's, bit for bit
 
     def key(self) -> dict:
         """Everything that changes the cell's numbers; stored in its file, hashed into its name. A cell of
-        the paper's protocol (no perturbation, drawn layouts) has the key it had before those existed."""
-        fields = {k: v for k, v in asdict(self).items() if k not in ("planner", "trajectory", "perturb", "layouts")}
+        the paper's protocol (no perturbation, drawn layouts, on the CPU) has the key it had before those
+        existed."""
+        beyond_the_paper = ("perturb", "layouts", "device")
+        fields = {k: v for k, v in asdict(self).items() if k not in ("planner", "trajectory", *beyond_the_paper)}
         beyond = {
             **({"perturb": dict(self.perturb)} if self.perturb else {}),
             **({"layouts": self.layouts} if self.layouts else {}),
+            **({"device": self.device} if self.device != "cpu" else {}),
         }
         return {**fields, "kind": self.trajectory, "seed": 0, "settings": settings_key(self.planner), **beyond}
 
@@ -121,6 +125,7 @@ class Reproduction:
             weights,
             tuple(sorted((request.perturb or tuple(self.perturb.describe().items())))),
             self._digest(request),
+            models.device.type,
         )
         return cell, models
 

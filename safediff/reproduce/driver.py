@@ -52,6 +52,7 @@ from envs.files import write_atomically
 from envs.video import write_video
 from safediff.reproduce import report
 from safediff.reproduce.cells import recorded_settings
+from safediff.devices import torch_device
 from safediff.paths import check_output_folder
 from safediff.models.checkpoint import Models
 from safediff.planning import METHODS, NEEDS_DYNAMICS, PlannerConfig
@@ -94,8 +95,16 @@ def _manifest(config: ReproduceConfig, planner: PlannerConfig, models: dict[tupl
         },
         "planner": recorded_settings(planner),
         "models": {f"{robot} {kind}": m.fingerprint for (robot, kind), m in sorted(models.items())},
+        **_device_record(models),
     }
     return json.loads(json.dumps(manifest))  # as it reads back from its file
+
+
+def _device_record(models: dict[tuple[str, str], Models]) -> dict:
+    """Where the networks ran, where that is not the CPU (a CPU reproduction records what it did before
+    there was a choice)."""
+    devices = {m.device.type for m in models.values()} - {"cpu"}  # one for all the models (`_prepare`)
+    return {"device": devices.pop()} if devices else {}
 
 
 def _manifest_text(manifest: dict) -> str:
@@ -144,9 +153,12 @@ def _tables(config: ReproduceConfig) -> dict[str, tuple[str, Callable[[Reproduct
     }
 
 
-def _prepare(config: ReproduceConfig, checkpoints: Path, planner: PlannerConfig) -> dict[tuple[str, str], Models]:
-    """The models of every cell, with the robots, trajectory kinds, selections, methods and planner
-    settings checked: everything that can be wrong, before any work."""
+def _prepare(
+    config: ReproduceConfig, checkpoints: Path, planner: PlannerConfig, device: str = "cpu"
+) -> dict[tuple[str, str], Models]:
+    """The models of every cell, on `device`, with the robots, trajectory kinds, selections, methods and
+    planner settings checked: everything that can be wrong, before any work."""
+    device = torch_device(device)
     robots_of_sweep = sweep_robots(config)
     for robot in {*config.robots, *robots_of_sweep}:
         envs.robot_spec(robot)  # a clear error for an unknown robot, before any work
@@ -178,7 +190,9 @@ def _prepare(config: ReproduceConfig, checkpoints: Path, planner: PlannerConfig)
     )
     dynamics = bool(set(config.safety_methods) & set(NEEDS_DYNAMICS))
     models = {
-        (robot, kind): Models.load(Path(checkpoints) / robot, robot, kind, dynamics=dynamics and kind == "states")
+        (robot, kind): Models.load(Path(checkpoints) / robot, robot, kind, dynamics=dynamics and kind == "states").to(
+            device
+        )
         for robot, kind in needed
     }
     for loaded in models.values():
@@ -194,19 +208,24 @@ def reproduce(
     progress: bool = True,
     overwrite: bool = False,
     ray: str | None = None,
+    device: str = "cpu",
 ) -> list[Path]:
     """Table III, then Fig. 2, the safety table, then Fig. 1 (the longest); returns the files written.
 
     Everything is checked before the first cell runs: the robots, every model, the planner
     settings and the output folder. A table and figures already in `out` from other settings
     (`reproduce.json` says which) are replaced only with `overwrite`. With `ray` (a cluster's
-    address, or `safediff.reproduce.cluster.LOCAL`) every missing cell first runs as a Ray task."""
+    address, or `safediff.reproduce.cluster.LOCAL`) every missing cell first runs as a Ray task; with
+    `device` a GPU ("cuda"), the networks of every cell run there, and cells made so are kept apart from
+    the CPU's (their key names the device)."""
+    if ray is not None and torch_device(device).type != "cpu":
+        raise ValueError(f"device {device} plans on this machine's GPU, ray on the cluster's CPUs: leave one out")
     if ray is not None:
         from safediff.reproduce import cluster
 
         cluster.require_ray()
     out = check_output_folder(out, "reproduce folder")
-    models = _prepare(config, checkpoints, planner)
+    models = _prepare(config, checkpoints, planner, device)
     tables = _tables(config)
     figure2, figure1, robustness, record = (
         out / name
@@ -277,7 +296,13 @@ def reproduce(
     return [*written, *(video.path for video in videos), page]
 
 
-def check(config: ReproduceConfig, out: Path, checkpoints: Path, planner: PlannerConfig = PlannerConfig()) -> list[str]:
+def check(
+    config: ReproduceConfig,
+    out: Path,
+    checkpoints: Path,
+    planner: PlannerConfig = PlannerConfig(),
+    device: str = "cpu",
+) -> list[str]:
     """What `reproduce` into `out` would change, found without running or writing anything: each
     cell it would run (no file, or one of other settings), each rollout video it would record,
     and each table or `reproduce.json` it would write other than it is. None: it runs nothing
@@ -286,7 +311,7 @@ def check(config: ReproduceConfig, out: Path, checkpoints: Path, planner: Planne
     out = Path(out)
     if not out.is_dir():
         raise ValueError(f"reproduce folder {out} is not a folder; give the --out of the reproduction to check")
-    models = _prepare(config, checkpoints, planner)
+    models = _prepare(config, checkpoints, planner, device)
     reproduction = Reproduction(out, planner, models, config.max_steps, False, config.perturbation)
     problems = [f"cell {name} would run: {why}" for name, why in reproduction.missing(requests(config)).items()]
     record = out / "reproduce.json"
