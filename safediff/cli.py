@@ -291,6 +291,13 @@ def _add_train(commands: argparse._SubParsersAction) -> None:
         type=Path,
         help="distilled: the checkpoint folder of the diffusion and value models it learns from (default: --out)",
     )
+    train.add_argument(
+        "--guidance-boost",
+        type=float,
+        default=1.0,
+        help="distilled: the sampler it learns from guides with this many times the planner's guidance scale (a "
+        "one-pass model learns only part of the guidance; the quadrotor's was distilled with 2)",
+    )
     _add_device(train)
     train.add_argument(
         "--overwrite", action="store_true", help="replace another run's model of this kind in --out (default: refuse)"
@@ -331,6 +338,7 @@ def _train(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         device=args.device,
         teacher=args.teacher,
+        guidance_boost=args.guidance_boost,
     )
     if Processes.from_environment().main:  # under torchrun, one report
         print(f"best held-out loss {checkpoint.held_out_loss:.5f} at step {checkpoint.step}; checkpoint in {out}")

@@ -15,7 +15,7 @@ from safediff.models.networks import GoalConditionedUNet, TemporalUNet
 from safediff.planning import Planner, PlannerConfig
 from safediff.planning.base import prepare
 from safediff.planning.distillation import AtLevel, GuidedSampler
-from safediff.training.trainer import Distillation, Rows
+from safediff.training.trainer import Distillation, Rows, Teacher
 from safediff.models.schedule import NoiseSchedule
 
 SMOKE = preset("smoke")
@@ -73,7 +73,7 @@ def test_distillation_brings_the_model_closer_to_the_sampler_s_plans(smoke_model
     one-pass jump (where it started) is."""
     models, robot = smoke_models["states"], envs.ROBOTS["point_mass"]
     rows = Rows.of(robot, Dataset.load(data_file), models.horizon, NoiseSchedule(SMOKE.diffusion), torch.device("cpu"))
-    objective = Distillation(rows, "states", models.diffusion_path.parent)
+    objective = Distillation(rows, "states", Teacher(models.diffusion_path.parent))
     started = GoalConditionedUNet(4, UNetConfig(**models.distilled.config["unet"])).eval()
     objective.start(started)
     test = Dataset.load(data_file).windows(models.horizon, test=True)
@@ -92,3 +92,35 @@ def test_safediff_train_distilled_learns_from_the_teacher_folder_it_is_given(smo
     student = Checkpoint.load(tmp_path / "student" / "distilled-states.pt", kind="distilled")
     assert student.extra["teacher"] == smoke_models["states"].distilled.extra["teacher"]
     assert student.extra["sampler"]["ddim_level"] == PlannerConfig().denoising.ddim_level
+
+
+def test_a_boosted_teacher_guides_more_strongly_and_records_the_planners_settings(smoke_models):
+    """The boost multiplies the guidance scale and nothing else, and the model it teaches stands in for the
+    planner at the planner's own settings (what the planner checks)."""
+    models = smoke_models["states"]
+    config = PlannerConfig(method="feasible")
+    noise = torch.randn(4, models.horizon, 4, generator=torch.Generator().manual_seed(3))
+    goals = torch.full((4, 2), 0.5)
+    boosted = GuidedSampler(models, config, guidance_boost=2.0)
+    stronger = GuidedSampler(models, config.with_settings(scale=2 * config.scale))
+    plain = GuidedSampler(models, config)
+    assert torch.equal(boosted(noise.clone(), goals), stronger(noise.clone(), goals))
+    assert not torch.allclose(boosted(noise.clone(), goals), plain(noise.clone(), goals))
+    assert boosted.settings == plain.settings and boosted.settings["scale"] == config.scale
+
+
+def test_safediff_train_distilled_records_its_guidance_boost(smoke_models, data_file, tmp_path, capsys):
+    teacher = smoke_models["states"].diffusion_path.parent
+    args = ["train", "distilled", "--robot", "point_mass", "--preset", "smoke", "--data", str(data_file)]
+    args += ["--teacher", str(teacher), "--steps", "5"]
+    for boost in ("0", "-1"):
+        assert main([*args, "--out", str(tmp_path / "none"), "--guidance-boost", boost]) == 2
+        assert f"it must be > 0, not {float(boost)}" in capsys.readouterr().err and not (tmp_path / "none").exists()
+    value = ["train", "value", "--robot", "point_mass", "--preset", "smoke", "--data", str(data_file)]
+    assert main([*value, "--out", str(tmp_path / "none"), "--guidance-boost", "2"]) == 2
+    assert "value learns from no teacher" in capsys.readouterr().err and not (tmp_path / "none").exists()
+    assert main([*args, "--out", str(tmp_path / "student"), "--guidance-boost", "2"]) == 0
+    student = Checkpoint.load(tmp_path / "student" / "distilled-states.pt", kind="distilled")
+    assert student.extra["guidance_boost"] == 2.0
+    assert student.extra["sampler"] == smoke_models["states"].distilled.extra["sampler"]  # the planner's
+    assert "guidance_boost" not in smoke_models["states"].distilled.extra  # unboosted: as before the boost

@@ -57,9 +57,16 @@ class AtLevel(torch.nn.Module):
 
 
 class GuidedSampler:
-    """The DDIM sampler with value guidance (`config`'s settings), from plans at its level to clean plans."""
+    """The DDIM sampler with value guidance (`config`'s settings), from plans at its level to clean plans.
 
-    def __init__(self, models: Models, config: PlannerConfig = PlannerConfig(method="feasible")):
+    `guidance_boost` multiplies the guidance scale: a one-pass model trained on the sampler's plans
+    learns only part of the guidance's shift from the unguided jump, and plans in closed loop as the
+    sampler does when it learns from a sampler guided more strongly (the quadrotor's, docs/lab-notes.md).
+    `settings` are still `config`'s: the planner's, which the model stands in for."""
+
+    def __init__(
+        self, models: Models, config: PlannerConfig = PlannerConfig(method="feasible"), guidance_boost: float = 1.0
+    ):
         config = replace(config, denoising=replace(config.denoising, sampler="ddim"))
         denoising = config.denoising
         if denoising.ddim_eta != 0 or denoising.ddim_guide != "mean":
@@ -77,7 +84,9 @@ class GuidedSampler:
         self.goal_scale = models.value.extra["goal_scale"]
         self.sampler = DDIM(schedule, 0.0)
         self.denoiser = Denoiser(self.unet, self.sampler)
-        self.guidance = ValueGuidance(value, self.state_dim, config, schedule, denoising.ddim_unguided_last)
+        self.guidance_boost = guidance_boost
+        boosted = replace(config, scale=config.scale * guidance_boost)
+        self.guidance = ValueGuidance(value, self.state_dim, boosted, schedule, denoising.ddim_unguided_last)
 
     @torch.no_grad()  # but the guidance's gradient, which turns it back on
     def __call__(self, x: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:

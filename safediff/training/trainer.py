@@ -105,16 +105,31 @@ class Rows:
         return torch.randint(0, self.schedule.steps, (size,), generator=generator).to(self.states.device)
 
 
+@dataclass(frozen=True)
+class Teacher:
+    """What an objective that learns from models (`Distillation`) learns from: their checkpoint folder,
+    and how many times the planner's guidance scale its sampler guides with (`GuidedSampler`)."""
+
+    folder: Path
+    guidance_boost: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.guidance_boost > 0:
+            raise ValueError(
+                f"the guidance boost multiplies the guidance scale: it must be > 0, not {self.guidance_boost}"
+            )
+
+
 class Objective(ABC):
     """What one model kind learns. `draw` makes a batch from the first rows of its windows (with
     the numpy stream for choices, the torch generator for noise), `loss` scores a network on a
-    batch; `extra` is what its checkpoint keeps besides the weights. `teacher`: the checkpoint
-    folder of the models an objective learns from, where it learns from models (`Distillation`)."""
+    batch; `extra` is what its checkpoint keeps besides the weights. `teacher`: the models an
+    objective learns from, where it learns from models (`Distillation`)."""
 
     sections: tuple[str, ...] = ()  # preset sections recorded besides RECORDED_SECTIONS
     of_trajectories = False  # whether the model is of a trajectory kind (TRAJECTORY_KINDS)
 
-    def __init__(self, rows: Rows, trajectory: str | None = None, teacher: Path | None = None):
+    def __init__(self, rows: Rows, trajectory: str | None = None, teacher: Teacher | None = None):
         self.rows, self.trajectory = rows, trajectory
 
     def length(self) -> int:
@@ -241,10 +256,12 @@ class Distillation(Objective):
     of_trajectories = True
     WARM_STARTS = 3  # the most control steps an input is the model's own plan of
 
-    def __init__(self, rows: Rows, trajectory: str | None = None, teacher: Path | None = None):
+    def __init__(self, rows: Rows, trajectory: str | None = None, teacher: Teacher | None = None):
         super().__init__(rows, trajectory)
+        if teacher is None:
+            raise ValueError("a distilled model learns from a teacher: the folder of its diffusion and value models")
         try:
-            models = Models.load(teacher, rows.robot.name, trajectory).to(rows.states.device)
+            models = Models.load(teacher.folder, rows.robot.name, trajectory).to(rows.states.device)
         except FileNotFoundError as error:
             raise FileNotFoundError(
                 f"{error}: a distilled model learns from the diffusion and value models of its teacher folder "
@@ -252,10 +269,10 @@ class Distillation(Objective):
             ) from None
         if models.horizon != rows.horizon:
             raise ValueError(
-                f"the teacher in {teacher} plans {models.horizon} steps, the preset {rows.horizon}: distil with the "
-                "teacher's preset"
+                f"the teacher in {teacher.folder} plans {models.horizon} steps, the preset {rows.horizon}: distil with "
+                "the teacher's preset"
             )
-        self.sampler = GuidedSampler(models)
+        self.sampler = GuidedSampler(models, guidance_boost=teacher.guidance_boost)
         self.network: nn.Module | None = None  # the model trained (`start`), whose plans its inputs follow
 
     def draw(self, first: torch.Tensor, random: np.random.Generator, generator: torch.Generator) -> Batch:
@@ -297,7 +314,12 @@ class Distillation(Objective):
 
     def extra(self) -> dict:
         """The sampler learned and its teacher's weights, which the planner checks."""
-        return {"sampler": self.sampler.settings, "teacher": self.sampler.fingerprint}
+        boost = self.sampler.guidance_boost
+        return {
+            "sampler": self.sampler.settings,
+            "teacher": self.sampler.fingerprint,
+            **({"guidance_boost": boost} if boost != 1 else {}),  # a model without it learned the sampler as it is
+        }
 
     def recorded(self) -> dict:
         return {"distillation": {**self.extra(), "warm_starts": self.WARM_STARTS}}
@@ -450,12 +472,17 @@ def train(
     overwrite: bool = False,
     device: str = "cpu",
     teacher: Path | None = None,
+    guidance_boost: float = 1.0,
 ) -> Checkpoint:
     """Train one model into `out`. Files there that this run did not make (another run's
     checkpoint, curves or resume state) are replaced only with `overwrite`; `resume` continues
     the run whose `<name>.resume.pt` is there. The shipped checkpoints are never written.
     `device` "cuda" trains on the GPU (under torchrun, the local rank's); checkpoints hold CPU weights.
-    `teacher`: the folder of the models a distilled model learns from (default: `out`)."""
+    `teacher`: the folder of the models a distilled model learns from (default: `out`), `guidance_boost`
+    how many times the planner's guidance scale the sampler it learns guides with."""
+    if kind != "distilled" and guidance_boost != 1:
+        raise ValueError(f"the guidance boost is a distilled model's teacher's; {kind} learns from no teacher")
+    learns_from = Teacher(Path(teacher or out), guidance_boost)
     trajectory = _trajectory_of(kind, trajectory)
     out = Path(out)
     dataset.check(robot)
@@ -476,7 +503,7 @@ def train(
     processes = Processes.from_environment()
     device = processes.start(device)
     rows = Rows.of(robot, dataset, horizon, NoiseSchedule(preset.diffusion), device)
-    objective = OBJECTIVES[kind](rows, trajectory, Path(teacher or out))
+    objective = OBJECTIVES[kind](rows, trajectory, learns_from)
     batches = Batches(objective, dataset, processes)
     config = _recorded(preset, settings, objective)
     torch.manual_seed(settings.seed)
