@@ -1,6 +1,6 @@
 """Success against latency of `feasible` under each sampler setting, on development seeds.
 
-For both robots and every setting of `SETTINGS`:
+For each robot (`--robots`, both by default) and every setting of `SETTINGS`:
 - success, collisions and time-outs in the dynamic scenario over `--episodes` episodes from seed
   `--seed` (development seeds, never the 0-99 the results are tested on), written as
   `safediff evaluate` writes its summary, to `<out>/<setting>-<robot>.json`, and kept: a rerun
@@ -76,9 +76,9 @@ def check_kept(path: Path, config: PlannerConfig, args: argparse.Namespace) -> N
 
 def plot(points: dict[str, dict[str, tuple[float, float]]], path: Path) -> Path:
     """Success against latency, one panel per robot, one marker per setting (named in the legend)."""
-    figure, axes = pyplot().subplots(1, len(ROBOTS), figsize=(6 * len(ROBOTS), 4.5), squeeze=False)
+    figure, axes = pyplot().subplots(1, len(points), figsize=(6 * len(points), 4.5), squeeze=False)
     markers = "os^vD<>pXP*h"
-    for axis, robot in zip(axes[0], ROBOTS):
+    for axis, robot in zip(axes[0], points):
         for i, (name, (latency, success)) in enumerate(points[robot].items()):
             axis.scatter(latency, success, marker=markers[i % len(markers)], color=f"C{i % 10}", s=60, label=name)
         axis.axvline(20, color="grey", linestyle=":", linewidth=1)
@@ -101,6 +101,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1000, help="the first development seed")
     parser.add_argument("--steps", type=int, default=30, help="warm control steps each latency is the median of")
     parser.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=list(SETTINGS))
+    parser.add_argument("--robots", nargs="+", choices=ROBOTS, default=list(ROBOTS))
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     points: dict[str, dict[str, tuple[float, float]]] = {}
@@ -108,7 +109,7 @@ def main() -> None:
         "| setting (U-Net passes, value gradients) | robot | success | collisions | time-outs | mean steps | step ms |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for robot in ROBOTS:
+    for robot in args.robots:
         models = Models.load(checkpoint_root(args.checkpoints) / robot, robot, "states", dynamics=True)
         for name in args.settings:
             path = args.out / f"{slug(name)}-{robot}.json"
