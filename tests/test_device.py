@@ -15,6 +15,7 @@ import torch
 from torch.overrides import TorchFunctionMode
 
 import envs
+from helpers import tiny_reproduction
 from safediff.cli import main
 from safediff.planning import PlannerConfig, make_planner
 from safediff.training.distributed import Processes
@@ -199,23 +200,10 @@ def test_planning_on_a_gpu_keeps_the_guarantees_and_the_cpus_noise(smoke_models,
 
 @GPU
 def test_reproduce_on_a_gpu_keys_its_cells_by_the_device_and_refuses_ray(smoke_models, tmp_path):
-    from safediff.reproduce.config import ReproduceConfig
     from safediff.reproduce.driver import reproduce
 
     checkpoints = smoke_models["states"].diffusion_path.parent.parent
-    config = ReproduceConfig(
-        "test",
-        episodes=1,
-        sweep_episodes=1,
-        robots=("point_mass",),
-        trajectories=("states",),
-        sweep_robots=(),
-        safety_methods=("feasible",),
-        stress_scenarios=(),
-        perturbations=(),
-        videos=False,
-        max_steps=4,
-    )
+    config = tiny_reproduction(4, safety_methods=("feasible",), stress_scenarios=(), perturbations=())
     planner = PlannerConfig(batch=2, warm_start=2)
     with pytest.raises(ValueError, match="device cuda plans on this machine's GPU, ray on the cluster's CPUs"):
         reproduce(config, tmp_path / "ray", checkpoints, planner, progress=False, ray="local", device="cuda")
