@@ -20,7 +20,7 @@ from envs import Obstacle, ObstacleSchedule
 from safediff.evaluation.episodes import evaluate, run_episodes
 from safediff.models.normaliser import Normaliser
 from safediff.planning import Planner, PlannerConfig
-from safediff.planning.feasibility import FeasibleSettings, MakeFeasible, RescaledActions
+from safediff.planning.feasibility import FeasibleSettings, MakeFeasible, RescaledActions, Rollout
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
 from safediff.planning.regions import Regions, segment_distance, signed_distance
 from safediff.planning.step import ControlStep
@@ -54,7 +54,7 @@ class ExactInverse(torch.nn.Module):
 def _stage() -> MakeFeasible:
     action_set = ActionSetProjection(ROBOT, NORMALISER)
     positions = ProjectPositions(ROBOT, NORMALISER, None)
-    return MakeFeasible(ROBOT, CONFIG.feasible, ExactDynamics(), ExactInverse(), action_set, positions)
+    return MakeFeasible(ROBOT, CONFIG.feasible, Rollout(ExactDynamics()), ExactInverse(), action_set, positions)
 
 
 def _step(start: np.ndarray, batch: int, obstacles: list[Obstacle]) -> ControlStep:

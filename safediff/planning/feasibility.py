@@ -55,6 +55,22 @@ class RescaledActions(torch.nn.Module):
         return self.dynamics(state, action @ self.weight + self.offset)
 
 
+class Rollout(torch.nn.Module):
+    """The states (N, H, S) a forward model predicts from `first` (N, S) under `actions` (N, H-1, A).
+    Each state follows from the last, so the loop is sequential; traced, it unrolls into one graph of
+    the plan's horizon (one call a rollout instead of one a step: docs/lab-notes.md, 2026-12-16, night)."""
+
+    def __init__(self, dynamics: torch.nn.Module):
+        super().__init__()
+        self.dynamics = dynamics
+
+    def forward(self, first: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        states = [first]
+        for t in range(actions.shape[1]):
+            states.append(self.dynamics(states[-1], actions[:, t]))
+        return torch.stack(states, dim=1)
+
+
 @dataclass(frozen=True)
 class FeasibleSettings:
     """The `feasible` method's own settings."""
@@ -85,15 +101,15 @@ class MakeFeasible:
         self,
         robot: RobotSpec,
         settings: FeasibleSettings,
-        dynamics: torch.nn.Module,
+        rollout: torch.nn.Module,
         inverse: torch.nn.Module | None,
         action_set: ActionSetProjection,
         positions: ProjectPositions,
     ):
-        self.robot, self.settings, self.dynamics, self.inverse, self.action_set, self.positions = (
+        self.robot, self.settings, self.forward_model, self.inverse, self.action_set, self.positions = (
             robot,
             settings,
-            dynamics,
+            rollout,
             inverse,
             action_set,
             positions,
@@ -122,11 +138,8 @@ class MakeFeasible:
 
     def rollout(self, first: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """States (N, H, S) from `first` (N, S) under `actions` (N, H-1, A) through the forward model."""
-        states = [first]
         with torch.no_grad():
-            for t in range(actions.shape[1]):  # sequential by nature: each state follows from the last
-                states.append(self.dynamics(states[-1], actions[:, t]))
-        return torch.stack(states, dim=1)
+            return self.forward_model(first, actions)
 
     def _followed(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The plan replaced by the rollout of its own feasible actions, and the first of them: what

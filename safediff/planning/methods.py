@@ -228,7 +228,7 @@ def methods_help() -> str:
 
 def _feasible(parts: StageParts) -> list[SafetyStage]:
     feasible = MakeFeasible(
-        parts.robot, parts.config.feasible, parts.dynamics, parts.inverse, parts.action_set, parts.projection
+        parts.robot, parts.config.feasible, parts.rollout, parts.inverse, parts.action_set, parts.projection
     )
     return [parts.projection, feasible]
 

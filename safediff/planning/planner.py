@@ -20,11 +20,11 @@ import torch
 
 from safediff.models.checkpoint import Models, channels, checkpoint_name
 from safediff.models.schedule import NoiseSchedule
-from safediff.planning.base import PlanRecord, clearance, episode_observations, forward_model, prepare, unsafe_regions
+from safediff.planning.base import PlanRecord, clearance, episode_observations, prepare, unsafe_regions
 from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import Denoiser, EpisodeNoise, WarmStart
 from safediff.planning.distillation import AtLevel, teacher_fingerprint, teacher_settings
-from safediff.planning.feasibility import RescaledActions
+from safediff.planning.feasibility import RescaledActions, Rollout
 from safediff.planning.guidance import ValueGuidance
 from safediff.planning.methods import diffusion_method, with_method_sampler
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
@@ -96,11 +96,9 @@ class Planner:
             config.consistent_velocities,
             device,
         )
-        dynamics = self._forward_model(models) if "dynamics" in method.needs else None
+        rollout = self._rollout(models) if "dynamics" in method.needs else None
         self.safety = method.stages(
-            StageParts(
-                self.robot, config, self.normaliser, action_normaliser, inverse, action_set, projection, dynamics
-            )
+            StageParts(self.robot, config, self.normaliser, action_normaliser, inverse, action_set, projection, rollout)
         )
         self.first_action = FirstAction(self.robot, inverse, action_normaliser)
         self.position = list(self.robot.position_indices)
@@ -131,18 +129,24 @@ class Planner:
             )
         return learned["ddim_level"]
 
-    def _forward_model(self, models: Models) -> torch.nn.Module:
-        """The forward dynamics model on normalised plans: their states' scaling, and their actions'."""
+    def _rollout(self, models: Models) -> torch.nn.Module:
+        """The forward dynamics model's rollouts of normalised plans (their states' scaling, and their
+        actions'), over the plans' horizon."""
         scaling = models.dynamics.normaliser
         if not scaling.matches(self.normaliser, ("state",)):
             raise ValueError(
                 "the forward dynamics model was trained with another normalisation of the states than the diffusion "
                 "model"
             )
-        dynamics = forward_model(models, self.config.batch, self.config.trace)
+        dynamics = models.dynamics.network(self.device)
         if not scaling.matches(self.action_normaliser, ("action",)):
             dynamics = RescaledActions(dynamics, self.action_normaliser, scaling, self.device)
-        return dynamics
+        rows, robot = self.config.batch, self.robot
+        example = (
+            torch.zeros(rows, robot.state_dim, device=self.device),
+            torch.zeros(rows, models.horizon - 1, robot.action_dim, device=self.device),
+        )
+        return prepare(Rollout(dynamics), example, self.config.trace, freeze=True)
 
     def _control_step(self, observations: list, episodes: list[int]) -> ControlStep:
         batch = self.config.batch

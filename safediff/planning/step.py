@@ -88,7 +88,7 @@ class StageParts:
     inverse: torch.nn.Module | None  # the inverse dynamics; None where the plans hold their actions
     action_set: ActionSetProjection  # normalised actions onto the robot's action set
     projection: ProjectPositions  # the paper's stage, which other stages build on
-    dynamics: torch.nn.Module | None  # the forward model on normalised plans, for the methods that need it
+    rollout: torch.nn.Module | None  # the forward model's rollouts of normalised plans, for the methods that need it
 
 
 def steps_before(violated: torch.Tensor) -> torch.Tensor:
