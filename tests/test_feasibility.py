@@ -211,3 +211,21 @@ def test_a_forward_model_in_another_action_scaling_sees_the_same_physical_action
     physical = robot.actions.sample(np.random.RandomState(3), 20)
     rescaled(torch.zeros(20, robot.state_dim), current.normalise(torch.as_tensor(physical), "action").float())
     np.testing.assert_allclose(legacy.unnormalise(seen[0].double(), "action").numpy(), physical, rtol=1e-5, atol=1e-7)
+
+
+def test_the_planner_s_traced_rollout_is_the_forward_model_step_by_step(smoke_models):
+    """Traced at the plan's horizon and B rows, the rollout is one graph; it must give what the forward
+    model gives one step at a time, bit for bit, at B rows and at the evasive manoeuvres' 16 per episode."""
+    models = smoke_models["states"]
+    planner = Planner(models, PlannerConfig(method="feasible", batch=4), [0])
+    (stage,) = [s for s in planner.safety if isinstance(s, MakeFeasible)]
+    network = models.dynamics.network("cpu").eval()
+    generator = torch.Generator().manual_seed(0)
+    for rows in (4, 32):
+        first = torch.randn(rows, ROBOT.state_dim, generator=generator)
+        actions = torch.randn(rows, models.horizon - 1, ROBOT.action_dim, generator=generator)
+        states = [first]
+        with torch.no_grad():
+            for t in range(actions.shape[1]):
+                states.append(network(states[-1], actions[:, t]))
+        assert torch.equal(stage.rollout(first, actions), torch.stack(states, dim=1))
