@@ -28,10 +28,10 @@ import envs
 from safediff.devices import DEVICE_HELP, DEVICES, describe, torch_device
 from safediff.paths import checkpoint_root
 from safediff.models.checkpoint import Models
-from safediff.planning import METHODS, MPC_METHODS, NEEDS_DYNAMICS, Planner, PlannerConfig, make_planner
+from safediff.planning import METHODS, WITHOUT_DIFFUSION, NEEDS_DYNAMICS, Planner, PlannerConfig, make_planner
 from safediff.planning.base import bind_environments
 from safediff.planning.methods import with_method_sampler
-from safediff.reproduce.cells import recorded_settings
+from safediff.evaluation.records import recorded_settings
 
 
 def parse_settings(items: list[str]) -> dict:
@@ -244,7 +244,7 @@ def main(argv: list[str] | None = None) -> None:
         measured = [{"settings": recorded_settings(each)} for each in configs]
         for numbers, (total, parts) in zip(measured, control_step_parts(models, configs, args.steps)):
             numbers |= {"step_ms": total * 1e3, "stages_ms": {name: seconds * 1e3 for name, seconds in parts.items()}}
-        if config.method not in MPC_METHODS:  # the MPC methods run no diffusion network
+        if config.method not in WITHOUT_DIFFUSION:  # the MPC methods run no diffusion network
             for numbers, each in zip(measured, configs):
                 bare = bare_passes(models, each) * 1e3
                 numbers |= {"bare_passes_ms": bare, "step_over_bare": numbers["step_ms"] / bare}

@@ -27,7 +27,7 @@ from safediff.figures import pyplot, save
 from safediff.models.checkpoint import Models
 from safediff.paths import checkpoint_root
 from safediff.planning import PlannerConfig
-from safediff.reproduce.cells import recorded_settings
+from safediff.evaluation.records import recorded_settings
 
 
 def ddim(passes: int, level: int, guided: int, **more) -> dict:

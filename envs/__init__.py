@@ -14,7 +14,7 @@ observation dictionary.
 """
 
 from envs import _gl  # noqa: F401  (must run before anything imports mujoco)
-from envs.navigation import DEFAULT_GOAL_RADIUS, NavigationPhysics, NavigationTask, Outcome
+from envs.imports import lazy_attributes
 from envs.perturb import Perturbation
 from envs.obstacles import (
     SCENARIOS,
@@ -47,6 +47,12 @@ from envs.observations import flatten_observation, unflatten_observation
 from envs import point_mass, quadrotor2d  # noqa: E402,F401  (the built-in robots register themselves)
 
 register_plugins()  # last: a plugin's module may `import envs` and find everything above
+
+# dm_control's tasks, imported at their first use: dm_control takes a while to import, and neither the
+# registry nor a command's --help needs it.
+__getattr__ = lazy_attributes(
+    "envs", {name: "navigation" for name in ("DEFAULT_GOAL_RADIUS", "NavigationPhysics", "NavigationTask", "Outcome")}
+)
 
 __all__ = [
     "DEFAULT_GOAL_RADIUS",

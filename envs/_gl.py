@@ -66,4 +66,8 @@ def _choose_backend() -> tuple[str | None, str | None]:
     return requested, problem
 
 
+class RenderingUnavailable(RuntimeError):
+    """No OpenGL backend could start: the machine lacks EGL or OSMesa (`BACKEND_PROBLEM` says what)."""
+
+
 BACKEND, BACKEND_PROBLEM = _choose_backend()

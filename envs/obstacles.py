@@ -347,6 +347,13 @@ def save_layouts(path: str | Path, layouts: Sequence[Layout]) -> Path:
     return write_atomically(path, lambda partial: partial.write_text(text))
 
 
+SCATTER_RESTARTS = 10  # scatters of a layout's obstacles before its rules are called impossible (1 in 1 500 needs 2)
+
+
+class NoRoom(RuntimeError):
+    """A scenario's rules found no place for an obstacle, a start or a goal within its `max_tries`."""
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Rules for drawing a random layout (docs/protocol.md, "Scenarios").
@@ -443,7 +450,22 @@ class Scenario:
         self, random: np.random.RandomState, arena: float, clear: Callable[[np.ndarray], bool] = lambda center: True
     ) -> list[Obstacle]:
         """The counted obstacles, each centre `min_spacing` from the others' and `clear` (a subclass's
-        own rule: the gaps scenario keeps them off its wall)."""
+        own rule: the gaps scenario keeps them off its wall). Where the obstacles placed first leave the
+        next no room, it starts over from where the random state stands, so a layout drawn in one go is
+        the layout it always was."""
+        for _ in range(SCATTER_RESTARTS):
+            try:
+                return self._place(random, arena, clear)
+            except NoRoom:
+                continue
+        raise NoRoom(
+            f"scenario {self.name!r}: no valid obstacle centres in {SCATTER_RESTARTS} scatters of {self.max_tries} "
+            "tries each; relax its rules"
+        )
+
+    def _place(
+        self, random: np.random.RandomState, arena: float, clear: Callable[[np.ndarray], bool]
+    ) -> list[Obstacle]:
         kinds = (
             [("box", False)] * self.static_boxes
             + [("circle", False)] * self.static_circles
@@ -501,7 +523,7 @@ class Scenario:
             candidate = propose()
             if accept(candidate):
                 return candidate
-        raise RuntimeError(f"scenario {self.name!r}: no valid {what} after {self.max_tries} tries; relax its rules")
+        raise NoRoom(f"scenario {self.name!r}: no valid {what} after {self.max_tries} tries; relax its rules")
 
 
 @dataclass(frozen=True)

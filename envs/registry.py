@@ -18,30 +18,28 @@ from __future__ import annotations
 import importlib
 import importlib.metadata
 import re
-import sys
-import warnings
 from dataclasses import replace
-from pathlib import Path
 from types import MappingProxyType
-from typing import Mapping
+from typing import TYPE_CHECKING, Mapping
 
 import gymnasium
 import mujoco
 import numpy as np
-from dm_control.rl import control
-from dm_control.utils import containers
-
 from envs import scene
-from envs.navigation import add_task, make_suite
+from envs.imports import entry_point_names, import_object, is_reference, load_entry_points
 from envs.obstacles import _SCENARIOS, SCENARIOS, Layout, Scenario
 from envs.robot import RobotSpec
+
+if TYPE_CHECKING:
+    from dm_control.rl import control
+    from dm_control.utils import containers
 
 ENTRY_POINT_GROUP = "safediff.robots"
 RADIUS_TOLERANCE = 1e-3  # m: how far a spec's radius may be from its MJCF's
 SCENARIO_NAME = re.compile(r"[a-z][a-z0-9_]*")  # one word of a Gymnasium id, `safediff/<Title>-<Name>-v0`
 
 _ROBOTS: dict[str, RobotSpec] = {}
-_SUITES: dict[str, containers.TaggedTasks] = {}
+_SUITES: dict[str, containers.TaggedTasks] = {}  # made at a robot's first `load`: they import dm_control
 ROBOTS: Mapping[str, RobotSpec] = MappingProxyType(_ROBOTS)  # live, read-only: robots registered so far
 
 
@@ -72,7 +70,6 @@ def register(spec: RobotSpec) -> RobotSpec:
         )
     checked = check(spec)
     _ROBOTS[spec.name] = checked
-    _SUITES[spec.name] = make_suite(checked)
     for scenario in SCENARIOS:
         _register_gym_id(checked, scenario)
     return checked
@@ -107,7 +104,10 @@ def register_scenario(rules: Scenario) -> Scenario:
         )
     _SCENARIOS[rules.name] = rules
     for name, robot in _ROBOTS.items():
-        add_task(_SUITES[name], robot, rules.name)
+        if name in _SUITES:
+            from envs.navigation import add_task
+
+            add_task(_SUITES[name], robot, rules.name)
         _register_gym_id(robot, rules.name)
     return rules
 
@@ -117,7 +117,7 @@ def scenario(name: str) -> Scenario:
     if name in SCENARIOS:
         return SCENARIOS[name]
     registered = f"registered scenarios: {sorted(SCENARIOS)}"
-    if ":" in name:
+    if is_reference(name):
         return register_scenario(_import(name, Scenario, "scenario", f"; {registered}"))
     raise ValueError(
         f"unknown scenario {name!r}; {registered}, or module:ATTRIBUTE naming an envs.Scenario in an importable module"
@@ -131,9 +131,9 @@ def robot_spec(name: str) -> RobotSpec:
     """A registered robot, else one from an installed package's entry point, else `module:ATTRIBUTE`."""
     if name in _ROBOTS:
         return _ROBOTS[name]
-    if ":" in name:
+    if is_reference(name):
         return register(_import(name, RobotSpec, "robot"))
-    plugins = {entry.name: entry for entry in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    plugins = entry_point_names(ENTRY_POINT_GROUP)
     if name in plugins:
         return _register_entry(plugins[name])
     known = sorted(set(_ROBOTS) | set(plugins))
@@ -150,18 +150,7 @@ def register_plugins() -> None:
     that error again. A plugin whose module is partway through its own import (it imported `envs`
     first) is left to register itself, as the example unicycle does, or to `robot_spec(name)`.
     """
-    for entry in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-        if _being_imported(entry.module):
-            continue
-        try:
-            _register_entry(entry)
-        except Exception as error:  # a plugin's fault must not break `import envs`: any error
-            warnings.warn(
-                f"skipped the robot plugin {entry.name!r} (entry point '{entry.name} = {entry.value}' of group "
-                f"{ENTRY_POINT_GROUP!r}): {type(error).__name__}: {error}",
-                PluginWarning,
-                stacklevel=2,
-            )
+    load_entry_points(ENTRY_POINT_GROUP, _register_entry, PluginWarning)
 
 
 def _register_entry(entry: importlib.metadata.EntryPoint) -> RobotSpec:
@@ -174,39 +163,30 @@ def _register_entry(entry: importlib.metadata.EntryPoint) -> RobotSpec:
     return register(spec)
 
 
-def _being_imported(module: str) -> bool:
-    """Whether `module` or a package above it is partway through its import (it has imported `envs`)."""
-    parts = module.split(".")
-    return any(
-        getattr(getattr(sys.modules.get(".".join(parts[:end])), "__spec__", None), "_initializing", False)
-        for end in range(1, len(parts) + 1)
-    )
-
-
 def _import(reference: str, kind: type, what: str, known: str = ""):
-    """The `kind` object that `reference`, `module:ATTRIBUTE`, names; the errors say what the reference is (`what`)
-    and end with `known`."""
-    module_name, _, attribute = reference.partition(":")
-    if "" not in sys.path and str(Path.cwd()) not in sys.path:
-        sys.path.insert(0, str(Path.cwd()))  # `safediff` as a console script does not see the working directory
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as error:
-        raise ValueError(
-            f"{what} {reference!r}: cannot import module {module_name!r} ({error}); run from the folder that holds it, "
-            f"or install it{known}"
-        ) from None
-    found = getattr(module, attribute, None)
+    """The `kind` object that `reference`, `module:ATTRIBUTE`, names (`envs.imports`); the errors say what the
+    reference is (`what`) and end with `known`."""
+    found = import_object(reference, what, known)
     if not isinstance(found, kind):
-        actual = "missing" if found is None else type(found).__name__
+        module_name, _, attribute = reference.partition(":")
         raise ValueError(
-            f"{what} {reference!r}: {module_name}.{attribute} is {actual}, not an envs.{kind.__name__}{known}"
+            f"{what} {reference!r}: {module_name}.{attribute} is {type(found).__name__}, not an envs.{kind.__name__}"
+            f"{known}"
         )
     return found
 
 
+def _suite(robot: str) -> containers.TaggedTasks:
+    """The dm_control task registry of a registered robot, one task per scenario, made at its first use."""
+    if robot not in _SUITES:
+        from envs.navigation import make_suite  # here: dm_control takes a while to import, and --help needs none
+
+        _SUITES[robot] = make_suite(_ROBOTS[robot])
+    return _SUITES[robot]
+
+
 def all_tasks() -> tuple[tuple[str, str], ...]:
-    return tuple((robot, task) for robot, suite in _SUITES.items() for task in suite)
+    return tuple((robot, task) for robot in _ROBOTS for task in _suite(robot))
 
 
 def gym_id(robot: RobotSpec, scenario: str) -> str:
@@ -228,7 +208,7 @@ def load(
     `envs.Perturbation` or a mapping of its names). `scenario` is a registered name or
     `module:ATTRIBUTE` (see `scenario`).
     """
-    suite = _SUITES[robot_spec(robot).name]
+    suite = _suite(robot_spec(robot).name)
     return suite[_scenario(scenario).name](environment_kwargs=environment_kwargs, **(task_kwargs or {}))
 
 

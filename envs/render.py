@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from envs import _gl, scene
+from envs._gl import RenderingUnavailable
 from envs.navigation import NavigationPhysics
 
 OVERLAY_OFFSET = 0.05  # m toward the camera from the obstacles' near face, so overlays sit on top of the scene
@@ -40,10 +41,6 @@ class Markers:
 
 
 Overlay = Union[Polyline, Markers]
-
-
-class RenderingUnavailable(RuntimeError):
-    """No OpenGL backend could start: the machine lacks EGL or OSMesa (see `envs._gl`)."""
 
 
 class Renderer:

@@ -1,25 +1,26 @@
 """Rollout videos: an episode's frames with the robot's trail (recorded live, or drawn again from
-snapshots of an episode run elsewhere), captions, and writing them with mediapy.
+snapshots of an episode run elsewhere), captions, writing them with mediapy and reading them back.
 
-mediapy needs an ffmpeg program; the one in the imageio-ffmpeg wheel is used, so no system
-ffmpeg is needed.
+Writing and reading use the ffmpeg program in the imageio-ffmpeg wheel, so neither needs a system
+ffmpeg (`mediapy.read_video` does: docs/benchmark.md, "Videos").
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import imageio_ffmpeg
-import mediapy
 import numpy as np
-from dm_control.rl import control
 from PIL import Image, ImageDraw, ImageFont
 from tqdm import tqdm
 
 from envs.files import write_atomically
 from envs.navigation import Outcome
 from envs.render import Overlay, Polyline, Renderer
+
+if TYPE_CHECKING:
+    from dm_control.rl import control
 
 TRAIL_RGBA = (0.15, 0.15, 0.15, 0.9)  # dark: the executed plan is red
 CAPTION_BAND = (20, 20, 20)
@@ -29,12 +30,28 @@ CAPTION_TEXT = (255, 255, 255)
 def write_video(path: str | Path, frames: Sequence[np.ndarray], fps: float) -> Path:
     """Encode `frames` to `path`, MP4 (H.264) or GIF by its suffix; written to a temporary file
     first, so a failure leaves no half video."""
+    import mediapy  # here, not at the top: it takes most of a second to import
+
     path = Path(path)
     if len(frames) == 0:
         raise ValueError("no frames to write")
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
     codec = "gif" if path.suffix.lower() == ".gif" else "h264"
     return write_atomically(path, lambda partial: mediapy.write_video(partial, list(frames), fps=fps, codec=codec))
+
+
+def read(path: str | Path) -> np.ndarray:
+    """The frames of an MP4 or GIF video, (T, H, W, 3) uint8 RGB, read with imageio-ffmpeg's own
+    ffmpeg: `mediapy.read_video` fails with it and needs a system ffmpeg."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no video at {path}")
+    reader = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24")
+    width, height = next(reader)["size"]
+    frames = [np.frombuffer(frame, dtype=np.uint8).reshape(height, width, 3) for frame in reader]
+    if not frames:
+        raise ValueError(f"{path} holds no frames")
+    return np.stack(frames)
 
 
 class _Film:
@@ -117,8 +134,16 @@ def caption(frame: np.ndarray, text: str) -> np.ndarray:
     return np.asarray(image)
 
 
-def caption_episode(frames: Sequence[np.ndarray], label: str, seed: int, ending: str) -> list[np.ndarray]:
-    """An episode's frames captioned with what ran (`label`), its seed, each frame's control step and how it ended."""
-    last = len(frames) - 1
+RUNNING = "running"  # a frame's caption before the episode's outcome
+
+
+def episode_captions(frames: int, label: str, seed: int, ending: str) -> list[str]:
+    """The caption of each of an episode's `frames`: what ran (`label`), its seed, the frame's control step
+    and what is known at that frame: running, and how it ended (`ending`) at the step it ended (the last)."""
     ending = ending.replace("_", " ")
-    return [caption(frame, f"{label} | seed {seed} | step {k}/{last} | {ending}") for k, frame in enumerate(frames)]
+    return [f"{label} | seed {seed} | step {k} | {ending if k == frames - 1 else RUNNING}" for k in range(frames)]
+
+
+def caption_episode(frames: Sequence[np.ndarray], label: str, seed: int, ending: str) -> list[np.ndarray]:
+    """An episode's frames, each with its caption (`episode_captions`)."""
+    return [caption(frame, text) for frame, text in zip(frames, episode_captions(len(frames), label, seed, ending))]

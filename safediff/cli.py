@@ -9,10 +9,9 @@ from pathlib import Path
 from typing import get_args, get_type_hints
 
 import envs
+from envs._gl import RenderingUnavailable
 from envs.policies import POLICIES, make_policy
 from envs.files import write_atomically
-from envs.render import RenderingUnavailable
-from envs.video import caption_episode, record_episode, write_video
 from safediff import __version__, paths
 from safediff.data import minari
 from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
@@ -49,6 +48,26 @@ MINARI_ID_HELP = (
 CHECKPOINT_ROOT_HELP = (
     f"folder with one checkpoint folder per robot (default: ${paths.CHECKPOINTS_VARIABLE}, else the shipped models)"
 )
+
+
+def _add_models_source(parser: argparse.ArgumentParser, one_robot: bool = False) -> None:
+    """Where the models are read: --checkpoints, --preset (what `safediff train --preset` wrote) or,
+    for a command of one robot, --models; at most one of them."""
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument("--checkpoints", type=Path, help=CHECKPOINT_ROOT_HELP)
+    source.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        help=f"the models `safediff train --preset PRESET` wrote, in {paths.RUNS_FOLDER}/PRESET/<robot> (default: the "
+        "shipped models)",
+    )
+    if one_robot:
+        source.add_argument(
+            "--models",
+            type=Path,
+            metavar="FOLDER",
+            help="one robot's checkpoint folder, as `safediff train --out FOLDER` writes it",
+        )
 
 
 def _add_ray(parser: argparse.ArgumentParser, what: str) -> None:
@@ -160,6 +179,8 @@ def _add_video(commands: argparse._SubParsersAction) -> None:
 
 
 def _video(args: argparse.Namespace) -> int:
+    from envs.video import caption_episode, record_episode, write_video
+
     _at_least(args.steps, 1, "--steps")
     for option, size in (("--width", args.width), ("--height", args.height)):
         if size < 2 or size % 2:
@@ -379,14 +400,7 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
         type=int,
         help="shorter episodes than the robot's limit, for a quick look (failures count as this limit)",
     )
-    models = evaluate.add_mutually_exclusive_group()
-    models.add_argument("--checkpoints", type=Path, help=CHECKPOINT_ROOT_HELP)
-    models.add_argument(
-        "--models",
-        type=Path,
-        metavar="FOLDER",
-        help=f"one robot's checkpoint folder, as `safediff train` writes it ({paths.RUNS_FOLDER}/<preset>/<robot>)",
-    )
+    _add_models_source(evaluate, one_robot=True)
     evaluate.add_argument("--json", type=Path, help="write the results here")
     evaluate.add_argument(
         "--video", type=Path, help="folder for rollout videos (Fig. 3 style) of the first --video-episodes episodes"
@@ -428,6 +442,7 @@ def _protocol(args: argparse.Namespace) -> dict:
 def _evaluate(args: argparse.Namespace) -> int:
     import json
 
+    from envs.video import write_video
     from safediff.evaluation.episodes import evaluate
     from safediff.planning import load_method
     from safediff.reproduce.tables import success_with_interval
@@ -519,7 +534,7 @@ def _models_of(method, robot: envs.RobotSpec, args: argparse.Namespace):
     from safediff.models.checkpoint import Models, checkpoint_name
 
     try:
-        folder = paths.robot_checkpoints(robot.name, args.models, args.checkpoints)
+        folder = paths.robot_checkpoints(robot.name, args.models, args.checkpoints, args.preset)
     except FileNotFoundError:
         if method.needs:
             raise
@@ -567,22 +582,26 @@ def _add_reproduce(commands: argparse._SubParsersAction) -> None:
         "--stress-scenarios",
         nargs="*",
         metavar="SCENARIO",
-        help="scenarios of the stress table, every method of --methods on each (default: the preset's; none: no "
-        "stress table)",
+        help="scenarios of the stress table, every method of --methods on each (default: none, no stress table; the "
+        "committed results/ have crowded and gaps)",
     )
-    reproduce.add_argument("--stress-episodes", type=int, help="episodes per stress cell (default: the preset's)")
+    reproduce.add_argument(
+        "--stress-episodes", type=int, help="episodes per stress cell (default: as Table III's, 100 or --quick's 20)"
+    )
     reproduce.add_argument(
         "--perturbations",
         nargs="*",
         metavar="CONDITION",
         help="conditions of the robustness table, each NAME=VALUE items in one argument, e.g. 'mass=2' 'delay=1' "
-        "(default: the preset's; none: no robustness table)",
+        "(default: none, no robustness table)",
     )
     reproduce.add_argument(
         "--robustness-methods", nargs="*", metavar="METHOD", help="methods of the robustness table (default: --methods)"
     )
     reproduce.add_argument(
-        "--robustness-episodes", type=int, help="episodes per robustness cell (default: the preset's)"
+        "--robustness-episodes",
+        type=int,
+        help="episodes per robustness cell (default: as Table III's, 100 or --quick's 20)",
     )
     reproduce.add_argument(
         "--perturb",
@@ -601,7 +620,7 @@ def _add_reproduce(commands: argparse._SubParsersAction) -> None:
         action="store_true",
         help="no rollout videos in index.html (default: one per robot and method, the first dynamic episode)",
     )
-    reproduce.add_argument("--checkpoints", type=Path, help=CHECKPOINT_ROOT_HELP)
+    _add_models_source(reproduce)
     reproduce.add_argument(
         "--out",
         type=Path,
@@ -663,7 +682,9 @@ def _reproduce(args: argparse.Namespace) -> int:
     if args.check:
         if args.overwrite or args.ray is not None:
             raise ValueError("--check runs and writes nothing: leave out --overwrite and --ray")
-        problems = check(config, args.out, paths.checkpoint_root(args.checkpoints), _planner_config(args), args.device)
+        problems = check(
+            config, args.out, paths.checkpoint_root(args.checkpoints, args.preset), _planner_config(args), args.device
+        )
         for problem in problems:
             print(problem)
         print(
@@ -680,7 +701,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     for path in reproduce(
         config,
         args.out,
-        paths.checkpoint_root(args.checkpoints),
+        paths.checkpoint_root(args.checkpoints, args.preset),
         _planner_config(args),
         overwrite=args.overwrite,
         ray=args.ray,
@@ -692,7 +713,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _add_demo(commands: argparse._SubParsersAction) -> None:
-    from safediff.evaluation.demo import DEMO_METHODS, DemoConfig
+    from safediff.evaluation.config import DEMO_METHODS, DemoConfig
 
     demo_defaults = DemoConfig()
     demo = commands.add_parser(
@@ -723,7 +744,7 @@ def _add_demo(commands: argparse._SubParsersAction) -> None:
     demo.add_argument(
         "--robots", nargs="+", metavar="ROBOT", help="by name or module:ATTRIBUTE (default: the paper's two)"
     )
-    demo.add_argument("--checkpoints", type=Path, help=CHECKPOINT_ROOT_HELP)
+    _add_models_source(demo)
     demo.add_argument(
         "--out", type=Path, default=paths.RUNS_FOLDER / "demo", help="video folder (default: %(default)s)"
     )
@@ -734,7 +755,8 @@ def _add_demo(commands: argparse._SubParsersAction) -> None:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from safediff.evaluation.demo import DemoConfig, demo
+    from safediff.evaluation.demo import demo
+    from safediff.evaluation.config import DemoConfig
 
     _at_least(args.episodes, 1, "--episodes")
     _at_least(args.search, args.episodes, "--search", " (--episodes)")
@@ -745,7 +767,7 @@ def _demo(args: argparse.Namespace) -> int:
     table, videos, _ = demo(
         config,
         args.out,
-        paths.checkpoint_root(args.checkpoints),
+        paths.checkpoint_root(args.checkpoints, args.preset),
         _planner_config(args),
         overwrite=args.overwrite,
         device=device,

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from envs import RobotSpec
 
+PAPER_ROBOTS = ("point_mass", "quadrotor2d")  # the robots the paper evaluates, whose models ship in the package
 TRAJECTORY_KINDS = ("states", "states-actions")  # the paper's "w/ ID" and "w/o ID"
 MODEL_KINDS = ("diffusion", "value", "inverse-dynamics", "dynamics", "distilled")
 PREDICTIONS = ("epsilon", "x0")

@@ -7,7 +7,10 @@ the same words everywhere. The oracle's MuJoCo physics and the episodes stay on 
 
 from __future__ import annotations
 
-import torch
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import torch
 
 DEVICES = ("cpu", "cuda")
 DEVICE_HELP = "where the networks run: cpu (default) or cuda, the GPU torch finds (under torchrun, the local rank's)"
@@ -15,6 +18,8 @@ DEVICE_HELP = "where the networks run: cpu (default) or cuda, the GPU torch find
 
 def torch_device(name: str | torch.device) -> torch.device:
     """The torch device `name` ("cpu", "cuda" or "cuda:N") names, refused where torch cannot run on it."""
+    import torch  # here: the command line's --help imports this module, and torch takes seconds to import
+
     try:
         device = torch.device(name)
     except RuntimeError:
@@ -39,4 +44,6 @@ def describe(device: torch.device) -> str:
     """The device as a results file records it: with the GPU's name on a GPU."""
     if device.type != "cuda":
         return str(device)
+    import torch
+
     return f"{device} ({torch.cuda.get_device_name(device)})"

@@ -4,7 +4,8 @@
   are found from any working directory and in a non-editable install. They are read-only to
   every command. `SAFEDIFF_CHECKPOINTS` names another folder of the same shape (one folder per
   robot) to use instead; a command's `--checkpoints` (a folder of the same shape) wins over
-  both, and `evaluate --models` names one robot's folder.
+  both, `--preset P` reads what `safediff train --preset P` wrote (`runs/P/<robot>/`), and
+  `evaluate --models` names one robot's folder.
 - What users make goes under `runs/` of the working directory by default (trained models,
   demo videos, reproductions) and datasets under `data/`: never into the committed artefacts.
 - Every output path is checked before the work that produces it starts, so a bad path costs
@@ -37,10 +38,22 @@ def default_training_folder(robot: str, preset_name: str) -> Path:
     return RUNS_FOLDER / preset_name / robot
 
 
-def checkpoint_root(root: str | Path | None = None) -> Path:
-    """The folder holding one checkpoint folder per robot: `root` if given, else
-    `$SAFEDIFF_CHECKPOINTS`, else the models shipped with the package. One robot's own folder
-    is refused there: every command's `--checkpoints` means the folder of robot folders."""
+def trained_root(preset_name: str) -> Path:
+    """The folder of robot folders that `safediff train --preset <preset_name>` writes into."""
+    return RUNS_FOLDER / preset_name
+
+
+def checkpoint_root(root: str | Path | None = None, preset: str | None = None) -> Path:
+    """The folder holding one checkpoint folder per robot: `root` if given, else what `safediff train
+    --preset <preset>` wrote where a preset is given, else `$SAFEDIFF_CHECKPOINTS`, else the models
+    shipped with the package. One robot's own folder is refused there: every command's `--checkpoints`
+    means the folder of robot folders."""
+    if root is not None and preset is not None:
+        raise ValueError("--checkpoints and --preset both name where the models are: give one")
+    if preset is not None:
+        return _existing_folder(
+            trained_root(preset), f"folder of the {preset!r} preset's models", f"given as --preset {preset}"
+        )
     if root is not None:
         folder = _existing_folder(Path(root), "checkpoint folder", "given on the command line")
         _refuse_one_robot(folder, f"pass the folder that holds it (--checkpoints {folder.parent})")
@@ -56,13 +69,37 @@ def checkpoint_root(root: str | Path | None = None) -> Path:
     )
 
 
-def robot_checkpoints(robot: str, folder: str | Path | None = None, root: str | Path | None = None) -> Path:
-    """A robot's checkpoint folder: `folder` itself (`--models`), else `<checkpoint_root(root)>/<robot>`."""
+def robot_checkpoints(
+    robot: str, folder: str | Path | None = None, root: str | Path | None = None, preset: str | None = None
+) -> Path:
+    """A robot's checkpoint folder: `folder` itself (`--models`), else `<checkpoint_root(root, preset)>/<robot>`."""
     if folder is not None:
         return _existing_folder(Path(folder), "checkpoint folder", "given as --models")
     if root is not None:
         _refuse_one_robot(Path(root), f"pass --models {root}")
-    return _existing_folder(checkpoint_root(root) / robot, f"checkpoint folder for {robot!r}", "")
+    return _existing_folder(
+        checkpoint_root(root, preset) / robot, f"checkpoint folder for {robot!r}", "", _trained_here(robot)
+    )
+
+
+def _trained_here(robot: str) -> str:
+    """Where in the working folder `safediff train` has written models of `robot`, as advice."""
+    found = sorted(folder for folder in RUNS_FOLDER.glob(f"*/{robot}") if any(folder.glob("*.pt")))
+    if not found:
+        return f"; train its models with `safediff train diffusion --robot {robot} --preset P` (and value, ...)"
+    return "; models of it trained here: " + ", ".join(f"{f} (--preset {f.parent.name})" for f in found)
+
+
+def train_command(kind: str, robot: str, folder: Path, trajectory: str | None = None) -> str:
+    """The command that trains a model of `kind` into `folder`: by its preset where the folder is one
+    that `safediff train --preset` writes, else with --out."""
+    where = (
+        f"--preset {folder.parent.name}"
+        if folder.resolve().parent.parent == RUNS_FOLDER.resolve()
+        else f"--out {folder}"
+    )
+    states_actions = " --trajectory states-actions" if trajectory == "states-actions" else ""
+    return f"safediff train {kind} --robot {robot}{states_actions} {where}"
 
 
 def _refuse_one_robot(folder: Path, advice: str) -> None:
@@ -74,13 +111,14 @@ def _refuse_one_robot(folder: Path, advice: str) -> None:
         )
 
 
-def _existing_folder(folder: Path, what: str, origin: str) -> Path:
+def _existing_folder(folder: Path, what: str, origin: str, advice: str = "") -> Path:
     if folder.is_dir():
         return folder
     where = f"{folder}" + ("" if folder.is_absolute() else f" (relative to the working directory {Path.cwd()})")
     kind = "is a file, not a folder" if folder.exists() else "does not exist"
     raise FileNotFoundError(
-        f"{what} {where}{', ' + origin if origin else ''} {kind}; pass --checkpoints FOLDER, or set "
+        f"{what} {where}{', ' + origin if origin else ''} {kind}{advice}; pass --preset P for the models "
+        f"`safediff train --preset P` wrote ({RUNS_FOLDER}/P/<robot>), --checkpoints FOLDER, or set "
         f"${CHECKPOINTS_VARIABLE} to a folder with one checkpoint folder per robot (the shipped ones are in "
         f"{SHIPPED_CHECKPOINTS / SHIPPED_PRESET})"
     )

@@ -14,9 +14,10 @@ from envs import Obstacle, ObstacleSchedule
 from safediff.evaluation.episodes import run_episodes
 from safediff.models.normaliser import Normaliser
 from safediff.planning import PlannerConfig, make_planner
-from safediff.planning.barrier import BarrierSettings, BarrierUpdate
+from safediff.planning.barrier import BarrierUpdate
 from safediff.planning.base import bind_environments
-from safediff.planning.mppi import FIRST_STEP_ITERATIONS, MPCSettings, OracleSettings
+from safediff.planning.mppi import FIRST_STEP_ITERATIONS
+from safediff.planning.settings import BarrierSettings, MPCSettings, OracleSettings
 from safediff.planning.projection import ProjectPositions
 from safediff.planning.regions import Regions, distance_gradient, signed_distance
 from safediff.planning.selection import select

@@ -11,7 +11,7 @@ import pytest
 
 from helpers import _no_work
 from safediff import paths
-from safediff.reproduce.cells import recorded_settings, settings_key
+from safediff.evaluation.records import recorded_settings, settings_key
 from safediff.models.checkpoint import Models
 from safediff.cli import main
 from safediff.planning import NEEDS_DYNAMICS, PlannerConfig, load_method

@@ -6,8 +6,9 @@ import pytest
 
 import envs
 from envs.render import Polyline
-from envs.video import caption, record_episode, replay_episode
-from safediff.evaluation.demo import DemoConfig, demo, showcase
+from envs.video import caption, read, record_episode, replay_episode
+from safediff.evaluation.config import DemoConfig
+from safediff.evaluation.demo import demo, showcase
 from safediff.evaluation.episodes import EpisodeResult, run_episodes
 from safediff.planning import MPCSettings, PlannerConfig
 from safediff.evaluation.videos import record, trace_frames
@@ -52,21 +53,17 @@ def test_the_demo_searches_in_rounds_up_to_its_bound_and_says_when_no_seed_diffe
 
 
 def test_the_demo_video_shows_every_method_side_by_side_on_the_chosen_seed(smoke_models, tmp_path):
-    import imageio_ffmpeg
-
     checkpoints = smoke_models["states"].diffusion_path.parent.parent
     config = DemoConfig(episodes=2, search=2, robots=("point_mass",), max_steps=SHORT, width=96, height=72)
     table, lines, written = demo(config, tmp_path, checkpoints, CONFIG)
     assert [p.suffix for p in written] == [".mp4", ".gif"]
-    reader = imageio_ffmpeg.read_frames(str(written[0]))
-    width, height = next(reader)["size"]
-    assert (width, height) == (3 * 96 + 2 * 8, 72)
+    assert read(written[0]).shape[1:] == (72, 3 * 96 + 2 * 8, 3)
     assert "feasible" in lines[0] and "projection" in lines[0] and "diffuser" in lines[0]
 
 
 def test_a_caption_is_drawn_on_a_dark_band_and_says_what_it_was_given():
     frame = np.full((120, 160, 3), 230, dtype=np.uint8)
-    one, other = caption(frame, "feasible | seed 3 | step 1/9"), caption(frame, "feasible | seed 3 | step 2/9")
+    one, other = caption(frame, "feasible | seed 3 | step 1"), caption(frame, "feasible | seed 3 | step 2")
     band = one[:8]
     assert band.mean() < 120 and band.max() > 200  # dark band, light text
     assert not np.array_equal(one[:12], other[:12]) and np.array_equal(one[40:], frame[40:])

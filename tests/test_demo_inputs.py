@@ -16,7 +16,8 @@ def test_demo_checks_every_robots_models_before_running_any(smoke_models, tmp_pa
     (root / "quadrotor2d").mkdir(parents=True)
     for name in ("diffusion-states.pt", "value.pt", "inverse-dynamics.pt"):
         (root / "quadrotor2d" / name).write_bytes(b"damaged")
-    from safediff.evaluation.demo import DemoConfig, demo
+    from safediff.evaluation.config import DemoConfig
+    from safediff.evaluation.demo import demo
 
     with pytest.raises(ValueError, match="quadrotor2d/diffusion-states.pt cannot be read"):
         demo(DemoConfig(episodes=1, robots=("point_mass", "quadrotor2d")), tmp_path / "videos", root, CONFIG)

@@ -20,7 +20,8 @@ from envs import Obstacle, ObstacleSchedule
 from safediff.evaluation.episodes import evaluate, run_episodes
 from safediff.models.normaliser import Normaliser
 from safediff.planning import Planner, PlannerConfig
-from safediff.planning.feasibility import FeasibleSettings, MakeFeasible, RescaledActions, Rollout
+from safediff.planning.feasibility import MakeFeasible, RescaledActions, Rollout
+from safediff.planning.settings import FeasibleSettings
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
 from safediff.planning.regions import Regions, segment_distance, signed_distance
 from safediff.planning.step import ControlStep

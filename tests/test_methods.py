@@ -13,7 +13,7 @@ import torch
 from safediff.cli import main
 from safediff.planning import (
     METHODS,
-    MPC_METHODS,
+    WITHOUT_DIFFUSION,
     NEEDS_DYNAMICS,
     Method,
     Planner,
@@ -93,7 +93,7 @@ def registry(monkeypatch):
 def test_a_method_of_ones_own_is_in_every_list_of_methods_once_registered(registry):
     assert "centre" not in METHODS
     register_method(CENTRE)
-    assert METHODS[-1] == "centre" and "centre" in MPC_METHODS and "centre" not in NEEDS_DYNAMICS
+    assert METHODS[-1] == "centre" and "centre" in WITHOUT_DIFFUSION and "centre" not in NEEDS_DYNAMICS
     assert "centre" not in SAFETY_METHODS  # reproduce's default: the package's own methods
     assert list(SAFETY_METHODS) == ["diffuser", "projection", "cbf", "feasible", "mppi", "oracle"]  # its columns
     with pytest.raises(ValueError, match="'centre' is registered already"):

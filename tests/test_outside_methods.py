@@ -16,7 +16,7 @@ from safediff.evaluation.episodes import run_episodes
 from safediff.models.checkpoint import Models
 from safediff.planning import GymnasiumPolicy, MethodWarning, PlannerConfig, load_method, methods
 from safediff.planning.mppi import LearnedMPC
-from safediff.planning.outside import as_method
+from safediff.planning.methods import as_method
 from safediff.reproduce.driver import reproduce
 from helpers import tiny_reproduction
 
@@ -216,6 +216,6 @@ def test_an_entry_point_that_fails_is_skipped_with_a_warning(monkeypatch, tmp_pa
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setattr(methods, "_REGISTRY", dict(methods._REGISTRY))
     monkeypatch.setattr(methods, "_ENTRY_POINTS_READ", False)
-    with pytest.warns(MethodWarning, match="entry point broken = no_such_module_anywhere:planner"):
+    with pytest.warns(MethodWarning, match="entry point 'broken = no_such_module_anywhere:planner'"):
         assert "broken" not in methods.METHODS
     assert "projection" in methods.METHODS

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from safediff.reproduce.cells import recorded_settings
+from safediff.evaluation.records import recorded_settings
 from safediff.planning import BarrierSettings, FeasibleSettings, MPCSettings, PlannerConfig, get_method
 
 

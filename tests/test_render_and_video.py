@@ -1,5 +1,7 @@
 """Headless frames (the quadrotor's pitch shows in them), overlays, videos, and the `safediff video` command."""
 
+import shutil
+
 import imageio_ffmpeg
 import numpy as np
 import pytest
@@ -7,7 +9,7 @@ import pytest
 import envs
 from envs import Layout, ObstacleSchedule
 from envs.render import Markers, Polyline, Renderer
-from envs.video import write_video
+from envs.video import RUNNING, episode_captions, read, write_video
 from safediff.cli import main
 
 
@@ -59,13 +61,26 @@ def test_video_command_records_an_episode(tmp_path, capsys):
         ]
     )
     assert code == 0
-    count, _ = imageio_ffmpeg.count_frames_and_secs(str(out))
-    assert count == 9  # the first observation and one frame per step
     assert "wrote" in capsys.readouterr().out
-    reader = imageio_ffmpeg.read_frames(str(out))
-    width, height = next(reader)["size"]
-    first = np.frombuffer(next(reader), np.uint8).reshape(height, width, 3)
-    assert first[:4].mean() < 80 and first[:12].max() > 180  # the caption: light text on a dark band
+    frames = read(out)
+    assert frames.shape == (9, 120, 160, 3) and frames.dtype == np.uint8  # the first observation, one frame a step
+    assert frames[0, :4].mean() < 80 and frames[0, :12].max() > 180  # the caption: light text on a dark band
+    if shutil.which("ffmpeg"):  # mediapy reads it too where a system ffmpeg is on PATH (docs/benchmark.md)
+        import mediapy
+
+        mediapy.set_ffmpeg("ffmpeg")
+        assert mediapy.read_video(out).shape == frames.shape
+
+
+def test_reading_a_video_that_is_not_there_names_it(tmp_path):
+    with pytest.raises(FileNotFoundError, match="none.mp4"):
+        read(tmp_path / "none.mp4")
+
+
+def test_a_caption_says_running_until_the_step_the_episode_ends():
+    captions = episode_captions(4, "feasible", 3, "out_of_bounds")
+    assert [c.rsplit(" | ", 1)[1] for c in captions] == [RUNNING, RUNNING, RUNNING, "out of bounds"]
+    assert captions[1] == "feasible | seed 3 | step 1 | running"
 
 
 def test_video_command_reports_a_bad_layout(tmp_path, capsys):

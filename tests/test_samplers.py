@@ -64,22 +64,38 @@ def test_a_deterministic_jump_to_the_clean_plan_is_the_predicted_clean_plan():
     torch.testing.assert_close(mean, SCHEDULE.predicted_x0(x, torch.full((8,), 7), output), atol=1e-6, rtol=0)
 
 
+ULP = float(np.finfo(np.float32).eps)  # float32's unit in the last place, relative
+
+
 def test_ddim_with_ddpm_s_levels_and_noise_plans_as_ddpm(smoke_models):
     """The planner under DDIM with eta 1 over DDPM's levels (the same passes, guided at the same
     ones) gives DDPM's plans over three control steps: the sampler is the only thing that differs,
-    and it is DDPM rearranged. Its float32 rounding (1e-7 relative a pass) grows through 20
-    guided passes (s = 100) to about 1e-4 m and m/s, hence the 1e-3 tolerance in physical units."""
+    and it is DDPM rearranged, so the two differ by float32 rounding in its arithmetic, an ulp or two a
+    pass. The guided passes (s = 100) amplify an error of that size by however much the models make
+    them (they are trained in the test run, so by the machine's kernels): the tolerance is measured
+    on the same models and steps, as the spread of DDPM's own plans when the state it conditions every
+    pass on moves by an ulp either way, times the few float32 operations a DDIM jump rounds in (the
+    difference was 1.7 times that spread where it was first measured)."""
     env = envs.load("point_mass", "dynamic", task_kwargs={"random": 4})
     observation = env.reset().observation
     shared = PlannerConfig(batch=4, warm_start=3, unguided_last=1)
     ddim = shared.with_settings(sampler="ddim", ddim_eta=1.0, ddim_steps=3, ddim_level=2, ddim_cold_steps=20)
     ddim = ddim.with_settings(ddim_unguided_last=1)
-    planners = [Planner(smoke_models["states"], config, [0]) for config in (shared.with_settings(sampler="ddpm"), ddim)]
+    ddpm = shared.with_settings(sampler="ddpm")
+    planners = [Planner(smoke_models["states"], config, [0]) for config in (ddpm, ddim, ddpm, ddpm)]
+    spread = difference = 0.0
     for _ in range(3):
-        actions = [planner.act([observation]) for planner in planners]
-        np.testing.assert_allclose(actions[1], actions[0], atol=1e-3)
-        np.testing.assert_allclose(planners[1].last.plans, planners[0].last.plans, atol=1e-3)
+        nudged = [{**observation, "state": observation["state"] * (1 + sign * ULP)} for sign in (1, -1)]
+        actions = [planner.act([o]) for planner, o in zip(planners, (observation, observation, *nudged))]
+        apart = [
+            max(np.abs(p.last.plans - planners[0].last.plans).max(), np.abs(a - actions[0]).max())
+            for p, a in zip(planners, actions)
+        ]
+        difference, spread = max(difference, apart[1]), max(spread, *apart[2:])
         observation = env.step(actions[0][0]).observation
+    operations = 8  # a DDIM jump's float32 operations beyond DDPM's: coefficients, products and sums
+    assert spread > 0  # the nudges reached the plans, so the tolerance is a measure and not zero
+    assert difference <= operations * spread, (difference, spread)
 
 
 def test_feasible_runs_its_distilled_model_or_else_ddim_and_the_other_methods_the_paper_s_ddpm_unless_told(

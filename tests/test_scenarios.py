@@ -153,7 +153,7 @@ def test_a_taken_name_and_what_is_no_scenario_are_refused():
     ("reference", "problem"),
     [
         ("no_such_module_here:RULES", "cannot import module 'no_such_module_here'"),
-        ("test_scenarios:MISSING", "test_scenarios.MISSING is missing, not an envs.Scenario"),
+        ("test_scenarios:MISSING", "module 'test_scenarios' has no attribute 'MISSING'"),
         ("test_scenarios:NOT_A_SCENARIO", "test_scenarios.NOT_A_SCENARIO is str, not an envs.Scenario"),
         ("nonesuch", "unknown scenario 'nonesuch'"),
     ],
@@ -181,6 +181,21 @@ def test_crowded_draws_twice_the_moving_obstacles_of_dynamic_twice_as_fast(robot
         assert np.all(schedule.signed_distance(start, 0.0) >= rules.start_clearance)
         assert np.all(schedule.signed_distance(goal, 0.0)[~schedule.moving] >= rules.goal_clearance)
     assert fastest > dynamic.max_speed
+
+
+def test_obstacles_that_box_the_next_one_in_are_scattered_again_and_other_layouts_are_as_they_were():
+    """Crowded's 16 obstacles, each 2 m from the others, leave the next one no room about once in 1 500
+    draws (RandomState 1110 here): the scatter starts over from where the random state stands, so a
+    draw that never needed to is unchanged, as the committed results' layouts are."""
+    rules = envs.SCENARIOS["crowded"]
+    with pytest.raises(envs.obstacles.NoRoom):
+        rules._place(np.random.RandomState(1110), 5.0, lambda center: True)
+    boxed_in = rules.sample_obstacles(np.random.RandomState(1110), 5.0)
+    centers = np.array([o.center for o in boxed_in.obstacles])
+    distances = np.linalg.norm(centers[:, None] - centers[None], axis=-1)
+    assert len(centers) == 16 and np.all(distances[~np.eye(16, dtype=bool)] >= rules.min_spacing)
+    once = rules._place(np.random.RandomState(7), 5.0, lambda center: True)
+    assert rules.sample_obstacles(np.random.RandomState(7), 5.0).obstacles == tuple(once)
 
 
 @pytest.mark.parametrize("robot", ROBOTS)

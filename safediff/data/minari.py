@@ -34,7 +34,6 @@ from types import ModuleType
 import numpy as np
 
 import envs
-from envs.gym_env import NavigationEnv
 from safediff.data.dataset import Dataset, next_states
 from safediff.paths import check_output_folder
 
@@ -94,6 +93,8 @@ def export(dataset: Dataset, dataset_id: str | None = None, overwrite: bool = Fa
 
     robot = envs.robot_spec(dataset.robot)
     dataset_id = check_id(dataset_id, robot.name, overwrite)
+    from envs.gym_env import NavigationEnv  # here: it renders, and the command line's --help imports this module
+
     env = NavigationEnv(robot.name, SCENARIO)
     obstacle_slots = env.reset(seed=0)[0][robot.state_dim + 2 :]  # constant without obstacles
     ends = dataset.starts + dataset.lengths - 1

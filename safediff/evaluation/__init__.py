@@ -1,10 +1,15 @@
 """The evaluation: a planner driven closed loop through episodes of a scenario and summarised
 (`episodes`), the rollout videos with their plans drawn in (`videos`), and `safediff demo`, the
-methods side by side on the same episodes (`demo`).
+methods side by side on the same episodes (`demo`, its settings in `settings`).
 
     from safediff.evaluation import evaluate
+
+The names below are imported at their first use: the command line's --help reads the demo's settings
+without importing torch.
 """
 
-from safediff.evaluation.episodes import EpisodeResult, evaluate, run_episodes, summarise
+from envs.imports import lazy_attributes
 
-__all__ = ["EpisodeResult", "evaluate", "run_episodes", "summarise"]
+_HOMES = {name: "episodes" for name in ("EpisodeResult", "evaluate", "run_episodes", "summarise")}
+__all__ = sorted(_HOMES)
+__getattr__ = lazy_attributes("safediff.evaluation", _HOMES)

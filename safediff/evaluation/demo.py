@@ -18,37 +18,11 @@ import torch
 
 from envs.video import write_video
 from safediff.models.checkpoint import Models
+from safediff.evaluation.config import DEMO_SCENARIO, DemoConfig
 from safediff.evaluation.episodes import EpisodeResult, method_config, run_episodes, summarise
 from safediff.paths import check_output_folder, check_replaceable
 from safediff.planning import METHOD_SUMMARIES, NEEDS_DYNAMICS, PlannerConfig
-from safediff.reproduce.paper import PAPER_ROBOTS
 from safediff.evaluation.videos import side_by_side, trace_frames
-
-DEMO_SCENARIO = "dynamic"
-DEMO_METHODS = ("feasible", "projection", "diffuser")  # left to right in the video; the first is the safest
-
-
-@dataclass(frozen=True)
-class DemoConfig:
-    episodes: int = 10  # seeds per round, evaluated together
-    search: int = 30  # the most seeds per robot tried for one on which the methods end differently
-    seed: int = 0  # the first seed
-    robots: tuple[str, ...] = PAPER_ROBOTS
-    methods: tuple[str, ...] = DEMO_METHODS
-    max_steps: int | None = None  # shorter episodes than the robot's limit (tests); None: the protocol's
-    width: int = 480  # of each panel
-    height: int = 360
-    gif: bool = True  # a half-size GIF beside the MP4, for a README
-
-    def check(self) -> None:
-        if self.episodes < 1:
-            raise ValueError(f"episodes must be at least 1, got {self.episodes}")
-        if self.search < self.episodes:
-            raise ValueError(f"search must be at least episodes ({self.episodes}), got {self.search}")
-        if len(self.methods) < 2 or len(set(self.methods)) < len(self.methods):
-            raise ValueError(f"the demo compares two or more different methods, got {list(self.methods)}")
-        for method in self.methods:
-            method_config(PlannerConfig(), method)
 
 
 @dataclass

@@ -22,7 +22,7 @@ from dm_control.rl import control
 from tqdm import tqdm
 
 import envs
-from safediff.reproduce.cells import recorded_settings
+from safediff.evaluation.records import recorded_settings
 from safediff.devices import describe
 from safediff.models.checkpoint import Models
 from safediff.planning import PlannerConfig, get_method, make_planner

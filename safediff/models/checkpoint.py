@@ -28,6 +28,7 @@ from safediff.config import (
     ValueConfig,
 )
 from safediff.devices import torch_device
+from safediff.paths import train_command
 from safediff.models.normaliser import Normaliser
 from safediff.models.networks import ForwardDynamics, GoalConditionedUNet, InverseDynamics, TemporalUNet, ValueNetwork
 
@@ -173,6 +174,17 @@ class Models:
         if trajectory not in TRAJECTORY_KINDS:
             raise ValueError(f"unknown trajectory kind {trajectory!r}; valid kinds: {list(TRAJECTORY_KINDS)}")
         folder = Path(folder)
+        kinds = [
+            "diffusion",
+            "value",
+            *(["inverse-dynamics"] if trajectory == "states" else []),
+            *(["dynamics"] if dynamics else []),
+        ]
+        missing = [kind for kind in kinds if not (folder / f"{checkpoint_name(kind, trajectory)}.pt").is_file()]
+        if missing:
+            commands = "; ".join(f"`{train_command(kind, robot, folder, trajectory)}`" for kind in missing)
+            names = ", ".join(f"{checkpoint_name(kind, trajectory)}.pt" for kind in missing)
+            raise FileNotFoundError(f"the checkpoint folder {folder} has no {names}; train them with {commands}")
         diffusion_path = folder / f"{checkpoint_name('diffusion', trajectory)}.pt"
         diffusion = Checkpoint.load(diffusion_path, kind="diffusion", robot=robot, trajectory=trajectory)
         value = Checkpoint.load(folder / "value.pt", kind="value", robot=robot, horizon=diffusion.horizon)

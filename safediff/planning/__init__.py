@@ -2,46 +2,37 @@
 the sampling-based MPC baselines; which method runs what is the registry's (`methods`).
 
     from safediff.planning import Policy, PlannerConfig, make_planner
+
+The names below are imported at their first use: the settings and the registry import no torch, so
+that the command line reads them at once, and the planner's modules are imported when asked for.
 """
 
-from safediff.planning.barrier import BarrierSettings
-from safediff.planning.base import BatchPlanner, PlanRecord
-from safediff.planning.config import PlannerConfig
-from safediff.planning.feasibility import FeasibleSettings
-from safediff.planning.methods import (
-    METHOD_SUMMARIES,
-    METHODS,
-    MPC_METHODS,
-    NEEDS_DYNAMICS,
-    Method,
-    get_method,
-    register_method,
-)
-from safediff.planning.mppi import MPCSettings, OracleSettings
-from safediff.planning.outside import EpisodePlanner, GymnasiumPolicy, MethodWarning, load_method
-from safediff.planning.planner import Planner
-from safediff.planning.policy import Policy, make_planner
+from envs.imports import lazy_attributes
 
-__all__ = [
-    "BarrierSettings",
-    "BatchPlanner",
-    "EpisodePlanner",
-    "FeasibleSettings",
-    "GymnasiumPolicy",
-    "MPCSettings",
-    "METHODS",
-    "METHOD_SUMMARIES",
-    "MethodWarning",
-    "MPC_METHODS",
-    "Method",
-    "NEEDS_DYNAMICS",
-    "OracleSettings",
-    "PlanRecord",
-    "Planner",
-    "PlannerConfig",
-    "Policy",
-    "get_method",
-    "load_method",
-    "make_planner",
-    "register_method",
-]
+_HOMES = {
+    "BarrierSettings": "settings",
+    "FeasibleSettings": "settings",
+    "MPCSettings": "settings",
+    "OracleSettings": "settings",
+    "SamplerSettings": "settings",
+    "PlannerConfig": "config",
+    "METHOD_SUMMARIES": "methods",
+    "METHODS": "methods",
+    "NEEDS_DYNAMICS": "methods",
+    "WITHOUT_DIFFUSION": "methods",
+    "Method": "methods",
+    "MethodWarning": "methods",
+    "get_method": "methods",
+    "load_method": "methods",
+    "register_method": "methods",
+    "BatchPlanner": "base",
+    "PlanRecord": "base",
+    "EpisodePlanner": "outside",
+    "GymnasiumPolicy": "outside",
+    "Planner": "planner",
+    "Policy": "policy",
+    "make_planner": "policy",
+}
+
+__all__ = sorted(_HOMES)
+__getattr__ = lazy_attributes("safediff.planning", _HOMES)

@@ -16,33 +16,16 @@ docs/lab-notes.md). The positions it could not make safe flag their plans.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 
 import torch
 
 from safediff.planning.projection import ProjectPositions
 from safediff.planning.regions import OUTSIDE, distance_gradient, signed_distance
-from safediff.planning.settings import as_floats, check_numbers
 from safediff.planning.step import ControlStep, StageResult, steps_before
+from safediff.planning.settings import BarrierSettings
 
 
 TOLERANCE = 1e-6  # m by which a candidate update may miss a barrier condition (rounding)
-
-
-@dataclass(frozen=True)
-class BarrierSettings:
-    """The `cbf` method's own settings."""
-
-    barrier_rate: float = field(
-        default=1.0,
-        metadata={"help": "gamma of the barrier condition h(x') >= (1 - gamma) h(x) at each denoising update"},
-    )
-
-    def __post_init__(self) -> None:
-        as_floats(self, "barrier_rate")
-
-    def check(self) -> None:
-        check_numbers({"barrier_rate": (self.barrier_rate, 0 < self.barrier_rate <= 1, "in (0, 1]")})
 
 
 class BarrierUpdate:

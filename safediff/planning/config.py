@@ -5,11 +5,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 
-from safediff.planning.barrier import BarrierSettings
-from safediff.planning.feasibility import FeasibleSettings
-from safediff.planning.mppi import MPCSettings, OracleSettings
-from safediff.planning.samplers import SamplerSettings
-from safediff.planning.settings import as_floats, check_limits, check_numbers
+from safediff.planning.settings import (
+    BarrierSettings,
+    FeasibleSettings,
+    MPCSettings,
+    OracleSettings,
+    SamplerSettings,
+    as_floats,
+    check_limits,
+    check_numbers,
+)
 
 SELECTIONS = ("value", "unmoved")
 NO_DIFFUSION_LIMIT = 1000  # what bounds the denoising steps' settings without a diffusion model

@@ -22,7 +22,6 @@ MuJoCo model here: only the learned models and the obstacles it observes.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -31,8 +30,8 @@ from envs import RobotSpec
 from safediff.models.normaliser import Normaliser
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
 from safediff.planning.regions import Regions, safe_steps
-from safediff.planning.settings import check_limits
 from safediff.planning.step import ControlStep, StageResult
+from safediff.planning.settings import FeasibleSettings
 
 
 class RescaledActions(torch.nn.Module):
@@ -69,29 +68,6 @@ class Rollout(torch.nn.Module):
         for t in range(actions.shape[1]):
             states.append(self.dynamics(states[-1], actions[:, t]))
         return torch.stack(states, dim=1)
-
-
-@dataclass(frozen=True)
-class FeasibleSettings:
-    """The `feasible` method's own settings."""
-
-    feasible_levels: int = field(
-        default=1, metadata={"help": "make the plans feasible in the last this many denoising levels"}
-    )
-    evade_steps: int = field(
-        default=5, metadata={"help": "steps of an evasive manoeuvre before it returns to the action set's centre"}
-    )
-    # more alternate with the projection, and plan worse (docs/lab-notes.md)
-    feasible_passes: int = field(default=1, metadata={"help": "rollouts per denoising level"})
-
-    def check(self, diffusion_steps: int) -> None:
-        check_limits(
-            {
-                "feasible_levels": (self.feasible_levels, 1, diffusion_steps),
-                "feasible_passes": (self.feasible_passes, 1, 100),
-                "evade_steps": (self.evade_steps, 0, 1000),
-            }
-        )
 
 
 class MakeFeasible:

@@ -23,8 +23,16 @@ A method is one of two kinds:
 
 A method of your own is added the same way, from any module (`register_method`); from then on
 `safediff evaluate --method`, `reproduce`'s `safety_methods` and `make_planner` know it. A planner
-or Gymnasium policy written outside the package comes in through an entry point or
-`--method module:ATTRIBUTE` (`safediff.planning.outside`).
+or Gymnasium policy written outside the package becomes a method here too, and is driven through
+the adapters of `safediff.planning.outside`:
+
+- an entry point of the group `safediff.methods` in any installed package (its name is the
+  method's name, its object the planner or policy), found the first time methods are listed;
+- `--method module:ATTRIBUTE` (`load_method`), found from the working folder as every outside
+  reference is (`envs.imports`), the method named after the object's `name` or the attribute.
+
+This module imports no torch: a method's builder imports what it builds when it builds it, so the
+command line lists the methods and their help at once.
 """
 
 from __future__ import annotations
@@ -32,15 +40,15 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields, is_dataclass
-from typing import Callable, Iterator
+from typing import TYPE_CHECKING, Any, Callable, Iterator
 
-from safediff.models.checkpoint import Models
-from safediff.planning.barrier import BarrierUpdate
-from safediff.planning.base import BatchPlanner
+from envs.imports import import_object, is_reference, load_entry_points
 from safediff.planning.config import PlannerConfig
-from safediff.planning.feasibility import MakeFeasible
-from safediff.planning.mppi import LearnedMPC, OracleMPC
-from safediff.planning.step import SafetyStage, StageParts
+
+if TYPE_CHECKING:
+    from safediff.models.checkpoint import Models
+    from safediff.planning.base import BatchPlanner
+    from safediff.planning.step import SafetyStage, StageParts
 
 # The models a method may read (`Models` fields), each with what it is and the command that trains it.
 MODELS = {
@@ -51,6 +59,11 @@ MODELS = {
 }
 DIFFUSION_PLANNER = ("diffusion", "value", "inverse_dynamics")  # what the diffusion planner reads
 NAME = re.compile(r"[a-z][a-z0-9_]*")  # a method's name is part of file names split at "-"
+ENTRY_POINT_GROUP = "safediff.methods"
+
+
+class MethodWarning(UserWarning):
+    """An installed `safediff.methods` entry point that could not be made a method: it was skipped."""
 
 
 @dataclass(frozen=True)
@@ -116,9 +129,11 @@ def _registry() -> dict[str, Method]:
     global _ENTRY_POINTS_READ
     if not _ENTRY_POINTS_READ:
         _ENTRY_POINTS_READ = True
-        from safediff.planning.outside import entry_point_methods
-
-        for method in entry_point_methods():
+        # its source is its object's module:ATTRIBUTE, so that --method naming that finds this method
+        entry_methods = load_entry_points(
+            ENTRY_POINT_GROUP, lambda entry: as_method(entry.load(), entry.name, entry.value), MethodWarning
+        )
+        for method in entry_methods:
             if method.name not in _REGISTRY:
                 _REGISTRY[method.name] = method
     return _REGISTRY
@@ -214,30 +229,120 @@ class _Summaries(Mapping):
 
 METHODS = _Names(lambda method: True)
 NEEDS_DYNAMICS = _Names(lambda method: "dynamics" in method.needs)  # plans rolled out through the forward model
-MPC_METHODS = _Names(lambda method: "diffusion" not in method.needs)  # planners that read no diffusion model
+WITHOUT_DIFFUSION = _Names(lambda method: "diffusion" not in method.needs)  # the MPC baselines, outside planners
 METHOD_SUMMARIES = _Summaries()
 
 
 def methods_help() -> str:
-    """Every method with its one-line help, for the command line."""
-    return "; ".join(
-        f"{m.name}: {m.summary}" + (" (needs dynamics.pt)" if "dynamics" in m.needs else "")
-        for m in _registry().values()
-    )
+    """Every method with its one-line help and the models it reads, for the command line."""
+    listed = "; ".join(f"{m.name}: {m.summary} ({models_help(m)})" for m in _registry().values())
+    return f"{listed}. `safediff train MODEL --robot R --preset P` trains each model (into runs/P/R)"
+
+
+def models_help(method: Method) -> str:
+    """The models `method` reads, as `safediff train` names them."""
+    if not method.needs:
+        return "reads no model"
+    return "reads " + ", ".join(name.replace("_", "-") for name in method.needs)
+
+
+def as_method(thing: Any, name: str, source: str) -> Method:
+    """A method of `thing`: a `Method` as it is, an `EpisodePlanner` (or a class of one, made with no
+    arguments), or a callable Gymnasium policy; `source` says where it came from, in records and errors."""
+    if isinstance(thing, Method):
+        return thing
+    if isinstance(thing, type) and _is_planner(thing):
+        thing = thing()
+    if _is_planner(thing):
+        kind = "planner"
+    elif callable(thing):
+        kind = "Gymnasium policy"
+    else:
+        raise TypeError(
+            f"{source} is a {type(thing).__name__}, not a method: give a safediff.planning.Method, a planner with "
+            "reset(robot, seeds) and act(observations, episodes) (safediff.planning.EpisodePlanner), or a "
+            "callable Gymnasium policy(flat_observation) -> action"
+        )
+    if not NAME.fullmatch(name):
+        raise ValueError(
+            f"{source}: a method's name is lower-case letters, digits and underscores, starting with a letter (it "
+            f"names results files), got {name!r}; give the object a `name` attribute that is one"
+        )
+    doc = (getattr(thing, "__doc__", None) or "").strip().splitlines()
+    summary = doc[0] if doc and kind == "planner" else f"a {kind} from outside the package ({source})"
+    return Method(name, summary, needs=(), planner=_OutsideBuilder(thing, name), source=source)
+
+
+def _is_planner(thing: Any) -> bool:
+    return callable(getattr(thing, "act", None)) and callable(getattr(thing, "reset", None))
+
+
+@dataclass(frozen=True)
+class _OutsideBuilder:
+    """Builds the adapter (`safediff.planning.outside`) that drives an outside planner or policy."""
+
+    thing: Any
+    name: str
+
+    def __call__(self, models: Models, config: PlannerConfig, seeds: list[int]) -> BatchPlanner:
+        from safediff.planning.outside import GymnasiumPolicy, OutsidePlanner
+
+        planner = self.thing if _is_planner(self.thing) else GymnasiumPolicy(self.thing)
+        return OutsidePlanner(planner, models.robot, seeds, self.name)
+
+
+def load_method(name: str) -> Method:
+    """The method `name`: a registered one, or `module:ATTRIBUTE`, imported and registered (named after
+    the object's `name` attribute, else the attribute's name in lower case)."""
+    if not is_reference(name):
+        return get_method(name)
+    known = [method for method in map(get_method, METHODS) if method.source == name]
+    if known:  # an installed entry point's, or one loaded before
+        return known[0]
+    thing = import_object(name, "method")
+    own = getattr(thing, "name", None)
+    attribute = name.partition(":")[2]
+    method = as_method(thing, own if isinstance(own, str) else re.sub(r"\W", "_", attribute.lower()), name)
+    existing = registered(method.name)
+    if existing is not None:
+        if existing is method:
+            return existing
+        raise ValueError(
+            f"method {name!r} is named {method.name!r}, which {existing.source or 'the package'} registered "
+            "already; give the object another `name`"
+        )
+    return register_method(method)
+
+
+# The built-in methods' builders import their stages when they build them (see the module's docstring).
+def _projection(parts: StageParts) -> list[SafetyStage]:
+    return [parts.projection]
+
+
+def _cbf(parts: StageParts) -> list[SafetyStage]:
+    from safediff.planning.barrier import BarrierUpdate
+
+    return [BarrierUpdate(parts.config.cbf, parts.projection)]
 
 
 def _feasible(parts: StageParts) -> list[SafetyStage]:
+    from safediff.planning.feasibility import MakeFeasible
+
     feasible = MakeFeasible(
         parts.robot, parts.config.feasible, parts.rollout, parts.inverse, parts.action_set, parts.projection
     )
     return [parts.projection, feasible]
 
 
-def _mppi(models: Models, config: PlannerConfig, seeds: list[int]) -> LearnedMPC:
+def _mppi(models: Models, config: PlannerConfig, seeds: list[int]) -> BatchPlanner:
+    from safediff.planning.mppi import LearnedMPC
+
     return LearnedMPC(models, config, seeds)
 
 
-def _oracle(models: Models, config: PlannerConfig, seeds: list[int]) -> OracleMPC:
+def _oracle(models: Models, config: PlannerConfig, seeds: list[int]) -> BatchPlanner:
+    from safediff.planning.mppi import OracleMPC
+
     return OracleMPC(models.robot, config, seeds)
 
 
@@ -254,13 +359,13 @@ BUILT_IN = (
         "projection",
         "the paper's: every denoised plan projected out of the obstacles",
         DIFFUSION_PLANNER,
-        stages=lambda parts: [parts.projection],
+        stages=_projection,
     ),
     Method(
         "cbf",
         "SafeDiffuser's barrier: every denoising update kept inside a barrier condition",
         DIFFUSION_PLANNER,
-        stages=lambda parts: [BarrierUpdate(parts.config.cbf, parts.projection)],
+        stages=_cbf,
         settings="cbf",
     ),
     Method(

@@ -29,7 +29,7 @@ plan runs:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
@@ -42,7 +42,6 @@ from safediff.planning.base import PlanRecord, clearance, episode_observations, 
 from safediff.planning.cost_to_go import DistanceField
 from safediff.planning.denoising import EpisodeNoise
 from safediff.planning.regions import Regions, safe_steps
-from safediff.planning.settings import as_floats, check_limits, check_numbers
 from safediff.planning.timing import StageTimer
 
 if TYPE_CHECKING:
@@ -55,71 +54,6 @@ ENDING = 1000
 FIRST_STEP_ITERATIONS = (
     4  # times more MPPI updates at an episode's first step, which starts from the action set's centre
 )
-
-
-@dataclass(frozen=True)
-class MPCSettings:
-    """The MPPI update's settings (`mppi` and `oracle`); `samples` is `mppi`'s (the oracle's are its own)."""
-
-    samples: int = field(default=256, metadata={"help": "action sequences sampled per episode and MPC iteration"})
-    mpc_iterations: int = field(
-        default=1, metadata={"help": "MPPI updates per control step (the first step of an episode: 4 times as many)"}
-    )
-    temperature: float = field(
-        default=0.05, metadata={"help": "MPPI's lambda, relative to the spread of the costs of a step's samples"}
-    )
-    exploration: float = field(
-        default=0.5,
-        metadata={"help": "std of the sampled action noise, as a fraction of the action set's half-width"},
-    )
-    noise_hold: int = field(default=5, metadata={"help": "control steps each sampled noise value is held"})
-
-    def __post_init__(self) -> None:
-        as_floats(self, "temperature", "exploration")
-
-    def check(self) -> None:
-        check_limits(
-            {
-                "samples": (self.samples, 2, 65536),
-                "mpc_iterations": (self.mpc_iterations, 1, 100),
-                "noise_hold": (self.noise_hold, 1, 1000),
-            }
-        )
-        check_numbers(
-            {
-                "temperature": (self.temperature, self.temperature > 0, "> 0"),
-                "exploration": (self.exploration, self.exploration > 0, "> 0"),
-            }
-        )
-
-
-@dataclass(frozen=True)
-class OracleSettings:
-    """The `oracle` method's own settings (its MPPI update is `mpc`'s)."""
-
-    oracle_samples: int = field(
-        default=64, metadata={"help": "action sequences the oracle rolls out per episode and MPC iteration"}
-    )
-    oracle_horizon: float = field(
-        default=1.5, metadata={"help": "the oracle's planning horizon in s, rounded to control steps"}
-    )
-    rollout_threads: int = field(
-        default=0,
-        metadata={"help": "threads of MuJoCo's rollouts, 0 for the calling thread (the results do not depend on it)"},
-    )
-
-    def __post_init__(self) -> None:
-        as_floats(self, "oracle_horizon")
-
-    def check(self) -> None:
-        check_limits(
-            {"oracle_samples": (self.oracle_samples, 2, 65536), "rollout_threads": (self.rollout_threads, 0, 256)}
-        )
-        check_numbers({"oracle_horizon": (self.oracle_horizon, self.oracle_horizon > 0, "> 0")})
-
-    def steps(self, robot: RobotSpec) -> int:
-        """The horizon in control steps, at least one."""
-        return max(1, round(self.oracle_horizon / robot.control_timestep))
 
 
 class SampledMPC:

@@ -12,73 +12,12 @@ DDIM with eta 1 over every level is DDPM (the same posterior, rearranged; tests 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
 import torch
 
 from safediff.models.schedule import NoiseSchedule
-from safediff.planning.settings import as_floats, check_limits, check_numbers
-
-SAMPLERS = ("ddpm", "ddim", "distilled")
-DDIM_GUIDES = ("mean", "input")
-
-
-@dataclass(frozen=True)
-class SamplerSettings:
-    """How the plans are denoised. `sampler` None is the method's own (`Method.sampler`): for `feasible`
-    its distilled model where there is one, else DDIM; the paper's DDPM for the others. The `ddim_`
-    settings are read under DDIM and the distilled sampler only."""
-
-    sampler: str | None = field(
-        default=None,
-        metadata={
-            "help": "ddpm, the paper's: one network pass per noise level, warm_start of them after the first "
-            "control step; ddim: jumps between levels, ddim_steps passes; distilled: after the first control "
-            "step, one pass of the distilled model (distilled-states.pt, `safediff train distilled`) and no "
-            "guidance, the first step as ddim; default: the method's (ddim for feasible, ddpm for the others)",
-            "choices": SAMPLERS,
-        },
-    )
-    # the defaults: docs/speed.md, "Samplers" (development seeds)
-    ddim_steps: int = field(default=2, metadata={"help": "ddim: network passes of a warm-started control step"})
-    ddim_level: int = field(
-        default=3, metadata={"help": "ddim: the noise level (0 the least noisy) a warm start re-noises the plans to"}
-    )
-    ddim_cold_steps: int = field(default=5, metadata={"help": "ddim: network passes of an episode's first step"})
-    ddim_eta: float = field(
-        default=0.0, metadata={"help": "ddim: the share of DDPM's noise each jump adds, 0 (none) to 1 (DDPM's)"}
-    )
-    ddim_unguided_last: int = field(
-        default=1, metadata={"help": "ddim: passes at the end of a control step that run without guidance"}
-    )
-
-    ddim_guide: str = field(
-        default="mean",
-        metadata={
-            "help": "ddim: what the value gradient moves, mean: the pass's denoised plans (as DDPM); input: its "
-            "noisy plans, before the U-Net denoises them",
-            "choices": DDIM_GUIDES,
-        },
-    )
-
-    def __post_init__(self) -> None:
-        as_floats(self, "ddim_eta")
-
-    def check(self, diffusion_steps: int) -> None:
-        if self.sampler is not None and self.sampler not in SAMPLERS:
-            raise ValueError(f"unknown sampler {self.sampler!r}; valid samplers: {list(SAMPLERS)}")
-        if self.ddim_guide not in DDIM_GUIDES:
-            raise ValueError(f"unknown ddim_guide {self.ddim_guide!r}; valid: {list(DDIM_GUIDES)}")
-        check_limits(
-            {
-                "ddim_level": (self.ddim_level, 0, diffusion_steps - 1),
-                "ddim_steps": (self.ddim_steps, 1, self.ddim_level + 1),
-                "ddim_cold_steps": (self.ddim_cold_steps, 1, diffusion_steps),
-                "ddim_unguided_last": (self.ddim_unguided_last, 0, diffusion_steps),
-            }
-        )
-        check_numbers({"ddim_eta": (self.ddim_eta, 0 <= self.ddim_eta <= 1, "in [0, 1]")})
 
 
 @dataclass(frozen=True)

@@ -15,11 +15,11 @@ from tqdm import tqdm
 
 import envs
 from envs.files import write_atomically
-from safediff.reproduce.cells import settings_key
+from safediff.evaluation.records import settings_key
 from safediff.reproduce.claims import Claim
 from safediff.evaluation.episodes import evaluate, layouts_digest
 from safediff.models.checkpoint import Models
-from safediff.planning import MPC_METHODS, NEEDS_DYNAMICS, PlannerConfig
+from safediff.planning import WITHOUT_DIFFUSION, NEEDS_DYNAMICS, PlannerConfig
 from safediff.planning.methods import with_method_sampler
 
 
@@ -110,7 +110,7 @@ class Reproduction:
             models = replace(models, dynamics=None)
         settings = with_method_sampler(replace(self.planner, **dict(request.planner), method=request.method), models)
         weights = (
-            models.fingerprint_of("dynamics") if request.method in MPC_METHODS else models.fingerprint
+            models.fingerprint_of("dynamics") if request.method in WITHOUT_DIFFUSION else models.fingerprint
         )  # the MPC reads only the horizon of the others
         if settings.denoising.sampler == "distilled":
             weights += "-" + models.fingerprint_of("distilled")

@@ -26,11 +26,13 @@ from collections.abc import Callable, Iterator, Sequence
 from types import ModuleType
 from typing import Any
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
 from tqdm import tqdm
 
-from safediff.models.checkpoint import Models
+if TYPE_CHECKING:
+    from safediff.models.checkpoint import Models
 
 INSTALL = 'pip install "safediff[ray]"'
 LOCAL = "local"  # the address that starts (or joins) a Ray on this machine
@@ -95,6 +97,10 @@ def run_tasks(
     (job index, result) as each finishes, so the caller can write it at once. Models among the
     arguments go to the object store once, however many jobs share them. A task whose worker
     dies runs again (`RETRIES`); one that raises does not."""
+    import torch  # here, as Ray is: the command line's --help reads this module's constants
+
+    from safediff.models.checkpoint import Models
+
     threads = torch.get_num_threads()
     with session(address) as ray:
         largest = max((node["Resources"].get("CPU", 0) for node in ray.nodes() if node["Alive"]), default=0)
@@ -124,6 +130,8 @@ def run_tasks(
 
 
 def _with_threads(function: Callable, threads: int, *arguments: Any) -> Any:
+    import torch
+
     torch.set_num_threads(threads)
     return function(*arguments)
 
@@ -135,6 +143,8 @@ def episode_runner(address: str = LOCAL, chunks: int | None = None) -> Callable:
     from safediff.evaluation.episodes import run_episodes
 
     def run(models: Models, scenario: str, config, episodes: int, seed: int = 0, progress: bool = True, **options):
+        import torch
+
         with session(address) as ray:
             count = chunks or max(1, int(ray.cluster_resources().get("CPU", 1)) // torch.get_num_threads())
             parts = [part for part in np.array_split(np.arange(episodes), min(count, episodes)) if len(part)]

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import envs
 
-from safediff.reproduce.paper import PAPER_ROBOTS
+from safediff.config import PAPER_ROBOTS
 from safediff.planning.methods import BUILT_IN
 
 

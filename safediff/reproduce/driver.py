@@ -51,7 +51,7 @@ import envs
 from envs.files import write_atomically
 from envs.video import write_video
 from safediff.reproduce import report
-from safediff.reproduce.cells import recorded_settings
+from safediff.evaluation.records import recorded_settings
 from safediff.devices import torch_device
 from safediff.paths import check_output_folder
 from safediff.models.checkpoint import Models

@@ -1,4 +1,4 @@
-"""The paper's numbers (Römer et al., 2024) that our tables stand beside, and the robots it evaluates."""
+"""The paper's numbers (Römer et al., 2024) that our tables stand beside."""
 
 # Paper Table III (obstacle-free / dynamic): success rate and mean timesteps, projection, B 16,
 # s 100 (docs/protocol.md).
@@ -8,4 +8,3 @@ PAPER_TABLE_III = {
     ("quadrotor2d", "states"): {"empty": (0.90, 71.5), "dynamic": (0.63, 105.6)},
     ("quadrotor2d", "states-actions"): {"empty": (0.87, 71.0), "dynamic": (0.61, 114.0)},
 }
-PAPER_ROBOTS = ("point_mass", "quadrotor2d")

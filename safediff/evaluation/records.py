@@ -1,8 +1,9 @@
-"""Which planner settings name a results cell, and which a record of a run holds.
+"""Which planner settings a record of a run holds, and which name a results cell.
 
-A results cell (`safediff.reproduce.cache`) is found again by a key of the settings that change its
-numbers; the committed cells were written under the rules below, so these rules are part of
-their file names: a change here renames (and so reruns) them. The planner's configuration
+An evaluation's summary records its settings (`recorded_settings`); a results cell
+(`safediff.reproduce.cache`) is found again by a key of the settings that change its numbers
+(`settings_key`). The committed cells were written under the rules below, so these rules are part
+of their file names: a change here renames (and so reruns) them. The planner's configuration
 (`safediff.planning.PlannerConfig`) knows nothing of this: it is a plain set of settings, and a
 setting with no rule here enters every cell's key, so a new setting can never make two cells
 with other numbers share a file.
@@ -14,7 +15,7 @@ from dataclasses import dataclass, fields, is_dataclass
 from typing import Any
 
 from safediff.planning import PlannerConfig
-from safediff.planning.samplers import SamplerSettings
+from safediff.planning.settings import SamplerSettings
 
 
 @dataclass(frozen=True)
