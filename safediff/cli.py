@@ -1,46 +1,22 @@
-"""The `safediff` command line: one entry point, one subcommand per job."""
+"""The `safediff` command line: one entry point, one subcommand per job.
+
+The parser of a subcommand is built only when that subcommand is given, and from light modules
+(the registries and settings, no torch, mediapy, matplotlib or dm_control), so that `--help`, an
+argument error and `--version` answer at once; what a subcommand does is in `safediff.commands`,
+which imports what it needs when it runs.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import Field, fields, is_dataclass, replace
 from pathlib import Path
-from typing import get_args, get_type_hints
+from typing import Callable, get_args, get_type_hints
 
-import envs
-from envs._gl import RenderingUnavailable
-from envs.policies import POLICIES, make_policy
-from envs.files import write_atomically
 from safediff import __version__, paths
-from safediff.data import minari
-from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS, preset
-from safediff.devices import DEVICE_HELP, DEVICES, torch_device
-from safediff.planning.config import PlannerConfig
-from safediff.planning.methods import METHODS, NEEDS_DYNAMICS, methods_help
-from safediff.reproduce.config import SAFETY_METHODS
+from safediff.config import MODEL_KINDS, PREDICTIONS, PRESETS, TRAJECTORY_KINDS
+from safediff.devices import DEVICE_HELP, DEVICES
 
-VIDEO_SUFFIXES = (".mp4", ".gif")
-SCENARIO_HELP = (
-    f"a registered scenario ({', '.join(envs.SCENARIOS)}) or one of yours as module:ATTRIBUTE (default: %(default)s)"
-)
-
-
-def _robot_names(robots: list[str]) -> tuple[str, ...]:
-    """Registered names of robots given by name, entry point or module:ATTRIBUTE (registering them)."""
-    return tuple(envs.robot_spec(robot).name for robot in robots)
-
-
-def _at_least(value: int | None, low: int, option: str, why: str = "") -> None:
-    if value is not None and value < low:
-        raise ValueError(f"{option} must be at least {low}{why}, got {value}")
-
-
-ROBOT_HELP = (
-    f"a registered robot ({', '.join(sorted(envs.ROBOTS))}), one from an installed package's "
-    f"'{envs.registry.ENTRY_POINT_GROUP}' entry point, "
-    "or module:ATTRIBUTE naming a RobotSpec in an importable module (the working directory is searched)"
-)
 MINARI_ID_HELP = (
     "the Minari dataset's id (default: safediff/<robot>/random-v0); it is written where Minari keeps datasets "
     "($MINARI_DATASETS_PATH, else ~/.minari/datasets)"
@@ -48,6 +24,25 @@ MINARI_ID_HELP = (
 CHECKPOINT_ROOT_HELP = (
     f"folder with one checkpoint folder per robot (default: ${paths.CHECKPOINTS_VARIABLE}, else the shipped models)"
 )
+
+
+def _robot_help() -> str:
+    import envs
+
+    return (
+        f"a registered robot ({', '.join(sorted(envs.ROBOTS))}), one from an installed package's "
+        f"'{envs.registry.ENTRY_POINT_GROUP}' entry point, or module:ATTRIBUTE naming a RobotSpec in a module "
+        "importable from the working folder"
+    )
+
+
+def _scenario_help() -> str:
+    import envs
+
+    return (
+        f"a registered scenario ({', '.join(envs.SCENARIOS)}) or one of yours as module:ATTRIBUTE, importable "
+        "from the working folder (default: %(default)s)"
+    )
 
 
 def _add_models_source(parser: argparse.ArgumentParser, one_robot: bool = False) -> None:
@@ -93,28 +88,14 @@ def _add_device(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", choices=DEVICES, default="cpu", help=DEVICE_HELP)
 
 
-PLANNER_GROUP = "planner"  # the settings every method shares; each method's own are grouped by their field
-
-
-def _setting_groups() -> dict[str, tuple[type, list[Field]]]:
-    """Every planner setting, by the flat name `PlannerConfig.with_settings` takes, in its group:
-    PlannerConfig's own, then each method's settings dataclass by its field's name."""
-    defaults = PlannerConfig()
-    groups: dict[str, tuple[type, list[Field]]] = {PLANNER_GROUP: (PlannerConfig, [])}
-    for setting in fields(PlannerConfig):
-        value = getattr(defaults, setting.name)
-        if is_dataclass(value):
-            groups[setting.name] = (type(value), list(fields(value)))
-        else:
-            groups[PLANNER_GROUP][1].append(setting)
-    return groups
-
-
 def _add_planner_options(parser: argparse.ArgumentParser, method: bool = False) -> None:
     """One option per planner setting, its type, default, help and choices those of its dataclass
     field, grouped as the settings are. `method`: the method's option too (evaluate's; reproduce
     and demo run several methods, chosen by their own options)."""
-    for group, (owner, settings) in _setting_groups().items():
+    from safediff.planning.config import PlannerConfig, setting_groups
+    from safediff.planning.methods import methods_help
+
+    for group, (owner, settings) in setting_groups().items():
         description = "settings every method shares" if owner is PlannerConfig else owner.__doc__
         options = parser.add_argument_group(group, description)
         types = get_type_hints(owner)
@@ -147,16 +128,11 @@ def _not_none(hint: type) -> type:
     return next((a for a in get_args(hint) if a is not type(None)), hint)
 
 
-def _planner_config(args: argparse.Namespace) -> PlannerConfig:
-    """The planner's configuration from the options `_add_planner_options` gave (the method where there is one)."""
-    names = [setting.name for _, settings in _setting_groups().values() for setting in settings]
-    return PlannerConfig().with_settings(**{name: getattr(args, name) for name in names if hasattr(args, name)})
+def _add_video(video: argparse.ArgumentParser) -> None:
+    from envs.policies import POLICIES
 
-
-def _add_video(commands: argparse._SubParsersAction) -> None:
-    video = commands.add_parser("video", help="record one episode of a model-free policy, to see the benchmark")
-    video.add_argument("--robot", default="point_mass", help=ROBOT_HELP)
-    video.add_argument("--scenario", default="dynamic", help=SCENARIO_HELP)
+    video.add_argument("--robot", default="point_mass", help=_robot_help())
+    video.add_argument("--scenario", default="dynamic", help=_scenario_help())
     video.add_argument("--policy", choices=sorted(POLICIES), default="random")
     video.add_argument("--seed", type=int, default=0)
     video.add_argument(
@@ -175,35 +151,12 @@ def _add_video(commands: argparse._SubParsersAction) -> None:
         help="an .mp4 or .gif file (default: %(default)s)",
     )
     _add_overwrite(video)
-    video.set_defaults(run=_video)
 
 
-def _video(args: argparse.Namespace) -> int:
-    from envs.video import caption_episode, record_episode, write_video
+def _add_collect(collect: argparse.ArgumentParser) -> None:
+    from safediff.data import minari
 
-    _at_least(args.steps, 1, "--steps")
-    for option, size in (("--width", args.width), ("--height", args.height)):
-        if size < 2 or size % 2:
-            raise ValueError(
-                f"{option} must be an even number of pixels, at least 2 (video encoders need even sizes), got {size}"
-            )
-    paths.check_output_file(args.out, "video", args.overwrite, VIDEO_SUFFIXES)
-    task_kwargs = {"random": args.seed}
-    if args.layout:
-        task_kwargs["layout"] = args.layout
-    env = envs.load(args.robot, envs.scenario(args.scenario).name, task_kwargs=task_kwargs)
-    policy = make_policy(args.policy, env.task.robot, args.seed)
-    frames, outcome = record_episode(env, policy, args.width, args.height, max_steps=args.steps)
-    ending = outcome.value if outcome is not None else f"stopped after {len(frames) - 1} steps"
-    frames = caption_episode(frames, f"{args.policy} policy", args.seed, ending)
-    path = write_video(args.out, frames, fps=1 / env.task.robot.control_timestep)
-    print(f"wrote {path} ({len(frames)} frames, episode ended: {ending})")
-    return 0
-
-
-def _add_collect(commands: argparse._SubParsersAction) -> None:
-    collect = commands.add_parser("collect", help="collect offline data from uniformly random actions")
-    collect.add_argument("--robot", required=True, help=ROBOT_HELP)
+    collect.add_argument("--robot", required=True, help=_robot_help())
     collect.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
     collect.add_argument(
         "--trajectories", type=int, help="trajectories to keep, train and test together (default: the preset's)"
@@ -218,62 +171,17 @@ def _add_collect(commands: argparse._SubParsersAction) -> None:
     )
     collect.add_argument("--id", help=MINARI_ID_HELP)
     _add_overwrite(collect)
-    collect.set_defaults(run=_collect)
 
 
-def _collect(args: argparse.Namespace) -> int:
-    from safediff.data.dataset import collect
-
-    chosen = preset(args.preset)
-    _at_least(args.trajectories, 1, "--trajectories")
-    config = chosen.data if args.trajectories is None else replace(chosen.data, trajectories=args.trajectories)
-    robot = envs.robot_spec(args.robot)
-    if args.format == "minari":
-        if args.out:
-            raise ValueError("--out names an .npz file; a Minari dataset is named with --id")
-        dataset_id = minari.check_id(args.id, robot.name, args.overwrite)
-    else:
-        out = paths.check_output_file(
-            args.out or paths.default_data(robot.name, chosen.name), "dataset", args.overwrite, (".npz",)
-        )
-    dataset = collect(robot, config, chosen.horizon(robot), seed=args.seed)
-    held_out = int(dataset.test.sum())
-    if args.format == "minari":
-        where = f"Minari dataset {minari.export(dataset, dataset_id, args.overwrite)}"
-    else:
-        where = dataset.save(out)
-    print(
-        f"wrote {where}: {dataset.trajectories} trajectories ({held_out} held out), {len(dataset.states)} transitions"
-    )
-    return 0
-
-
-def _add_export_minari(commands: argparse._SubParsersAction) -> None:
-    export = commands.add_parser("export-minari", help="write an .npz dataset as a Minari dataset")
+def _add_export_minari(export: argparse.ArgumentParser) -> None:
     export.add_argument("dataset", type=Path, help="an .npz file from `safediff collect`")
     export.add_argument("--id", help=MINARI_ID_HELP)
     _add_overwrite(export)
-    export.set_defaults(run=_export_minari)
 
 
-def _export_minari(args: argparse.Namespace) -> int:
-    from safediff.data.dataset import Dataset
-
-    minari.require_minari()
-    dataset = Dataset.load(args.dataset)
-    dataset_id = minari.export(dataset, args.id, args.overwrite)
-    print(f"wrote Minari dataset {dataset_id} ({dataset.trajectories} episodes) from {args.dataset}")
-    return 0
-
-
-def _add_train(commands: argparse._SubParsersAction) -> None:
-    train = commands.add_parser(
-        "train",
-        help="train a diffusion, value, inverse-dynamics or forward dynamics model, or distil the guided sampler into "
-        "one network pass",
-    )
+def _add_train(train: argparse.ArgumentParser) -> None:
     train.add_argument("model", choices=MODEL_KINDS)
-    train.add_argument("--robot", required=True, help=ROBOT_HELP)
+    train.add_argument("--robot", required=True, help=_robot_help())
     train.add_argument(
         "--trajectory",
         choices=TRAJECTORY_KINDS,
@@ -323,62 +231,11 @@ def _add_train(commands: argparse._SubParsersAction) -> None:
     train.add_argument(
         "--overwrite", action="store_true", help="replace another run's model of this kind in --out (default: refuse)"
     )
-    train.set_defaults(run=_train)
 
 
-def _train(args: argparse.Namespace) -> int:
-    from safediff.training.distributed import Processes
-    from safediff.training.trainer import train
-
-    if args.actions:
-        raise ValueError("--actions is spelled --trajectory states-actions now, as in evaluate")
-    torch_device(args.device)  # refused here, before any work, where there is no such device
-    chosen = preset(args.preset)
-    if args.prediction:
-        chosen = replace(chosen, diffusion=replace(chosen.diffusion, prediction=args.prediction))
-    _at_least(args.steps, 1, "--steps")
-    _at_least(args.batch, 1, "--batch")
-    changes = {name: value for name, value in (("steps", args.steps), ("batch", args.batch)) if value is not None}
-    if changes:
-        chosen = replace(
-            chosen, training={**chosen.training, args.model: replace(chosen.training[args.model], **changes)}
-        )
-    robot = envs.robot_spec(args.robot)
-    out = paths.check_output_folder(
-        args.out or paths.default_training_folder(robot.name, chosen.name), "checkpoint folder"
-    )
-    dataset = _load_dataset(args.data or str(paths.default_data(robot.name, chosen.name)))
-    checkpoint = train(
-        args.model,
-        robot,
-        chosen,
-        dataset,
-        out,
-        trajectory=args.trajectory,
-        resume=args.resume,
-        overwrite=args.overwrite,
-        device=args.device,
-        teacher=args.teacher,
-        guidance_boost=args.guidance_boost,
-    )
-    if Processes.from_environment().main:  # under torchrun, one report
-        print(f"best held-out loss {checkpoint.held_out_loss:.5f} at step {checkpoint.step}; checkpoint in {out}")
-    return 0
-
-
-def _load_dataset(data: str):
-    """An .npz file, or else the id of a Minari dataset."""
-    from safediff.data.dataset import Dataset
-
-    if data.endswith(".npz") or Path(data).exists():
-        return Dataset.load(data)
-    return minari.load(data)
-
-
-def _add_evaluate(commands: argparse._SubParsersAction) -> None:
-    evaluate = commands.add_parser("evaluate", help="closed-loop evaluation of the planner (episodes batched together)")
-    evaluate.add_argument("--robot", required=True, help=ROBOT_HELP)
-    evaluate.add_argument("--scenario", default="dynamic", help=SCENARIO_HELP)
+def _add_evaluate(evaluate: argparse.ArgumentParser) -> None:
+    evaluate.add_argument("--robot", required=True, help=_robot_help())
+    evaluate.add_argument("--scenario", default="dynamic", help=_scenario_help())
     evaluate.add_argument(
         "--trajectory",
         choices=TRAJECTORY_KINDS,
@@ -409,7 +266,6 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
     _add_ray(evaluate, "chunks of the episodes (as many as the cluster runs at once)")
     _add_device(evaluate)
     _add_overwrite(evaluate)
-    evaluate.set_defaults(run=_evaluate)
 
 
 def _add_protocol_options(parser: argparse.ArgumentParser) -> None:
@@ -434,122 +290,9 @@ def _add_protocol_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _protocol(args: argparse.Namespace) -> dict:
-    """`evaluate`'s protocol options from the command line's."""
-    return {"terminate_on_collision": args.terminate_on_collision, "perturb": envs.Perturbation.parse(args.perturb)}
+def _add_reproduce(reproduce: argparse.ArgumentParser) -> None:
+    from safediff.reproduce.config import SAFETY_METHODS
 
-
-def _evaluate(args: argparse.Namespace) -> int:
-    import json
-
-    from envs.video import write_video
-    from safediff.evaluation.episodes import evaluate
-    from safediff.planning import load_method
-    from safediff.reproduce.tables import success_with_interval
-    from safediff.evaluation.videos import record
-
-    device = torch_device(args.device)  # refused here, before any work, where there is no such device
-    if device.type != "cpu" and args.ray is not None:
-        raise ValueError(
-            f"--device {args.device} plans on this machine's GPU, --ray on the cluster's CPUs: leave one out"
-        )
-    robot = envs.robot_spec(args.robot)
-    scenario = envs.scenario(args.scenario)
-    args.scenario = scenario.name
-    method = load_method(args.method)
-    args.method = method.name
-    protocol = _protocol(args)
-    layouts = (
-        envs.load_layouts(args.layouts, robot.arena, robot_radius=robot.radius, scenario=scenario)
-        if args.layouts
-        else None
-    )
-    if args.episodes is None:
-        args.episodes = 100 if layouts is None else len(layouts)
-    _at_least(args.episodes, 1, "--episodes")
-    if layouts is not None and args.episodes > len(layouts):
-        raise ValueError(
-            f"--episodes {args.episodes}: {args.layouts} holds only {len(layouts)} layouts, one per episode"
-        )
-    if args.max_steps is not None and not 1 <= args.max_steps <= robot.episode_steps:
-        raise ValueError(
-            f"--max-steps must be in [1, {robot.episode_steps}] (it shortens {robot.name}'s {robot.episode_steps}-step "
-            f"episodes), got {args.max_steps}"
-        )
-    if not 0 <= args.video_episodes <= args.episodes:
-        raise ValueError(
-            f"--video-episodes must be in [0, {args.episodes}] (the episodes evaluated), got {args.video_episodes}"
-        )
-    config = _planner_config(args)
-    models = _models_of(method, robot, args).to(device)
-    config.check(models.diffusion.diffusion.steps if models.diffusion else None)
-    if args.json:
-        paths.check_output_file(args.json, "results file", args.overwrite)
-    video_names = (
-        [_video_name(robot.name, args, args.seed + e) for e in range(args.video_episodes)] if args.video else []
-    )
-    if args.video:
-        paths.check_output_folder(args.video, "video folder")
-        paths.check_replaceable([args.video / name for name in video_names], "--video", args.overwrite)
-    runner = {}
-    if args.ray is not None:
-        from safediff.reproduce.cluster import episode_runner
-
-        runner = {"runner": episode_runner(args.ray)}
-    summary = evaluate(
-        models,
-        args.scenario,
-        config,
-        args.episodes,
-        seed=args.seed,
-        max_steps=args.max_steps,
-        layouts=layouts,
-        **protocol,
-        **runner,
-    )
-    counts = ", ".join(f"{k} {summary[k]}" for k in ("collisions", "out_of_bounds", "timeouts"))
-    cost = summary["cost"]
-    print(  # rounded as the tables round them (the JSON keeps every digit)
-        f"{robot.name} {args.scenario} {args.method} {args.trajectory}: success_rate "
-        f"{success_with_interval(summary)} (95 % CI), mean_timesteps {summary['mean_timesteps']:.1f}, {counts}, "
-        f"cost {cost['mean']:.2f} per episode, violation_rate {cost['violation_rate']:.2f}"
-    )
-    if args.json:
-        write_atomically(args.json, lambda partial: partial.write_text(json.dumps(summary, indent=2) + "\n"))
-        print(f"wrote {args.json}")
-    for row, name in zip(summary["per_episode"], video_names):
-        episode = row["seed"] - args.seed
-        layout = None if layouts is None else layouts[episode]
-        frames, outcome = record(
-            models, config, args.scenario, row["seed"], max_steps=args.max_steps, layout=layout, **protocol
-        )
-        path = write_video(args.video / name, frames, 1 / robot.control_timestep)
-        print(f"wrote {path} (episode ended: {outcome.value})")
-    return 0
-
-
-def _models_of(method, robot: envs.RobotSpec, args: argparse.Namespace):
-    """The models `evaluate` runs `method` with: a method that reads none is given the robot's where
-    there are any (its records name them), else none, and needs no checkpoints at all."""
-    from safediff.models.checkpoint import Models, checkpoint_name
-
-    try:
-        folder = paths.robot_checkpoints(robot.name, args.models, args.checkpoints, args.preset)
-    except FileNotFoundError:
-        if method.needs:
-            raise
-        return Models.none(robot.name)
-    if not method.needs and not (folder / f"{checkpoint_name('diffusion', args.trajectory)}.pt").is_file():
-        return Models.none(robot.name)
-    return Models.load(folder, robot.name, args.trajectory, dynamics=method.name in NEEDS_DYNAMICS)
-
-
-def _video_name(robot: str, args: argparse.Namespace, seed: int) -> str:
-    return f"{robot}-{args.scenario}-{args.method}-{args.trajectory}-seed{seed}.mp4"
-
-
-def _add_reproduce(commands: argparse._SubParsersAction) -> None:
-    reproduce = commands.add_parser("reproduce", help="the paper's Table III, Fig. 1 and Fig. 2 into one folder")
     reproduce.add_argument("--quick", action="store_true", help="fewer episodes per cell (said on every figure)")
     reproduce.add_argument(
         "--robots",
@@ -641,85 +384,13 @@ def _add_reproduce(commands: argparse._SubParsersAction) -> None:
     _add_ray(reproduce, "every missing cell")
     _add_device(reproduce)
     _add_planner_options(reproduce)
-    reproduce.set_defaults(run=_reproduce)
 
 
-def _reproduce(args: argparse.Namespace) -> int:
-    from safediff.planning import load_method
-    from safediff.reproduce.config import REPRODUCE_PRESETS
-    from safediff.reproduce.driver import check, reproduce
-
-    torch_device(args.device)  # refused here, before any work, where there is no such device
-    config = REPRODUCE_PRESETS["quick" if args.quick else "full"]
-    if args.robots:
-        config = replace(config, robots=_robot_names(args.robots))
-    if args.trajectories:
-        config = replace(config, trajectories=tuple(args.trajectories))
-    if args.sweep_robots is not None:
-        config = replace(config, sweep_robots=_robot_names(args.sweep_robots))
-    if args.safety_methods is not None:
-        config = replace(config, safety_methods=tuple(load_method(name).name for name in args.safety_methods))
-    if args.stress_scenarios is not None:
-        config = replace(config, stress_scenarios=tuple(envs.scenario(name).name for name in args.stress_scenarios))
-    if args.perturbations is not None:
-        config = replace(config, perturbations=tuple(args.perturbations))
-    if args.robustness_methods is not None:
-        config = replace(config, robustness_methods=tuple(load_method(name).name for name in args.robustness_methods))
-    for option in ("stress_episodes", "robustness_episodes"):
-        _at_least(getattr(args, option), 1, "--" + option.replace("_", "-"))
-        if getattr(args, option) is not None:
-            config = replace(config, **{option: getattr(args, option)})
-    if args.layouts is not None:
-        config = replace(config, layouts=str(args.layouts))
-    if args.perturb is not None:
-        envs.Perturbation.parse(args.perturb)  # refused here, with what is wrong, before any work
-        config = replace(config, perturb=tuple(args.perturb))
-    if args.no_videos:
-        config = replace(config, videos=False)
-    _at_least(args.sweep_episodes, 1, "--sweep-episodes")
-    if args.sweep_episodes is not None:
-        config = replace(config, sweep_episodes=args.sweep_episodes)
-    if args.check:
-        if args.overwrite or args.ray is not None:
-            raise ValueError("--check runs and writes nothing: leave out --overwrite and --ray")
-        problems = check(
-            config, args.out, paths.checkpoint_root(args.checkpoints, args.preset), _planner_config(args), args.device
-        )
-        for problem in problems:
-            print(problem)
-        print(
-            f"{args.out}: {len(problems)} difference(s) from what this reproduce would write"
-            if problems
-            else f"{args.out} is what this reproduce writes: it would run no cell and rewrite every table and "
-            "reproduce.json byte for byte"
-        )
-        return 1 if problems else 0
-    print(
-        f"reproduce ({config.label(config.episodes)}; Fig. 1: {config.label(config.sweep_episodes)}) into {args.out}; "
-        f"finished cells are kept in {args.out / 'runs'} and not run again"
-    )
-    for path in reproduce(
-        config,
-        args.out,
-        paths.checkpoint_root(args.checkpoints, args.preset),
-        _planner_config(args),
-        overwrite=args.overwrite,
-        ray=args.ray,
-        device=args.device,
-    ):
-        print(f"wrote {path}")
-    print((args.out / "table_iii.md").read_text())
-    return 0
-
-
-def _add_demo(commands: argparse._SubParsersAction) -> None:
+def _add_demo(demo: argparse.ArgumentParser) -> None:
     from safediff.evaluation.config import DEMO_METHODS, DemoConfig
+    from safediff.planning.methods import METHODS
 
     demo_defaults = DemoConfig()
-    demo = commands.add_parser(
-        "demo",
-        help="feasible, projection and Diffuser side by side in the dynamic scenario: a table and a video per robot",
-    )
     demo.add_argument(
         "--episodes",
         type=int,
@@ -751,56 +422,49 @@ def _add_demo(commands: argparse._SubParsersAction) -> None:
     _add_overwrite(demo)
     _add_device(demo)
     _add_planner_options(demo)
-    demo.set_defaults(run=_demo)
 
 
-def _demo(args: argparse.Namespace) -> int:
-    from safediff.evaluation.demo import demo
-    from safediff.evaluation.config import DemoConfig
-
-    _at_least(args.episodes, 1, "--episodes")
-    _at_least(args.search, args.episodes, "--search", " (--episodes)")
-    device = torch_device(args.device)  # refused here, before any work, where there is no such device
-    config = DemoConfig(episodes=args.episodes, search=args.search, seed=args.seed, methods=tuple(args.methods))
-    if args.robots:
-        config = replace(config, robots=_robot_names(args.robots))
-    table, videos, _ = demo(
-        config,
-        args.out,
-        paths.checkpoint_root(args.checkpoints, args.preset),
-        _planner_config(args),
-        overwrite=args.overwrite,
-        device=device,
-    )
-    print(table)
-    print("\n".join(videos))
-    return 0
+# Each subcommand: its one-line help and what adds its options, in the order the help lists them.
+COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None]]] = {
+    "video": ("record one episode of a model-free policy, to see the benchmark", _add_video),
+    "collect": ("collect offline data from uniformly random actions", _add_collect),
+    "export-minari": ("write an .npz dataset as a Minari dataset", _add_export_minari),
+    "train": (
+        "train a diffusion, value, inverse-dynamics or forward dynamics model, or distil the guided sampler into "
+        "one network pass",
+        _add_train,
+    ),
+    "evaluate": ("closed-loop evaluation of the planner (episodes batched together)", _add_evaluate),
+    "reproduce": ("the paper's Table III, Fig. 1 and Fig. 2 into one folder", _add_reproduce),
+    "demo": (
+        "feasible, projection and Diffuser side by side in the dynamic scenario: a table and a video per robot",
+        _add_demo,
+    ),
+}
 
 
-COMMANDS = (  # each adds its subcommand, in the order the help lists them
-    _add_video,
-    _add_collect,
-    _add_export_minari,
-    _add_train,
-    _add_evaluate,
-    _add_reproduce,
-    _add_demo,
-)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="safediff", description=__doc__)
+def build_parser(full: tuple[str, ...] | None = None) -> argparse.ArgumentParser:
+    """The parser, with every option of the subcommands in `full` (default: all of them) and the others
+    by name and help alone."""
+    parser = argparse.ArgumentParser(prog="safediff", description=__doc__.split("\n\n")[0])
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    commands = parser.add_subparsers(dest="command", required=True)
-    for add in COMMANDS:
-        add(commands)
+    subcommands = parser.add_subparsers(dest="command", required=True)
+    for name, (summary, add_options) in COMMANDS.items():
+        command = subcommands.add_parser(name, help=summary)
+        if full is None or name in full:
+            add_options(command)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    given = next((argument for argument in argv if not argument.startswith("-")), None)  # the subcommand
+    args = build_parser(full=(given,) if given in COMMANDS else ()).parse_args(argv)
+    from envs._gl import RenderingUnavailable
+    from safediff import commands
+
     try:
-        return args.run(args)
+        return commands.RUNNERS[args.command](args)
     except (
         ValueError,
         FileNotFoundError,

@@ -91,7 +91,7 @@ def test_version_prints_the_packages_version_kept_in_one_place(capsys):
 def test_train_takes_the_trajectory_kind_as_evaluate_spells_it(tmp_path, monkeypatch, capsys):
     """`train --trajectory` reaches the training; the old `--actions` is refused, naming the new spelling."""
     trained = []
-    monkeypatch.setattr("safediff.cli._load_dataset", lambda data: None)
+    monkeypatch.setattr("safediff.commands._load_dataset", lambda data: None)
     checkpoint = SimpleNamespace(held_out_loss=0.0, step=0)
     monkeypatch.setattr(
         "safediff.training.trainer.train", lambda *a, trajectory, **k: trained.append(trajectory) or checkpoint

@@ -5,7 +5,7 @@ from dataclasses import asdict
 
 import pytest
 
-from safediff import cli
+from safediff import cli, commands
 from safediff.planning import PlannerConfig
 
 # Commands that plan, with their required arguments and whether they choose one method.
@@ -64,16 +64,16 @@ def test_every_planner_setting_given_on_the_command_line_reaches_the_config(comm
     changed = {name: _other(name, value) for name, value in _settings(command).items()}
     required, _ = PLANNING_COMMANDS[command]
     argv = [command, *required, *(word for name, value in changed.items() for word in _argument(name, value))]
-    config = cli._planner_config(cli.build_parser().parse_args(argv))
+    config = commands._planner_config(cli.build_parser().parse_args(argv))
     assert _flat(config) == {**_flat(PlannerConfig()), **changed}
-    defaults = cli._planner_config(cli.build_parser().parse_args([command, *required]))
+    defaults = commands._planner_config(cli.build_parser().parse_args([command, *required]))
     assert defaults == PlannerConfig()
 
 
 def test_the_options_that_were_there_keep_their_names():
     argv = ["evaluate", "--robot", "point_mass", "--method", "feasible", "--scale", "30", "--batch", "4"]
     argv += ["--warm-start", "0", "--guide-steps", "2", "--selection", "unmoved"]
-    config = cli._planner_config(cli.build_parser().parse_args(argv))
+    config = commands._planner_config(cli.build_parser().parse_args(argv))
     assert config == PlannerConfig(
         method="feasible", scale=30.0, batch=4, warm_start=0, guide_steps=2, selection="unmoved"
     )

@@ -16,7 +16,8 @@ from helpers import tiny_reproduction
 
 pytest.importorskip("ray")
 
-CONFIG = PlannerConfig(batch=16, warm_start=2)  # the default B: kernels choose their summation order by shape
+# The default B (kernels choose their summation order by shape); untraced: tracing costs more than these episodes.
+CONFIG = PlannerConfig(batch=16, warm_start=2, trace=False)
 SHORT = 6
 TIMINGS = ("latency_ms",)  # wall time, the one thing that differs between runs
 
@@ -25,11 +26,30 @@ def _without_timings(summary: dict) -> dict:
     return {k: v for k, v in summary.items() if k not in TIMINGS}
 
 
-@pytest.fixture
+pytestmark = pytest.mark.xdist_group("ray")  # one worker runs them in order, so that they share one Ray
+
+
+@pytest.fixture(scope="module")
 def local_ray():
-    """A Ray on this machine for one test (two reproduce calls share it), shut down after it."""
+    """A Ray on this machine for this module's tests that run on Ray (it takes 10-20 s to start), shut
+    down after the last; the tests that need no Ray come first."""
     with cluster.session(cluster.LOCAL) as ray:
         yield ray
+
+
+def test_an_unreachable_ray_address_is_a_clear_error(smoke_models, capsys):
+    checkpoints = str(smoke_models["states"].diffusion_path.parent)
+    code = cli.main(
+        ["evaluate", "--robot", "point_mass", "--models", checkpoints, "--episodes", "1", "--ray", "127.0.0.1:9"]
+    )
+    assert code == 2
+    assert "cannot connect to the Ray cluster at '127.0.0.1:9'" in capsys.readouterr().err
+
+
+def test_ray_missing_says_how_to_install_it(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if it were not installed
+    assert cli.main(["reproduce", "--ray", "--out", "unused"]) == 2
+    assert f"install it with {cluster.INSTALL}" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -69,23 +89,8 @@ def test_evaluation_in_chunks_on_ray_equals_one_process(smoke_models, local_ray)
     assert [row["seed"] for row in chunked["per_episode"]] == [3, 4, 5, 6, 7]
 
 
-def test_an_unreachable_ray_address_is_a_clear_error(smoke_models, capsys):
-    checkpoints = str(smoke_models["states"].diffusion_path.parent)
-    code = cli.main(
-        ["evaluate", "--robot", "point_mass", "--models", checkpoints, "--episodes", "1", "--ray", "127.0.0.1:9"]
-    )
-    assert code == 2
-    assert "cannot connect to the Ray cluster at '127.0.0.1:9'" in capsys.readouterr().err
-
-
-def test_ray_missing_says_how_to_install_it(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "ray", None)  # as if it were not installed
-    assert cli.main(["reproduce", "--ray", "--out", "unused"]) == 2
-    assert f"install it with {cluster.INSTALL}" in capsys.readouterr().err
-
-
 @pytest.mark.slow
-def test_evaluate_command_with_ray_writes_the_summary_of_one_process(smoke_models, tmp_path):
+def test_evaluate_command_with_ray_writes_the_summary_of_one_process(smoke_models, tmp_path, local_ray):
     checkpoints = str(smoke_models["states"].diffusion_path.parent)
     command = ["evaluate", "--robot", "point_mass", "--models", checkpoints, "--episodes", "3", "--max-steps"]
     assert cli.main([*command, str(SHORT), "--json", str(tmp_path / "alone.json")]) == 0

@@ -25,7 +25,7 @@ from safediff.reproduce.cache import Reproduction, Request
 from safediff.reproduce.driver import reproduce, requests
 from helpers import tiny_reproduction
 
-CONFIG = PlannerConfig(batch=16, warm_start=2)
+CONFIG = PlannerConfig(batch=16, warm_start=2, trace=False)  # untraced: tracing costs more than these short episodes
 SHORT = 6
 TIMINGS = ("latency_ms",)  # wall time, the one thing that differs between two runs of a cell
 # The smallest reproduce: Table III's 2 cells and Fig. 2's 3 more, of one short episode each.

@@ -13,7 +13,8 @@ from safediff.evaluation.episodes import EpisodeResult, run_episodes
 from safediff.planning import MPCSettings, PlannerConfig
 from safediff.evaluation.videos import record, trace_frames
 
-CONFIG = PlannerConfig(batch=2, warm_start=2, mpc=MPCSettings(samples=32, mpc_iterations=1))
+# Untraced: tracing costs more than these short episodes.
+CONFIG = PlannerConfig(batch=2, warm_start=2, trace=False, mpc=MPCSettings(samples=32, mpc_iterations=1))
 SHORT = 8  # control steps
 
 

@@ -5,7 +5,7 @@ import pytest
 from helpers import _no_work
 from safediff.planning import PlannerConfig
 
-CONFIG = PlannerConfig(batch=2, warm_start=2)
+CONFIG = PlannerConfig(batch=2, warm_start=2, trace=False)  # untraced: tracing costs more than these short episodes
 
 
 def test_demo_checks_every_robots_models_before_running_any(smoke_models, tmp_path, monkeypatch):
@@ -14,7 +14,7 @@ def test_demo_checks_every_robots_models_before_running_any(smoke_models, tmp_pa
     root.mkdir()
     (root / "point_mass").symlink_to(smoke_models["states"].diffusion_path.parent)
     (root / "quadrotor2d").mkdir(parents=True)
-    for name in ("diffusion-states.pt", "value.pt", "inverse-dynamics.pt"):
+    for name in ("diffusion-states.pt", "value.pt", "inverse-dynamics.pt", "dynamics.pt"):
         (root / "quadrotor2d" / name).write_bytes(b"damaged")
     from safediff.evaluation.config import DemoConfig
     from safediff.evaluation.demo import demo

@@ -17,7 +17,8 @@ from safediff.reproduce.config import SAFETY_METHODS, ReproduceConfig
 from safediff.reproduce.driver import reproduce
 from safediff.reproduce.tables import wilson
 
-CONFIG = PlannerConfig(batch=2, warm_start=2, mpc=MPCSettings(samples=32, mpc_iterations=1))
+# Wiring, not numbers: short episodes, and networks run as they are (tracing one costs more than these episodes).
+CONFIG = PlannerConfig(batch=2, warm_start=2, trace=False, mpc=MPCSettings(samples=32, mpc_iterations=1))
 SHORT = 12  # control steps: smoke models rarely reach a goal, and full-length episodes only cost time
 
 

@@ -29,7 +29,7 @@ from safediff.reproduce.config import SAFETY_METHODS
 from safediff.reproduce.driver import reproduce
 from helpers import tiny_reproduction
 
-CONFIG = PlannerConfig(batch=2, warm_start=2)
+CONFIG = PlannerConfig(batch=2, warm_start=2, trace=False)  # untraced: tracing costs more than these short episodes
 SHORT = 4
 
 

@@ -1,6 +1,8 @@
 """Networks, training and checkpoints on the smoke preset."""
 
+import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -171,26 +173,13 @@ def test_resume_extends_a_run_and_refuses_another_configuration(point_mass_data,
     assert [int(row.split(",")[0]) for row in log[1:]] == list(range(value.eval_every, 61, value.eval_every))
 
 
-def test_collect_and_train_from_the_command_line(tmp_path, capsys):
+def test_collect_and_train_from_the_command_line_and_evaluate_reads_the_preset_trained(tmp_path, monkeypatch, capsys):
+    """What `train --preset smoke` writes (runs/smoke/<robot>) is what `evaluate --preset smoke` reads, and
+    a model missing there is named with the command that trains it."""
+    monkeypatch.chdir(tmp_path)
     data = tmp_path / "quad.npz"
-    assert (
-        main(
-            [
-                "collect",
-                "--robot",
-                "quadrotor2d",
-                "--preset",
-                "smoke",
-                "--trajectories",
-                "80",
-                "--seed",
-                "1",
-                "--out",
-                str(data),
-            ]
-        )
-        == 0
-    )
+    collecting = ["collect", "--robot", "quadrotor2d", "--preset", "smoke", "--trajectories", "80", "--seed", "1"]
+    assert main([*collecting, "--out", str(data)]) == 0
     assert Dataset.load(data).trajectories == 80
     for model in (
         ["diffusion"],
@@ -199,24 +188,9 @@ def test_collect_and_train_from_the_command_line(tmp_path, capsys):
         ["inverse-dynamics"],
         ["dynamics"],
     ):
-        assert (
-            main(
-                [
-                    "train",
-                    *model,
-                    "--robot",
-                    "quadrotor2d",
-                    "--preset",
-                    "smoke",
-                    "--data",
-                    str(data),
-                    "--out",
-                    str(tmp_path / "ck"),
-                ]
-            )
-            == 0
-        )
-    names = {p.name for p in (tmp_path / "ck").glob("*.pt")}
+        assert main(["train", *model, "--robot", "quadrotor2d", "--preset", "smoke", "--data", str(data)]) == 0
+    folder = Path("runs/smoke/quadrotor2d")
+    names = {p.name for p in folder.glob("*.pt")}
     assert {
         "diffusion-states.pt",
         "diffusion-states-actions.pt",
@@ -224,23 +198,17 @@ def test_collect_and_train_from_the_command_line(tmp_path, capsys):
         "inverse-dynamics.pt",
         "dynamics.pt",
     } <= names
-    assert (
-        main(
-            [
-                "train",
-                "value",
-                "--robot",
-                "point_mass",
-                "--preset",
-                "smoke",
-                "--data",
-                str(data),
-                "--out",
-                str(tmp_path / "x"),
-            ]
-        )
-        == 2
-    )
+    evaluate = ["evaluate", "--robot", "quadrotor2d", "--preset", "smoke", "--episodes", "1", "--max-steps", "2"]
+    assert main([*evaluate, "--json", "out.json"]) == 0
+    assert json.loads(Path("out.json").read_text())["checkpoint"] == str(folder / "diffusion-states.pt")
+    (folder / "value.pt").unlink()
+    capsys.readouterr()
+    assert main(evaluate) == 2
+    assert "`safediff train value --robot quadrotor2d --preset smoke`" in capsys.readouterr().err
+    assert main(["evaluate", "--robot", "point_mass", "--preset", "smoke"]) == 2
+    error = capsys.readouterr().err
+    assert "runs/smoke/point_mass" in error and "safediff train diffusion --robot point_mass --preset P" in error
+    assert main(["train", "value", "--robot", "point_mass", "--preset", "smoke", "--data", str(data)]) == 2
     assert "quadrotor2d" in capsys.readouterr().err
 
 

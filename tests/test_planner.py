@@ -70,6 +70,29 @@ def test_batched_planning_equals_planning_one_episode_at_a_time(smoke_models):
     np.testing.assert_array_equal(together, alone)
 
 
+@pytest.mark.parametrize("trajectory", ["states", "states-actions"])
+def test_the_planner_s_traced_networks_compute_what_the_networks_do(smoke_models, trajectory):
+    """The trace is not checked at each planner's start (`safediff.planning.base.prepare`): here, once,
+    on other inputs than it was traced with (B 3 against the planner's 4). Freezing folds constants, so
+    the sums may round otherwise: a float32 ulp (1.2e-7) per layer of the U-Net's 20 or so."""
+    models = smoke_models[trajectory]
+    planner = Planner(models, CONFIG, [0])
+    generator = torch.Generator().manual_seed(0)
+    plans = torch.randn(3, models.horizon, planner.channels, generator=generator)
+    levels, goals = torch.tensor([0, 5, 19]), torch.randn(3, 2, generator=generator)
+    states = plans[..., : planner.state_dim]
+    pairs = [
+        (planner.unet, models.diffusion.network(), (plans, levels)),
+        (planner.value, models.value.network(), (states, goals, levels)),
+    ]
+    if models.inverse_dynamics is not None:
+        pairs.append((planner.first_action.inverse, models.inverse_dynamics.network(), (states[:, 0], states[:, 1])))
+    with torch.no_grad():
+        for traced, network, inputs in pairs:
+            expected = network.eval()(*inputs)
+            torch.testing.assert_close(traced(*inputs), expected, rtol=0, atol=32 * 1.2e-7 * expected.abs().max())
+
+
 def test_out_of_range_settings_say_the_valid_range(smoke_models):
     with pytest.raises(ValueError, match=r"warm_start must be in \[0, 20\]"):
         Planner(smoke_models["states"], replace(CONFIG, warm_start=25))

@@ -13,7 +13,7 @@ from safediff.planning import PlannerConfig
 from safediff.reproduce.config import ReproduceConfig
 from safediff.reproduce.driver import reproduce
 
-CONFIG = PlannerConfig(batch=2, warm_start=2)
+CONFIG = PlannerConfig(batch=2, warm_start=2, trace=False)  # untraced: tracing costs more than these short episodes
 BROWSER = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
 
 

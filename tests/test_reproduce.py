@@ -10,7 +10,7 @@ from helpers import _no_work
 from safediff.planning import PlannerConfig
 from safediff.reproduce.cache import Reproduction, Request
 
-CONFIG = PlannerConfig(batch=2, warm_start=2)
+CONFIG = PlannerConfig(batch=2, warm_start=2, trace=False)  # untraced: tracing costs more than these short episodes
 
 
 def test_cells_of_other_settings_are_kept_beside_each_other(smoke_models, tmp_path):

@@ -37,7 +37,7 @@ def no_work(monkeypatch):
         "envs.load",  # every episode, evaluated or recorded
         "safediff.data.dataset.collect",
         "safediff.training.trainer.train",
-        "safediff.data.minari.NavigationEnv",  # the first step of writing a Minari dataset
+        "envs.gym_env.NavigationEnv",  # the first step of writing a Minari dataset
     ):
         monkeypatch.setattr(target, lambda *a, _target=target, **k: pytest.fail(f"{_target} ran before the check"))
 

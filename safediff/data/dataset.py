@@ -15,12 +15,12 @@ import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
-import mujoco
 import numpy as np
-from mujoco import rollout
 from tqdm import tqdm
 
-from envs import ObstaclePool, RobotSpec, StateMap
+from envs import ObstaclePool, RobotSpec, StateMap  # first: envs chooses MuJoCo's OpenGL backend
+import mujoco
+from mujoco import rollout
 from envs.files import write_atomically
 from envs.scene import build_model
 from safediff.config import DataConfig

@@ -18,10 +18,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
-from dm_control.rl import control
 from tqdm import tqdm
 
-import envs
+import envs  # first: it chooses MuJoCo's OpenGL backend
+from dm_control.rl import control
 from safediff.evaluation.records import recorded_settings
 from safediff.devices import describe
 from safediff.models.checkpoint import Models

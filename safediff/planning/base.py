@@ -105,7 +105,9 @@ def clearance(robot: envs.RobotSpec, positions: torch.Tensor, regions: Regions |
 
 
 def prepare(network: torch.nn.Module, example: tuple, trace: bool, freeze: bool) -> torch.nn.Module:
-    """Evaluation mode, no parameter gradients, and traced TorchScript when `trace`."""
+    """Evaluation mode, no parameter gradients, and traced TorchScript when `trace`. The trace is not
+    traced again to be checked at every planner's start (torch's `check_trace`, which took as long as the
+    trace): tests/test_planner.py checks once that the traced networks compute what the networks do."""
     network = network.eval().requires_grad_(False)
     if not trace:
         return network
@@ -115,8 +117,12 @@ def prepare(network: torch.nn.Module, example: tuple, trace: bool, freeze: bool)
         warnings.filterwarnings(
             "ignore", category=torch.jit.TracerWarning
         )  # GroupNorm's batch-size check, constant here
-        traced = torch.jit.trace(network, example)
-        return torch.jit.freeze(traced) if freeze else traced
+        traced = torch.jit.trace(network, example, check_trace=False)
+        traced = torch.jit.freeze(traced) if freeze else traced
+        # One run outside inference mode, as the check did: TorchScript specialises a graph at its first
+        # runs, and one first run in inference mode (as `act` runs) cannot be differentiated (guidance).
+        traced(*example)
+        return traced
 
 
 def forward_model(models: Models, rows: int, trace: bool) -> torch.nn.Module:

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, is_dataclass, replace
+from dataclasses import Field, dataclass, field, fields, is_dataclass, replace
 
 from safediff.planning.settings import (
     BarrierSettings,
@@ -105,3 +105,21 @@ class PlannerConfig:
         self.cbf.check()
         self.mpc.check()
         self.oracle.check()
+
+
+PLANNER_GROUP = "planner"  # the settings every method shares; each method's own are grouped by their field
+
+
+def setting_groups() -> dict[str, tuple[type, list[Field]]]:
+    """Every planner setting, by the flat name `PlannerConfig.with_settings` takes, in its group:
+    PlannerConfig's own, then each method's settings dataclass by its field's name (the command line's
+    option groups)."""
+    defaults = PlannerConfig()
+    groups: dict[str, tuple[type, list[Field]]] = {PLANNER_GROUP: (PlannerConfig, [])}
+    for setting in fields(PlannerConfig):
+        value = getattr(defaults, setting.name)
+        if is_dataclass(value):
+            groups[setting.name] = (type(value), list(fields(value)))
+        else:
+            groups[PLANNER_GROUP][1].append(setting)
+    return groups
