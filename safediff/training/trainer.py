@@ -460,6 +460,139 @@ def _random_stream(seed: int, processes: Processes, step: int = 0) -> np.random.
     return np.random.default_rng((seed, processes.rank, step))
 
 
+@dataclass(frozen=True)
+class RunFiles:
+    """What a training run writes into its folder: the best checkpoint, the resume state, the losses' CSV
+    log and their plot."""
+
+    folder: Path
+    name: str  # the model's file stem (`checkpoint_name`)
+
+    @property
+    def best(self) -> Path:
+        return self.folder / f"{self.name}.pt"
+
+    @property
+    def resume(self) -> Path:
+        return self.folder / f"{self.name}.resume.pt"
+
+    @property
+    def log(self) -> Path:
+        return self.folder / f"{self.name}.csv"
+
+    @property
+    def plot(self) -> Path:
+        return self.folder / f"{self.name}.png"
+
+    def check(self, resume: bool, overwrite: bool) -> None:
+        """Refuse, before any work, a folder that cannot be written or another run's files there."""
+        check_output_folder(self.folder, "checkpoint folder")
+        if not (resume and self.resume.is_file()):
+            check_replaceable(
+                [self.best, self.resume, self.log, self.plot],
+                f"training {self.name} into {self.folder}",
+                overwrite,
+                f"add --resume to continue the run in {self.resume}" if self.resume.is_file() else "",
+            )
+
+
+class _Run:
+    """One training run's state: the network, its EMA, the optimiser, this process's random stream, the
+    step, the best held-out loss, the log, and the losses summed since the last evaluation; saved whole
+    as the resume state, so that `--resume` goes on exactly."""
+
+    def __init__(self, network: nn.Module, settings: TrainConfig, processes: Processes, config: dict):
+        self.network, self.settings, self.processes, self.config = network, settings, processes, config
+        self.ema = copy.deepcopy(network).requires_grad_(False)
+        self.optimiser = torch.optim.Adam(network.parameters(), lr=settings.learning_rate)
+        self.random = _random_stream(settings.seed, processes)
+        self.step, self.best, self.log, self.seconds, self.spans = 0, float("inf"), [], 0.0, []
+        self.saved: int | None = None  # the step of the last resume state written
+        self.running, self.count = 0.0, 0
+        self.started = 0.0  # `time.perf_counter()` at the run's start, the seconds before a resume counted in
+
+    def restore(self, state: dict) -> None:
+        """Go on from a resume state: each process its own stream where their number is the same, else a
+        stream of its own from the seed, its rank and the step."""
+        self.network.load_state_dict(state["network"])
+        self.ema.load_state_dict(state["ema"])
+        self.optimiser.load_state_dict(state["optimiser"])
+        self.step, self.best, self.log, self.seconds = state["step"], state["best"], state["log"], state["seconds"]
+        self.saved = self.step
+        self.spans = state.get("processes", [{"from_step": 0, "world_size": 1}])
+        streams = state["random_of_ranks"] if "random_of_ranks" in state else [state["random"]]
+        rank = self.processes.rank
+        if len(streams) == self.processes.world_size:
+            self.random.bit_generator.state = streams[rank]
+            self.running, self.count = state.get("loss_sums_of_ranks", [[0.0, 0]] * len(streams))[rank]
+        else:
+            self.random = _random_stream(self.settings.seed, self.processes, self.step)
+
+    def start_span(self) -> dict:
+        """This run's record of which processes trained from which step, this span added."""
+        if not self.spans or self.spans[-1]["world_size"] != self.processes.world_size:
+            self.spans = [*self.spans, {"from_step": self.step, "world_size": self.processes.world_size}]
+        return {
+            "world_size": self.processes.world_size,
+            "batch_per_process": self.settings.batch,
+            "processes": self.spans,
+        }
+
+    def learn(self, objective: Objective, trained: nn.Module, batches: Batches) -> None:
+        """One optimiser step over `grad_accumulation` batches, and the EMA's update when it is due."""
+        settings = self.settings
+        self.optimiser.zero_grad(set_to_none=True)
+        for _ in range(settings.grad_accumulation):
+            loss = objective.loss(trained, batches.draw(self.random, settings.batch)) / settings.grad_accumulation
+            loss.backward()
+            self.running += loss.item()
+        self.optimiser.step()
+        self.step, self.count = self.step + 1, self.count + 1
+        if self.step % settings.ema_every == 0:
+            _update_ema(self.ema, self.network, min(settings.ema_decay, (1 + self.step) / (10 + self.step)))
+
+    def evaluate(self, objective: Objective, held_out: Batch) -> tuple[float, float, bool]:
+        """Score the EMA weights on the held-out windows (rank 0), log it with the training loss since the
+        last evaluation (every rank's mean): the two losses, and whether the held-out one is the best yet."""
+        train_loss = self.processes.mean(self.running / self.count)
+        self.running, self.count = 0.0, 0
+        if not self.processes.main:
+            return train_loss, float("nan"), False
+        with torch.no_grad():
+            held_out_loss = objective.loss(self.ema, held_out).item()
+        self.log.append({"step": self.step, "train_loss": train_loss, "held_out_loss": held_out_loss})
+        improved = held_out_loss < self.best
+        self.best = min(self.best, held_out_loss)
+        return train_loss, held_out_loss, improved
+
+    def ranks(self) -> list[tuple[dict, float, int]]:
+        """Every process's random stream and summed losses, on rank 0 (what the resume state keeps)."""
+        return self.processes.gather((self.random.bit_generator.state, self.running, self.count))
+
+    def save_resume(self, ranks: list[tuple[dict, float, int]], dataset: Dataset, robot: str, path: Path) -> None:
+        """What `--resume` needs to go on exactly: with the networks, optimiser and log, each
+        process's random stream and the losses it summed since the last evaluation, by rank."""
+        atomic_save(
+            {
+                "config": self.config,
+                "dataset": dataset.fingerprint,
+                "robot": robot,
+                "network": self.network.state_dict(),
+                "ema": self.ema.state_dict(),
+                "optimiser": self.optimiser.state_dict(),
+                "random_of_ranks": [stream for stream, _, _ in ranks],  # files before torchrun hold one, "random"
+                "loss_sums_of_ranks": [[summed, steps] for _, summed, steps in ranks],
+                "processes": self.spans,
+                "step": self.step,
+                "best": self.best,
+                "log": self.log,
+                "seconds": time.perf_counter() - self.started,
+            },
+            path,
+        )
+        self.saved = self.step
+
+
 def train(
     kind: str,
     robot: envs.RobotSpec,
@@ -487,19 +620,9 @@ def train(
     out = Path(out)
     dataset.check(robot)
     name = checkpoint_name(kind, trajectory)
-    best_path, resume_path, log_path, plot_path = (
-        out / f"{name}{suffix}" for suffix in (".pt", ".resume.pt", ".csv", ".png")
-    )
-    check_output_folder(out, "checkpoint folder")
-    if not (resume and resume_path.is_file()):
-        check_replaceable(
-            [best_path, resume_path, log_path, plot_path],
-            f"training {name} into {out}",
-            overwrite,
-            f"add --resume to continue the run in {resume_path}" if resume_path.is_file() else "",
-        )
-    settings = preset.training[kind]
-    horizon = preset.horizon(robot)
+    files = RunFiles(out, name)
+    files.check(resume, overwrite)
+    settings, horizon = preset.training[kind], preset.horizon(robot)
     processes = Processes.from_environment()
     device = processes.start(device)
     rows = Rows.of(robot, dataset, horizon, NoiseSchedule(preset.diffusion), device)
@@ -509,96 +632,43 @@ def train(
     torch.manual_seed(settings.seed)
     network = build_network(kind, robot, horizon, trajectory, config).to(device)
     objective.start(network)
-    ema = copy.deepcopy(network).requires_grad_(False)
-    optimiser = torch.optim.Adam(network.parameters(), lr=settings.learning_rate)
-    random = _random_stream(settings.seed, processes)
+    run = _Run(network, settings, processes, config)
     held_out = batches.draw(np.random.default_rng(settings.seed + 1), settings.eval_windows, test=True)
-    step, best, log, seconds, spans, saved = 0, float("inf"), [], 0.0, [], None
-    running, count = 0.0, 0
-    if resume and resume_path.is_file():
-        state = _resumable(resume_path, config, dataset, robot, settings.steps)
-        network.load_state_dict(state["network"])
-        ema.load_state_dict(state["ema"])
-        optimiser.load_state_dict(state["optimiser"])
-        step, best, log, seconds = state["step"], state["best"], state["log"], state["seconds"]
-        saved = step
-        spans = state.get("processes", [{"from_step": 0, "world_size": 1}])
-        streams = state["random_of_ranks"] if "random_of_ranks" in state else [state["random"]]
-        if len(streams) == processes.world_size:
-            random.bit_generator.state = streams[processes.rank]
-            running, count = state.get("loss_sums_of_ranks", [[0.0, 0]] * len(streams))[processes.rank]
-        else:
-            random = _random_stream(settings.seed, processes, step)
+    if resume and files.resume.is_file():
+        run.restore(_resumable(files.resume, config, dataset, robot, settings.steps))
     elif resume and processes.main:
-        print(f"no {resume_path} to resume from; starting afresh")
-    if not spans or spans[-1]["world_size"] != processes.world_size:
-        spans = [*spans, {"from_step": step, "world_size": processes.world_size}]
-    record = {"world_size": processes.world_size, "batch_per_process": settings.batch, "processes": spans}
+        print(f"no {files.resume} to resume from; starting afresh")
+    record = run.start_span()
     if processes.main:
         out.mkdir(parents=True, exist_ok=True)
-    started = time.perf_counter() - seconds
+    run.started = time.perf_counter() - run.seconds
     bar = tqdm(
         total=settings.steps,
-        initial=step,
+        initial=run.step,
         desc=f"train {robot.name} {name}" + (f" ({processes.world_size} processes)" if processes.several else ""),
         unit="step",
         disable=not (progress and processes.main),
     )
     trained = processes.wrap(network, device)
-
-    def save_resume(ranks: list[tuple[dict, float, int]]) -> None:
-        """What `--resume` needs to go on exactly: with the networks, optimiser and log, each
-        process's random stream and the losses it summed since the last evaluation, by rank."""
-        atomic_save(
-            {
-                "config": config,
-                "dataset": dataset.fingerprint,
-                "robot": robot.name,
-                "network": network.state_dict(),
-                "ema": ema.state_dict(),
-                "optimiser": optimiser.state_dict(),
-                "random_of_ranks": [stream for stream, _, _ in ranks],  # files before torchrun hold one, "random"
-                "loss_sums_of_ranks": [[summed, steps] for _, summed, steps in ranks],
-                "processes": spans,
-                "step": step,
-                "best": best,
-                "log": log,
-                "seconds": time.perf_counter() - started,
-            },
-            resume_path,
-        )
-
     network.train()
     with _CtrlC() as ctrl_c:
-        while step < settings.steps:
+        while run.step < settings.steps:
             if ctrl_c.asked(processes):
-                ranks = processes.gather((random.bit_generator.state, running, count))
-                if processes.main and saved != step:
-                    save_resume(ranks)
+                ranks = run.ranks()
+                if processes.main and run.saved != run.step:
+                    run.save_resume(ranks, dataset, robot.name, files.resume)
                 bar.close()
-                raise Interrupted(step, resume_path)
-            optimiser.zero_grad(set_to_none=True)
-            for _ in range(settings.grad_accumulation):
-                loss = objective.loss(trained, batches.draw(random, settings.batch)) / settings.grad_accumulation
-                loss.backward()
-                running += loss.item()
-            optimiser.step()
-            step, count = step + 1, count + 1
-            if step % settings.ema_every == 0:
-                _update_ema(ema, network, min(settings.ema_decay, (1 + step) / (10 + step)))
+                raise Interrupted(run.step, files.resume)
+            run.learn(objective, trained, batches)
             bar.update()
-            if step % settings.eval_every == 0 or step == settings.steps:
-                train_loss = processes.mean(running / count)
-                running, count = 0.0, 0
-                ranks = processes.gather((random.bit_generator.state, running, count))
+            if run.step % settings.eval_every == 0 or run.step == settings.steps:
+                train_loss, held_out_loss, improved = run.evaluate(objective, held_out)
+                ranks = run.ranks()
                 if not processes.main:
                     continue
-                with torch.no_grad():
-                    held_out_loss = objective.loss(ema, held_out).item()
-                log.append({"step": step, "train_loss": train_loss, "held_out_loss": held_out_loss})
                 bar.set_postfix(train=f"{train_loss:.4f}", held_out=f"{held_out_loss:.4f}")
-                if held_out_loss < best:
-                    best = held_out_loss
+                if improved:
+                    weights = copy.deepcopy(run.ema).cpu().state_dict()
                     Checkpoint(
                         kind,
                         robot.name,
@@ -606,18 +676,17 @@ def train(
                         trajectory,
                         config,
                         Normaliser.for_robot(robot),
-                        step,
-                        best,
+                        run.step,
+                        run.best,
                         dataset.fingerprint,
-                        copy.deepcopy(ema).cpu().state_dict(),
+                        weights,
                         objective.extra(),
                         record,
-                    ).save(best_path)
-                save_resume(ranks)
-                saved = step
-                _write_log(log, log_path)
+                    ).save(files.best)
+                run.save_resume(ranks, dataset, robot.name, files.resume)
+                _write_log(run.log, files.log)
     bar.close()
     if processes.main:
-        _plot(log, plot_path, f"{robot.name} {name}")
+        _plot(run.log, files.plot, f"{robot.name} {name}")
     processes.stop()  # after rank 0 has written everything
-    return Checkpoint.load(best_path)
+    return Checkpoint.load(files.best)
