@@ -60,8 +60,8 @@ def checkpoints(foreign) -> Path:
     data, checkpoints = foreign.file.with_name("data.npz"), foreign.file.with_name("checkpoints")
     smoke = ["--robot", foreign.reference, "--preset", "smoke"]
     assert main(["collect", *smoke, "--trajectories", str(TRAJECTORIES), "--out", str(data)]) == 0
-    for model in get_method("feasible").needs:  # Models' fields, spelled as `train` spells the kinds
-        assert main(["train", model.replace("_", "-"), *smoke, "--data", str(data), "--out", str(checkpoints)]) == 0
+    for model in get_method("feasible").needs:  # kinds, as `train` spells them
+        assert main(["train", model, *smoke, "--data", str(data), "--out", str(checkpoints)]) == 0
     return checkpoints
 
 

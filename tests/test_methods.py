@@ -148,6 +148,17 @@ def test_a_method_whose_models_are_missing_names_the_command_that_trains_them(sm
         make_planner(models, PlannerConfig(method=method), [0])
 
 
+def test_a_method_names_its_models_as_train_names_them_and_reads_the_field_spelling_too():
+    old = Method(
+        "old_spelling",
+        "declared before the kinds had one spelling",
+        ("diffusion", "value", "inverse_dynamics"),
+        stages=lambda parts: [],
+    )
+    assert old.needs == ("diffusion", "value", "inverse-dynamics") == methods.get_method("projection").needs
+    assert "reads diffusion, value, inverse-dynamics, dynamics" in methods.methods_help()
+
+
 def test_plans_of_states_and_actions_need_no_inverse_dynamics(smoke_models):
     assert smoke_models["states-actions"].inverse_dynamics is None
     make_planner(smoke_models["states-actions"], replace(CONFIG, method="projection"), [0])

@@ -219,6 +219,10 @@ class Models:
         """Identifies the weights, so results can say which models made them."""
         return self.fingerprint_of("diffusion", "value", "inverse_dynamics", "dynamics")
 
+    def of_kind(self, kind: str) -> Checkpoint | None:
+        """The loaded model of `kind`, as `safediff train` names it ("inverse-dynamics": `inverse_dynamics`)."""
+        return getattr(self, kind.replace("-", "_"))
+
     def fingerprint_of(self, *models: str) -> str:
         """Identifies the weights of the named models (attribute names), those loaded."""
         digest = hashlib.sha256()

@@ -50,14 +50,15 @@ if TYPE_CHECKING:
     from safediff.planning.base import BatchPlanner
     from safediff.planning.step import SafetyStage, StageParts
 
-# The models a method may read (`Models` fields), each with what it is and the command that trains it.
+# The models a method may read, by their kind as `safediff train` and the checkpoints name it (the `Models`
+# field is the kind with "_" for "-"), each with what it is and the command that trains it.
 MODELS = {
     "diffusion": ("the trajectory diffusion model", "safediff train diffusion --robot {robot}{trajectory}"),
     "value": ("the value model", "safediff train value --robot {robot}"),
-    "inverse_dynamics": ("the inverse dynamics model", "safediff train inverse-dynamics --robot {robot}"),
+    "inverse-dynamics": ("the inverse dynamics model", "safediff train inverse-dynamics --robot {robot}"),
     "dynamics": ("a forward dynamics model", "safediff train dynamics --robot {robot}"),
 }
-DIFFUSION_PLANNER = ("diffusion", "value", "inverse_dynamics")  # what the diffusion planner reads
+DIFFUSION_PLANNER = ("diffusion", "value", "inverse-dynamics")  # what the diffusion planner reads
 NAME = re.compile(r"[a-z][a-z0-9_]*")  # a method's name is part of file names split at "-"
 ENTRY_POINT_GROUP = "safediff.methods"
 
@@ -73,7 +74,9 @@ class Method:
 
     name: str
     summary: str  # one line, for the command line's help and the tables
-    needs: tuple[str, ...]  # the models it reads, of `MODELS`; the inverse dynamics only for plans of states
+    # the models it reads, kinds of `MODELS` ("inverse_dynamics", the field's spelling, is read as its kind);
+    # the inverse dynamics only for plans of states
+    needs: tuple[str, ...]
     stages: Callable[[StageParts], list[SafetyStage]] | None = None
     planner: Callable[[Models, PlannerConfig, list[int]], BatchPlanner] | None = None
     settings: str | None = None  # the field of `PlannerConfig` that holds its own settings, where it has any
@@ -82,6 +85,7 @@ class Method:
     sampler: str = "ddpm"
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "needs", tuple(name.replace("_", "-") for name in self.needs))
         if not NAME.fullmatch(self.name):
             raise ValueError(
                 f"a method's name is lower-case letters, digits and underscores, starting with a letter (it names "
@@ -109,7 +113,7 @@ class Method:
     def check_models(self, models: Models) -> None:
         """Refuse models that lack one this method reads, naming the command that trains it."""
         for name in self.needs:
-            if getattr(models, name) is None and not (name == "inverse_dynamics" and models.trajectory != "states"):
+            if models.of_kind(name) is None and not (name == "inverse-dynamics" and models.trajectory != "states"):
                 what, command = MODELS[name]
                 trajectory = " --trajectory states-actions" if models.trajectory == "states-actions" else ""
                 loaded = " and load the models with dynamics=True" if name == "dynamics" else ""
@@ -243,7 +247,7 @@ def models_help(method: Method) -> str:
     """The models `method` reads, as `safediff train` names them."""
     if not method.needs:
         return "reads no model"
-    return "reads " + ", ".join(name.replace("_", "-") for name in method.needs)
+    return "reads " + ", ".join(method.needs)
 
 
 def as_method(thing: Any, name: str, source: str) -> Method:
