@@ -467,22 +467,14 @@ class RunFiles:
 
     folder: Path
     name: str  # the model's file stem (`checkpoint_name`)
+    best: Path
+    resume: Path
+    log: Path
+    plot: Path
 
-    @property
-    def best(self) -> Path:
-        return self.folder / f"{self.name}.pt"
-
-    @property
-    def resume(self) -> Path:
-        return self.folder / f"{self.name}.resume.pt"
-
-    @property
-    def log(self) -> Path:
-        return self.folder / f"{self.name}.csv"
-
-    @property
-    def plot(self) -> Path:
-        return self.folder / f"{self.name}.png"
+    @classmethod
+    def of(cls, folder: Path, name: str) -> RunFiles:
+        return cls(folder, name, *(folder / f"{name}{suffix}" for suffix in (".pt", ".resume.pt", ".csv", ".png")))
 
     def check(self, resume: bool, overwrite: bool) -> None:
         """Refuse, before any work, a folder that cannot be written or another run's files there."""
@@ -620,7 +612,7 @@ def train(
     out = Path(out)
     dataset.check(robot)
     name = checkpoint_name(kind, trajectory)
-    files = RunFiles(out, name)
+    files = RunFiles.of(out, name)
     files.check(resume, overwrite)
     settings, horizon = preset.training[kind], preset.horizon(robot)
     processes = Processes.from_environment()
