@@ -33,7 +33,7 @@ def _at_least(value: int | None, low: int, option: str, why: str = "") -> None:
 
 
 def _planner_config(args: argparse.Namespace) -> PlannerConfig:
-    """The planner's configuration from the options `_add_planner_options` gave (the method where there is one)."""
+    """The planner's configuration from the planner options `safediff.cli` gave (the method where there is one)."""
     names = [setting.name for _, settings in setting_groups().values() for setting in settings]
     return PlannerConfig().with_settings(**{name: getattr(args, name) for name in names if hasattr(args, name)})
 
