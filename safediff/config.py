@@ -13,6 +13,7 @@ if TYPE_CHECKING:
 PAPER_ROBOTS = ("point_mass", "quadrotor2d")  # the robots the paper evaluates, whose models ship in the package
 TRAJECTORY_KINDS = ("states", "states-actions")  # the paper's "w/ ID" and "w/o ID"
 MODEL_KINDS = ("diffusion", "value", "inverse-dynamics", "dynamics", "distilled")
+TRAJECTORY_MODELS = ("diffusion", "distilled")  # the model kinds of a trajectory kind, which names their files
 PREDICTIONS = ("epsilon", "x0")
 
 

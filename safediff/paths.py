@@ -20,6 +20,8 @@ import tempfile
 from pathlib import Path
 from typing import Iterable
 
+from safediff.config import TRAJECTORY_MODELS
+
 CHECKPOINTS_VARIABLE = "SAFEDIFF_CHECKPOINTS"
 SHIPPED_CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 SHIPPED_PRESET = "cpu"  # the preset whose models ship with the package
@@ -32,15 +34,14 @@ def default_data(robot: str, preset_name: str) -> Path:
     return DATA_FOLDER / f"{robot}-{preset_name}.npz"
 
 
-def default_training_folder(robot: str, preset_name: str) -> Path:
-    """Where `safediff train` writes by default; `evaluate --models` (or `--checkpoints` at its
-    parent) reads it back."""
-    return RUNS_FOLDER / preset_name / robot
-
-
 def trained_root(preset_name: str) -> Path:
     """The folder of robot folders that `safediff train --preset <preset_name>` writes into."""
     return RUNS_FOLDER / preset_name
+
+
+def default_training_folder(robot: str, preset_name: str) -> Path:
+    """Where `safediff train` writes by default; `--preset` (or `evaluate --models`) reads it back."""
+    return trained_root(preset_name) / robot
 
 
 def checkpoint_root(root: str | Path | None = None, preset: str | None = None) -> Path:
@@ -90,16 +91,20 @@ def _trained_here(robot: str) -> str:
     return "; models of it trained here: " + ", ".join(f"{f} (--preset {f.parent.name})" for f in found)
 
 
-def train_command(kind: str, robot: str, folder: Path, trajectory: str | None = None) -> str:
-    """The command that trains a model of `kind` into `folder`: by its preset where the folder is one
-    that `safediff train --preset` writes, else with --out."""
-    where = (
-        f"--preset {folder.parent.name}"
-        if folder.resolve().parent.parent == RUNS_FOLDER.resolve()
-        else f"--out {folder}"
+def train_command(kind: str, robot: str, folder: Path | None = None, trajectory: str | None = None) -> str:
+    """The command that trains a model of `kind`: into `folder` where given, by its preset where the folder
+    is one that `safediff train --preset` writes, else with --out; `--trajectory` only for the kinds of
+    one trajectory kind."""
+    if folder is None:
+        where = ""
+    elif folder.resolve().parent.parent == RUNS_FOLDER.resolve():
+        where = f" --preset {folder.parent.name}"
+    else:
+        where = f" --out {folder}"
+    states_actions = (
+        " --trajectory states-actions" if trajectory == "states-actions" and kind in TRAJECTORY_MODELS else ""
     )
-    states_actions = " --trajectory states-actions" if trajectory == "states-actions" else ""
-    return f"safediff train {kind} --robot {robot}{states_actions} {where}"
+    return f"safediff train {kind} --robot {robot}{states_actions}{where}"
 
 
 def _refuse_one_robot(folder: Path, advice: str) -> None:

@@ -1,6 +1,6 @@
 """The evaluation: a planner driven closed loop through episodes of a scenario and summarised
 (`episodes`), the rollout videos with their plans drawn in (`videos`), and `safediff demo`, the
-methods side by side on the same episodes (`demo`, its settings in `settings`).
+methods side by side on the same episodes (`demo`, its settings in `config`).
 
     from safediff.evaluation import evaluate
 

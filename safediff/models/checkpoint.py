@@ -19,6 +19,7 @@ from torch import nn
 import envs
 from envs.files import write_atomically
 from safediff.config import (
+    TRAJECTORY_MODELS,
     MODEL_KINDS,
     TRAJECTORY_KINDS,
     DiffusionConfig,
@@ -33,9 +34,6 @@ from safediff.models.normaliser import Normaliser
 from safediff.models.networks import ForwardDynamics, GoalConditionedUNet, InverseDynamics, TemporalUNet, ValueNetwork
 
 FORMAT = "safediff-checkpoint/1"
-
-
-TRAJECTORY_MODELS = ("diffusion", "distilled")  # the model kinds of a trajectory kind, which names their files
 
 
 def checkpoint_name(kind: str, trajectory: str | None = None) -> str:
@@ -174,32 +172,27 @@ class Models:
         if trajectory not in TRAJECTORY_KINDS:
             raise ValueError(f"unknown trajectory kind {trajectory!r}; valid kinds: {list(TRAJECTORY_KINDS)}")
         folder = Path(folder)
-        kinds = [
-            "diffusion",
-            "value",
-            *(["inverse-dynamics"] if trajectory == "states" else []),
-            *(["dynamics"] if dynamics else []),
-        ]
-        missing = [kind for kind in kinds if not (folder / f"{checkpoint_name(kind, trajectory)}.pt").is_file()]
+        path = {kind: folder / f"{checkpoint_name(kind, trajectory)}.pt" for kind in MODEL_KINDS}
+        needed = ["diffusion", "value", *(["inverse-dynamics"] if trajectory == "states" else [])]
+        missing = [kind for kind in needed + (["dynamics"] if dynamics else []) if not path[kind].is_file()]
         if missing:
             commands = "; ".join(f"`{train_command(kind, robot, folder, trajectory)}`" for kind in missing)
-            names = ", ".join(f"{checkpoint_name(kind, trajectory)}.pt" for kind in missing)
+            names = ", ".join(path[kind].name for kind in missing)
             raise FileNotFoundError(f"the checkpoint folder {folder} has no {names}; train them with {commands}")
-        diffusion_path = folder / f"{checkpoint_name('diffusion', trajectory)}.pt"
+        diffusion_path = path["diffusion"]
         diffusion = Checkpoint.load(diffusion_path, kind="diffusion", robot=robot, trajectory=trajectory)
-        value = Checkpoint.load(folder / "value.pt", kind="value", robot=robot, horizon=diffusion.horizon)
+        value = Checkpoint.load(path["value"], kind="value", robot=robot, horizon=diffusion.horizon)
         inverse = (
-            Checkpoint.load(folder / "inverse-dynamics.pt", kind="inverse-dynamics", robot=robot)
+            Checkpoint.load(path["inverse-dynamics"], kind="inverse-dynamics", robot=robot)
             if trajectory == "states"
             else None
         )
-        forward = Checkpoint.load(folder / "dynamics.pt", kind="dynamics", robot=robot) if dynamics else None
-        distilled_path = folder / f"{checkpoint_name('distilled', trajectory)}.pt"
+        forward = Checkpoint.load(path["dynamics"], kind="dynamics", robot=robot) if dynamics else None
         distilled = (
             Checkpoint.load(
-                distilled_path, kind="distilled", robot=robot, horizon=diffusion.horizon, trajectory=trajectory
+                path["distilled"], kind="distilled", robot=robot, horizon=diffusion.horizon, trajectory=trajectory
             )
-            if distilled_path.is_file()
+            if path["distilled"].is_file()
             else None
         )
         return cls(envs.robot_spec(robot), trajectory, diffusion, value, inverse, diffusion_path, forward, distilled)

@@ -43,6 +43,7 @@ from dataclasses import dataclass, fields, is_dataclass
 from typing import TYPE_CHECKING, Any, Callable, Iterator
 
 from envs.imports import import_object, is_reference, load_entry_points
+from safediff.paths import train_command
 from safediff.planning.config import PlannerConfig
 
 if TYPE_CHECKING:
@@ -51,12 +52,12 @@ if TYPE_CHECKING:
     from safediff.planning.step import SafetyStage, StageParts
 
 # The models a method may read, by their kind as `safediff train` and the checkpoints name it (the `Models`
-# field is the kind with "_" for "-"), each with what it is and the command that trains it.
+# field is the kind with "_" for "-"), each with what it is.
 MODELS = {
-    "diffusion": ("the trajectory diffusion model", "safediff train diffusion --robot {robot}{trajectory}"),
-    "value": ("the value model", "safediff train value --robot {robot}"),
-    "inverse-dynamics": ("the inverse dynamics model", "safediff train inverse-dynamics --robot {robot}"),
-    "dynamics": ("a forward dynamics model", "safediff train dynamics --robot {robot}"),
+    "diffusion": "the trajectory diffusion model",
+    "value": "the value model",
+    "inverse-dynamics": "the inverse dynamics model",
+    "dynamics": "a forward dynamics model",
 }
 DIFFUSION_PLANNER = ("diffusion", "value", "inverse-dynamics")  # what the diffusion planner reads
 NAME = re.compile(r"[a-z][a-z0-9_]*")  # a method's name is part of file names split at "-"
@@ -114,13 +115,9 @@ class Method:
         """Refuse models that lack one this method reads, naming the command that trains it."""
         for name in self.needs:
             if models.of_kind(name) is None and not (name == "inverse-dynamics" and models.trajectory != "states"):
-                what, command = MODELS[name]
-                trajectory = " --trajectory states-actions" if models.trajectory == "states-actions" else ""
+                command = train_command(name, models.robot.name, trajectory=models.trajectory)
                 loaded = " and load the models with dynamics=True" if name == "dynamics" else ""
-                raise ValueError(
-                    f"method {self.name!r} needs {what}: train one with "
-                    f"`{command.format(robot=models.robot.name, trajectory=trajectory)}`{loaded}"
-                )
+                raise ValueError(f"method {self.name!r} needs {MODELS[name]}: train one with `{command}`{loaded}")
 
 
 _REGISTRY: dict[str, Method] = {}

@@ -24,9 +24,7 @@ import contextlib
 import socket
 from collections.abc import Callable, Iterator, Sequence
 from types import ModuleType
-from typing import Any
-
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from tqdm import tqdm
