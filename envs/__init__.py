@@ -27,6 +27,7 @@ from envs.obstacles import (
     save_layouts,
 )
 from envs.robot import ActionSet, RobotSpec, StateComponent, StateMap
+from envs.exploration import Exploration, SaturationWarning
 from envs.scene import ObstaclePool
 from envs.registry import (
     ROBOTS,
@@ -51,7 +52,11 @@ register_plugins()  # last: a plugin's module may `import envs` and find everyth
 # dm_control's tasks, imported at their first use: dm_control takes a while to import, and neither the
 # registry nor a command's --help needs it.
 __getattr__ = lazy_attributes(
-    "envs", {name: "navigation" for name in ("DEFAULT_GOAL_RADIUS", "NavigationPhysics", "NavigationTask", "Outcome")}
+    "envs",
+    {
+        name: "navigation"
+        for name in ("DEFAULT_GOAL_RADIUS", "NavigationPhysics", "NavigationTask", "Outcome", "goal_radius_of")
+    },
 )
 
 __all__ = [
@@ -59,6 +64,7 @@ __all__ = [
     "ROBOTS",
     "SCENARIOS",
     "ActionSet",
+    "Exploration",
     "GapScenario",
     "Layout",
     "NavigationPhysics",
@@ -70,6 +76,7 @@ __all__ = [
     "Perturbation",
     "PluginWarning",
     "RobotSpec",
+    "SaturationWarning",
     "Scenario",
     "SpecError",
     "StateComponent",
@@ -78,6 +85,7 @@ __all__ = [
     "draw_layout",
     "flatten_observation",
     "gym_id",
+    "goal_radius_of",
     "gym_ids",
     "load",
     "load_layouts",

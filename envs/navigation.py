@@ -31,7 +31,14 @@ from envs.perturb import Perturbation
 from envs.robot import RobotSpec, StateMap
 
 SNAPSHOT = mujoco.mjtState.mjSTATE_FULLPHYSICS | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
-DEFAULT_GOAL_RADIUS = 0.5  # docs/protocol.md, "Metrics": the radius that produced the paper's Table III
+# docs/protocol.md, "Metrics": the radius that produced the paper's Table III, in the paper's arena; a
+# robot's is scaled with its arena (`goal_radius_of`)
+DEFAULT_GOAL_RADIUS = 0.5
+
+
+def goal_radius_of(robot: RobotSpec) -> float:
+    """The protocol's goal radius for `robot`: the paper's, scaled with its arena (`RobotSpec.length_scale`)."""
+    return DEFAULT_GOAL_RADIUS * robot.length_scale
 
 
 class Outcome(str, enum.Enum):
@@ -294,7 +301,7 @@ class NavigationTask(base.Task):
         robot: RobotSpec,
         scenario: Scenario,
         layout: Layout | None = None,
-        goal_radius: float = DEFAULT_GOAL_RADIUS,
+        goal_radius: float | None = None,  # None: the robot's (`goal_radius_of`)
         initial_state: str = "rest",
         max_steps: int | None = None,
         random=None,
@@ -311,6 +318,7 @@ class NavigationTask(base.Task):
         obstacle_count = len(layout.obstacles) if layout is not None else sum(scenario.counts.values())
         if initial_state == "random" and obstacle_count:
             raise ValueError("initial_state='random' is the data-collection start and needs a layout without obstacles")
+        goal_radius = goal_radius_of(robot) if goal_radius is None else goal_radius
         if not (np.isfinite(goal_radius) and goal_radius > 0):
             raise ValueError(f"goal_radius must be positive, got {goal_radius}")
         max_steps = robot.episode_steps if max_steps is None else int(max_steps)

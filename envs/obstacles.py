@@ -19,12 +19,10 @@ from typing import Callable, Literal, Mapping, Sequence
 import numpy as np
 
 from envs.files import write_atomically
-from envs.robot import RobotSpec
+from envs.robot import REFERENCE_SPEED, RobotSpec
 
 Shape = Literal["circle", "box"]
 SHAPES = ("circle", "box")
-REFERENCE_ARENA = 5.0  # m: the half-width of the paper's arena, the length `SCENARIOS` are written for
-REFERENCE_SPEED = 5.0  # m/s: the paper's robots' top speed (their velocity bound), the speed they are written for
 
 
 @dataclass(frozen=True)
@@ -386,7 +384,7 @@ class Scenario:
         """These rules scaled to `robot`: lengths (sizes, spacing, clearances) by its arena's
         half-width over `REFERENCE_ARENA`, obstacle speeds by its top speed over `REFERENCE_SPEED`.
         The paper's robots (factors exactly 1) get the rules unchanged, bit for bit."""
-        length, speed = robot.arena / REFERENCE_ARENA, robot.top_speed / REFERENCE_SPEED
+        length, speed = robot.length_scale, robot.top_speed / REFERENCE_SPEED
         low, high = self.size_range
         return replace(
             self,
@@ -558,7 +556,7 @@ class GapScenario(Scenario):
         return f"{super().summary()}, the goal behind a wall with {low}-{high} gaps {self.gap_width:g} m wide"
 
     def for_robot(self, robot: RobotSpec) -> GapScenario:
-        length = robot.arena / REFERENCE_ARENA
+        length = robot.length_scale
         return replace(
             super().for_robot(robot),
             gap_width=self.gap_width * length,

@@ -7,6 +7,7 @@ import numpy as np
 
 import mjcf
 from envs.registry import register
+from envs.exploration import Exploration
 from envs.robot import ActionSet, RobotSpec, StateComponent
 
 
@@ -34,5 +35,6 @@ SPEC = register(
         radius_geom="robot",
         horizon=20,  # 2 s (paper VI-B)
         equations=double_integrator,
+        exploration=Exploration("uniform"),  # the paper's random actions (paper VI-B)
     )
 )

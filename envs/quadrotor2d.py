@@ -9,6 +9,7 @@ import numpy as np
 
 import mjcf
 from envs.registry import register
+from envs.exploration import Exploration
 from envs.robot import ActionSet, RobotSpec, StateComponent
 
 MASS = 0.1  # kg
@@ -62,5 +63,6 @@ SPEC = register(
         radius=ARM,  # the paper's d; the MJCF's box reaches 0.5 mm further, at its corners
         horizon=40,  # 2 s (paper VI-B)
         equations=equation_22,
+        exploration=Exploration("uniform"),  # the paper's random actions (paper VI-B)
     )
 )

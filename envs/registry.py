@@ -28,6 +28,7 @@ import numpy as np
 from envs import scene
 from envs.imports import entry_point_names, import_object, is_reference, load_entry_points
 from envs.obstacles import _SCENARIOS, SCENARIOS, Layout, Scenario
+from envs.exploration import warn_if_saturating
 from envs.robot import RobotSpec
 
 if TYPE_CHECKING:
@@ -276,6 +277,7 @@ def check(spec: RobotSpec) -> RobotSpec:
         )
     _check_joints(spec, model, fail)
     _check_actuators(spec, model, fail)
+    warn_if_saturating(spec.name, spec.actions, model)
     substeps = spec.control_timestep / model.opt.timestep
     if not np.isclose(substeps, round(substeps)) or round(substeps) < 1:
         raise fail(

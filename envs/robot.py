@@ -14,10 +14,16 @@ from __future__ import annotations
 import functools
 from dataclasses import InitVar, dataclass, field
 from pathlib import Path
-from typing import Callable, Literal
+from typing import TYPE_CHECKING, Callable, Literal
 
 import mujoco
 import numpy as np
+
+if TYPE_CHECKING:
+    from envs.exploration import Exploration
+
+REFERENCE_ARENA = 5.0  # m: the half-width of the paper's arena, the length the benchmark's settings are written for
+REFERENCE_SPEED = 5.0  # m/s: the paper's robots' top speed (their velocity bound), the speed they are written for
 
 Quantity = Literal["position", "velocity", "sin", "cos", "angular_velocity"]
 _QUANTITIES = ("position", "velocity", "sin", "cos", "angular_velocity")
@@ -121,6 +127,12 @@ class ActionSet:
         size = (size,) if isinstance(size, int) else tuple(size)
         return random.uniform(self.low, self.high, size=size + (self.dim,)) @ self._inverse.T
 
+    def from_unit(self, unit: np.ndarray) -> np.ndarray:
+        """The actions at `unit` in [-1, 1]^dim of the set's own (rotated) coordinates: -1 at `low`,
+        1 at `high`; how action noise drawn in a cube becomes actions of the set."""
+        middle, half = (self.low + self.high) / 2, (self.high - self.low) / 2
+        return (middle + np.asarray(unit) * half) @ self._inverse.T
+
     def contains(self, action: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
         rotated = np.asarray(action, dtype=np.float64) @ self.matrix.T
         return np.all((rotated >= self.low - tolerance) & (rotated <= self.high + tolerance), axis=-1)
@@ -172,6 +184,9 @@ class RobotSpec:
     # them (`integrate`). No planner reads them (the `oracle` plans through MuJoCo itself); None
     # where a robot has none.
     equations: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+    # How its offline data are collected (`envs.exploration`): None, the recipe that covers robots
+    # best (`envs.exploration.DEFAULT`); the paper's robots name the paper's uniform actions.
+    exploration: Exploration | None = None
     # The folder a relative `scene` is relative to, named by the spec's author rather than guessed
     # from the caller, so that a spec built by a function in another module still finds its scene.
     base: InitVar[str | Path | None] = None
@@ -246,6 +261,13 @@ class RobotSpec:
         if self.speed is not None:
             return self.speed
         return min(self.state[i].bound for i in self.velocity_indices)
+
+    @property
+    def length_scale(self) -> float:
+        """The arena's half-width over the paper's (`REFERENCE_ARENA`): what the benchmark's lengths
+        written for the paper's arena (obstacle sizes, the goal radius, the planner's margin) are
+        multiplied by for this robot; exactly 1 for the paper's robots, which keep the paper's numbers."""
+        return self.arena / REFERENCE_ARENA
 
     def in_arena(self, position: np.ndarray) -> np.ndarray:
         return np.all(np.abs(position) <= self.arena, axis=-1)

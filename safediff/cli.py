@@ -154,6 +154,7 @@ def _add_video(video: argparse.ArgumentParser) -> None:
 
 
 def _add_collect(collect: argparse.ArgumentParser) -> None:
+    from envs.exploration import RECIPES
     from safediff.data import minari
 
     collect.add_argument("--robot", required=True, help=_robot_help())
@@ -170,7 +171,37 @@ def _add_collect(collect: argparse.ArgumentParser) -> None:
         help=f"npz: our file (default); minari: a Minari dataset (needs {minari.INSTALL})",
     )
     collect.add_argument("--id", help=MINARI_ID_HELP)
+    collect.add_argument(
+        "--exploration",
+        type=_exploration,
+        metavar="RECIPE[,NAME=VALUE...]",
+        help=f"the action noise: one of {', '.join(RECIPES)}, with its parameters, e.g. 'held,hold=5', "
+        "'pink,scale=0.3', 'uniform,controls=all' (default: the robot's; the paper's uniform actions for the "
+        "paper's robots); the coverage of the data is printed and written beside them",
+    )
     _add_overwrite(collect)
+
+
+def _exploration(text: str):
+    from envs import Exploration
+
+    try:
+        return Exploration.parse(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def _add_inspect(inspect: argparse.ArgumentParser) -> None:
+    inspect.add_argument(
+        "dataset", help="an .npz file from `safediff collect`, or the id of a Minari dataset made by safediff"
+    )
+    inspect.add_argument(
+        "--out",
+        type=Path,
+        help="where to write STEM.coverage.json and STEM.coverage.png (default: beside an .npz file; "
+        "runs/coverage/<id> for a Minari dataset)",
+    )
+    _add_overwrite(inspect)
 
 
 def _add_export_minari(export: argparse.ArgumentParser) -> None:
@@ -427,7 +458,8 @@ def _add_demo(demo: argparse.ArgumentParser) -> None:
 # Each subcommand: its one-line help and what adds its options, in the order the help lists them.
 COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None]]] = {
     "video": ("record one episode of a model-free policy, to see the benchmark", _add_video),
-    "collect": ("collect offline data from uniformly random actions", _add_collect),
+    "collect": ("collect offline data from random actions, and say what they cover", _add_collect),
+    "inspect": ("what a dataset covers: displacement, speeds, saturated controls, the inverse dynamics", _add_inspect),
     "export-minari": ("write an .npz dataset as a Minari dataset", _add_export_minari),
     "train": (
         "train a diffusion, value, inverse-dynamics or forward dynamics model, or distil the guided sampler into "

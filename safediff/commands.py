@@ -67,15 +67,19 @@ def _collect(args: argparse.Namespace) -> int:
     chosen = preset(args.preset)
     _at_least(args.trajectories, 1, "--trajectories")
     config = chosen.data if args.trajectories is None else replace(chosen.data, trajectories=args.trajectories)
+    config = config if args.exploration is None else replace(config, exploration=args.exploration)
     robot = envs.robot_spec(args.robot)
     if args.format == "minari":
         if args.out:
             raise ValueError("--out names an .npz file; a Minari dataset is named with --id")
         dataset_id = minari.check_id(args.id, robot.name, args.overwrite)
+        stem = _coverage_stem(dataset_id)
     else:
         out = paths.check_output_file(
             args.out or paths.default_data(robot.name, chosen.name), "dataset", args.overwrite, (".npz",)
         )
+        stem = out.with_suffix("")
+    _check_coverage_files(stem, args.overwrite)
     dataset = collect(robot, config, chosen.horizon(robot), seed=args.seed)
     held_out = int(dataset.test.sum())
     if args.format == "minari":
@@ -85,6 +89,40 @@ def _collect(args: argparse.Namespace) -> int:
     print(
         f"wrote {where}: {dataset.trajectories} trajectories ({held_out} held out), {len(dataset.states)} transitions"
     )
+    _report_coverage(dataset, robot, stem)
+    return 0
+
+
+def _coverage_stem(dataset_id: str) -> Path:
+    return paths.RUNS_FOLDER / "coverage" / dataset_id.replace("/", "-")
+
+
+def _check_coverage_files(stem: Path, overwrite: bool) -> None:
+    from safediff.data.coverage import coverage_files
+
+    for path in coverage_files(stem):
+        paths.check_output_file(path, "coverage file", overwrite)
+
+
+def _report_coverage(dataset, robot: envs.RobotSpec, stem: Path) -> None:
+    from safediff.data.coverage import coverage, write
+
+    found = coverage(dataset, robot)
+    print(found.summary())
+    print("wrote " + " and ".join(map(str, write(found, stem))))
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    from safediff.data.dataset import Dataset
+
+    given = Path(args.dataset)
+    if given.suffix == ".npz" or given.exists():
+        dataset, default_stem = Dataset.load(given), given.with_suffix("")
+    else:
+        dataset, default_stem = minari.load(args.dataset), _coverage_stem(args.dataset)
+    stem = default_stem if args.out is None else args.out
+    _check_coverage_files(stem, args.overwrite)
+    _report_coverage(dataset, envs.robot_spec(dataset.robot), stem)
     return 0
 
 
@@ -355,6 +393,7 @@ def _demo(args: argparse.Namespace) -> int:
 RUNNERS = {
     "video": _video,
     "collect": _collect,
+    "inspect": _inspect,
     "export-minari": _export_minari,
     "train": _train,
     "evaluate": _evaluate,

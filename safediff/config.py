@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from envs import RobotSpec
+    from envs import Exploration, RobotSpec
 
 PAPER_ROBOTS = ("point_mass", "quadrotor2d")  # the robots the paper evaluates, whose models ship in the package
 TRAJECTORY_KINDS = ("states", "states-actions")  # the paper's "w/ ID" and "w/o ID"
@@ -19,10 +19,15 @@ PREDICTIONS = ("epsilon", "x0")
 
 @dataclass(frozen=True)
 class DataConfig:
-    """Offline data from uniformly random actions (paper section VI-B)."""
+    """Offline data from random actions (paper section VI-B)."""
 
     trajectories: int  # kept trajectories, train and test together
-    goal_radius: float = 0.2  # a trajectory ends when it comes this close to its goal (paper VI-B)
+    # the action noise (`envs.exploration`); None: the robot's (`RobotSpec.exploration`), the paper's
+    # uniform actions for the paper's robots
+    exploration: Exploration | None = None
+    # a trajectory ends when it comes this close to its goal (paper VI-B), in the paper's arena: scaled
+    # with the robot's (`RobotSpec.length_scale`)
+    goal_radius: float = 0.2
     test_fraction: float = 0.1  # share of trajectories held out, split by trajectory
     max_length: int = 200  # control steps; longer random walks are cut here
     parallel: int = 1024  # trajectories simulated at once

@@ -1,9 +1,10 @@
-"""Offline data from uniformly random actions (paper section VI-B), and windows of it for training.
+"""Offline data from random actions (paper section VI-B), and windows of it for training.
 
 Collection steps many trajectories at once with `mujoco.rollout` on several threads, on the
 benchmark's own robot model, so the data follow the environments' dynamics exactly. Every
 trajectory starts from the data-collection state distribution (uniform over the state set,
-any attitude) with a uniform goal, and ends when it comes within the goal radius or leaves
+any attitude) with a uniform goal, is driven by the robot's action noise (`envs.exploration`: the
+paper's uniform actions for the paper's robots), and ends when it comes within the goal radius or leaves
 the state set; it is kept if it holds at least one horizon of steps. Each stored row is
 (s_t, a_t, r_t) with r_t = -|p_t - g|^2; the state that ended a trajectory is not stored.
 """
@@ -21,6 +22,7 @@ from tqdm import tqdm
 from envs import ObstaclePool, RobotSpec, StateMap  # first: envs chooses MuJoCo's OpenGL backend
 import mujoco
 from mujoco import rollout
+from envs import exploration as noise
 from envs.files import write_atomically
 from envs.scene import build_model
 from safediff.config import DataConfig
@@ -144,6 +146,18 @@ class Dataset:
         return np.repeat(starts, counts) + offsets
 
 
+def _noise_record(exploration: noise.Exploration, action_set) -> dict:
+    return {
+        "exploration": exploration.describe(),
+        "sampled_action_bounds": [b.tolist() for b in action_set.bounding_box],
+    }
+
+
+def exploration_record(metadata: dict) -> dict:
+    """A dataset's action noise as its metadata hold it; the paper's where they name none."""
+    return metadata.get("exploration", noise.PAPERS.describe())
+
+
 def _literal(text: str) -> dict:
     value = ast.literal_eval(text)
     if not isinstance(value, dict) or "robot" not in value:
@@ -178,13 +192,24 @@ def next_states(robot: RobotSpec, states: np.ndarray, actions: np.ndarray, threa
     return state_map.state(trajectory[:, -1, qpos_at], trajectory[:, -1, qvel_at])
 
 
+def exploration_of(robot: RobotSpec, config: DataConfig) -> noise.Exploration:
+    """The recipe: the configuration's, else the robot's, else the one that covers robots best."""
+    return config.exploration or robot.exploration or noise.DEFAULT
+
+
 def collect(robot: RobotSpec, config: DataConfig, horizon: int, seed: int = 0, progress: bool = True) -> Dataset:
-    """Simulate `config.trajectories` kept trajectories of uniformly random actions."""
+    """Simulate `config.trajectories` kept trajectories of random actions (`exploration_of`)."""
     if config.trajectories < 2:
         raise ValueError(f"need at least 2 trajectories (one to hold out), got {config.trajectories}")
     model, state_map, substeps, physics_state, qpos_at, qvel_at = _simulation(robot)
     random = np.random.RandomState(seed)
     n = config.parallel
+    exploration = exploration_of(robot, config)
+    action_set = (
+        robot.actions if exploration.controls == "all" else noise.restricted(robot.actions, *noise.acting_range(model))
+    )
+    draws = exploration.noise(action_set, n, config.max_length, random)
+    goal_radius = config.goal_radius * robot.length_scale  # written for the paper's arena
     low, high = robot.state_bounds
     position = list(robot.position_indices)
     buffer_states = np.zeros((n, config.max_length, robot.state_dim))
@@ -201,6 +226,7 @@ def collect(robot: RobotSpec, config: DataConfig, horizon: int, seed: int = 0, p
         physics[slots, qpos_at], physics[slots, qvel_at] = qpos, qvel
         goals[slots] = random.uniform(-robot.arena, robot.arena, size=(len(slots), 2))
         lengths[slots] = 0
+        draws.restart(slots)
 
     restart(np.arange(n))
     kept_states, kept_actions, kept_goals = [], [], []
@@ -209,7 +235,7 @@ def collect(robot: RobotSpec, config: DataConfig, horizon: int, seed: int = 0, p
     with tqdm(total=config.trajectories, desc=f"collect {robot.name}", unit="traj", disable=not progress) as bar:
         while len(kept_states) < config.trajectories:
             states = state_map.state(physics[:, qpos_at], physics[:, qvel_at])
-            actions = robot.actions.sample(random, n).astype(np.float32).astype(np.float64)
+            actions = draws.draw().astype(np.float32).astype(np.float64)
             rows = np.arange(n)
             buffer_states[rows, lengths] = states
             buffer_actions[rows, lengths] = actions
@@ -219,7 +245,7 @@ def collect(robot: RobotSpec, config: DataConfig, horizon: int, seed: int = 0, p
             simulated += n
             physics = trajectory[:, -1]
             after = state_map.state(physics[:, qpos_at], physics[:, qvel_at])
-            reached = np.linalg.norm(after[:, position] - goals, axis=1) <= config.goal_radius
+            reached = np.linalg.norm(after[:, position] - goals, axis=1) <= goal_radius
             left = np.any((after < low) | (after > high), axis=1)
             done = np.flatnonzero(reached | left | (lengths >= config.max_length))
             for slot in done:
@@ -244,13 +270,20 @@ def collect(robot: RobotSpec, config: DataConfig, horizon: int, seed: int = 0, p
         "state_bounds": [b.tolist() for b in robot.state_bounds],
         "action_bounds": [b.tolist() for b in robot.action_bounds],
         "horizon": horizon,
-        "goal_radius": config.goal_radius,
+        "goal_radius": goal_radius,
         "max_length": config.max_length,
         "seed": seed,
         "simulated_control_steps": simulated,
         "substeps": substeps,
         "collector_version": COLLECTOR_VERSION,
         "mujoco_version": mujoco.__version__,
+        # the action noise where it is not the paper's (uniform over the whole action set), which
+        # datasets without this entry hold
+        **(
+            {}
+            if exploration.recipe == "uniform" and action_set is robot.actions
+            else _noise_record(exploration, action_set)
+        ),
     }
     return Dataset(
         robot=robot.name,

@@ -80,7 +80,7 @@ def episode_environment(
     robot: str,
     scenario: str,
     seed: int,
-    goal_radius: float = envs.DEFAULT_GOAL_RADIUS,
+    goal_radius: float | None = None,
     max_steps: int | None = None,
     layout: envs.Layout | None = None,
     task_options: Mapping | None = None,
@@ -96,7 +96,7 @@ def run_episodes(
     config: PlannerConfig,
     episodes: int,
     seed: int = 0,
-    goal_radius: float = envs.DEFAULT_GOAL_RADIUS,
+    goal_radius: float | None = None,  # None: the robot's, the paper's scaled with its arena
     max_steps: int | None = None,
     progress: bool = True,
     trace: bool = False,

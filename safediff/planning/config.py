@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from dataclasses import Field, dataclass, field, fields, is_dataclass, replace
+from typing import TYPE_CHECKING
 
 from safediff.planning.settings import (
     BarrierSettings,
@@ -15,6 +16,9 @@ from safediff.planning.settings import (
     check_limits,
     check_numbers,
 )
+
+if TYPE_CHECKING:
+    from envs import RobotSpec
 
 SELECTIONS = ("value", "unmoved")
 NO_DIFFUSION_LIMIT = 1000  # what bounds the denoising steps' settings without a diffusion model
@@ -41,7 +45,12 @@ class PlannerConfig:
         metadata={"help": "denoising steps after the first control step, K~; 0 plans from noise every step"},
     )
     guidance: bool = field(default=True, metadata={"help": "guide the denoising by the value model's gradient"})
-    margin: float = field(default=0.2, metadata={"help": "safety distance added to the robot's radius, in m"})
+    margin: float = field(
+        default=0.2,
+        metadata={
+            "help": "safety distance added to the robot's radius, in m of the paper's arena (scaled with the robot's)"
+        },
+    )
     iterations: int = field(default=10, metadata={"help": "projection passes where enlarged regions overlap"})
     consistent_velocities: bool = field(
         default=True, metadata={"help": "move the planned velocities with the projected positions"}
@@ -67,6 +76,11 @@ class PlannerConfig:
 
     def __post_init__(self) -> None:
         as_floats(self, "scale", "margin")
+
+    def margin_for(self, robot: RobotSpec) -> float:
+        """The margin in `robot`'s arena: written for the paper's, scaled like its obstacles
+        (`RobotSpec.length_scale`)."""
+        return self.margin * robot.length_scale
 
     def with_settings(self, **settings) -> PlannerConfig:
         """This configuration with settings replaced by the names records and the command line give

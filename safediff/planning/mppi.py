@@ -89,7 +89,9 @@ class SampledMPC:
         timer, count, steps = StageTimer(self.device), len(episodes), self.horizon - 1
         with timer("initialise"):
             start = self._start(observations, episodes)
-            regions = unsafe_regions(self.robot, observations, self.horizon, self.config.margin, self.device)
+            regions = unsafe_regions(
+                self.robot, observations, self.horizon, self.config.margin_for(self.robot), self.device
+            )
             centre = (self.low + self.high) / 2
             warm = [self.means[e] for e in episodes]
             mean = torch.stack(
@@ -268,7 +270,7 @@ class OracleMPC(SampledMPC):
     def __init__(self, robot: RobotSpec, config: PlannerConfig, seeds: list[int]):
         settings = config.oracle
         super().__init__(robot, config, settings.steps(robot) + 1, settings.oracle_samples, seeds)
-        self.inflation = robot.radius + config.margin
+        self.inflation = robot.radius + config.margin_for(robot)
         self.physics: list[NavigationPhysics] | None = None
         self.tasks: list[NavigationTask] = []
         self.episodes: list[_Episode | None] = [None] * len(seeds)
@@ -343,7 +345,7 @@ class OracleMPC(SampledMPC):
         the robot leaves the arena)."""
         positions, times = path.positions[:, 1:], path.times[1:]
         ending = (np.abs(positions) > self.robot.arena).any(axis=-1)
-        unsafe = (np.abs(positions) > self.robot.arena - self.config.margin).any(axis=-1)
+        unsafe = (np.abs(positions) > self.robot.arena - self.config.margin_for(self.robot)).any(axis=-1)
         if len(schedule):
             offset = positions[:, :, None] - schedule.positions(times)  # (K, T, M, 2)
             boxes = schedule.is_box

@@ -163,7 +163,9 @@ class Planner:
             batch,
             states.repeat_interleave(batch, 0),
             goals.repeat_interleave(batch, 0),
-            unsafe_regions(self.robot, observations, self.models.horizon, self.config.margin, self.device),
+            unsafe_regions(
+                self.robot, observations, self.models.horizon, self.config.margin_for(self.robot), self.device
+            ),
         )
 
     @torch.inference_mode()  # no autograd bookkeeping but in the guidance, which turns it back on

@@ -58,5 +58,6 @@ SPEC = envs.register(
         episode_steps=150,
         horizon=20,  # 2 s, as the paper's robots
         equations=equations,
+        exploration=envs.Exploration("uniform"),  # uniform random actions, as the paper's robots
     )
 )
