@@ -14,6 +14,9 @@ import pytest
 
 import envs
 from envs import Obstacle, Outcome
+from envs.exploration import acting_range
+from envs.rollout import Rollouts
+from envs.scene import build_model
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples" / "car"))
 from safediff_car import SPEC, files  # noqa: E402
@@ -76,3 +79,22 @@ def test_touching_the_floor_never_ends_an_episode_and_touching_an_obstacle_does(
     positions, _ = drive(env, np.ones(2), car.episode_steps)
     assert env.task.outcome is Outcome.COLLISION
     assert 0.4 < positions[-1] @ FORWARD < 0.55  # the bumper, 0.175 m ahead, meets the post's edge at 0.7 m: 0.526 m
+
+
+def test_the_oracles_rollouts_of_the_car_equal_stepping_its_environment_through_contact(car):
+    """The oracle plans through the Car's own model: its rollouts, wheels on the floor all along,
+    give the states the environment steps to, bit for bit."""
+    env = _alone(car)
+    actions = car.actions.sample(np.random.RandomState(0), (2, 8))
+    paths = Rollouts(env.physics).run(env.physics.snapshot(), actions)
+    stepped = [env.physics.robot_state()]
+    for action in actions[1]:
+        env.step(action)
+        stepped.append(env.physics.robot_state())
+    np.testing.assert_array_equal(paths.states[1], np.array(stepped))
+
+
+def test_the_cars_data_are_drawn_where_its_wheels_act_with_its_own_recipe(car):
+    assert car.exploration == envs.Exploration("ou", correlation=30.0, scale=1.0)
+    low, high = acting_range(build_model(car, envs.ObstaclePool(0, 0)))
+    np.testing.assert_array_equal(np.stack([low, high]), np.stack(car.actions.bounding_box))

@@ -4,6 +4,7 @@ and the command line name it. Settings only, no torch: the command line's --help
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -13,6 +14,8 @@ if TYPE_CHECKING:
     from envs import RobotSpec
 
 SAMPLERS = ("ddpm", "ddim", "distilled")
+# the cores this process may run on: the oracle's rollouts use them all by default
+CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 DDIM_GUIDES = ("mean", "input")
 
 
@@ -181,8 +184,11 @@ class OracleSettings:
         default=1.5, metadata={"help": "the oracle's planning horizon in s, rounded to control steps"}
     )
     rollout_threads: int = field(
-        default=0,
-        metadata={"help": "threads of MuJoCo's rollouts, 0 for the calling thread (the results do not depend on it)"},
+        default=CORES,
+        metadata={
+            "help": "threads of MuJoCo's rollouts, by default one per core, 0 for the calling thread (the results "
+            "do not depend on it)"
+        },
     )
 
     def __post_init__(self) -> None:
