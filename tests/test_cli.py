@@ -105,3 +105,21 @@ def test_train_takes_the_trajectory_kind_as_evaluate_spells_it(tmp_path, monkeyp
     error = capsys.readouterr().err
     assert "--trajectory states-actions" in error and len(error.splitlines()) == 1
     assert len(trained) == 2
+
+
+def test_collect_with_a_recipe_reports_its_coverage_and_inspect_shows_it_again_without_overwriting(tmp_path, capsys):
+    data = tmp_path / "held.npz"
+    collect = ["collect", "--robot", "point_mass", "--preset", "smoke", "--trajectories", "20"]
+    assert main([*collect, "--exploration", "held,hold=3", "--out", str(data)]) == 0
+    printed = capsys.readouterr().out
+    assert "coverage of 20 trajectories of point_mass (held actions)" in printed
+    measured = json.loads((tmp_path / "held.coverage.json").read_text())
+    assert measured["exploration"] == {"recipe": "held", "hold": 3, "controls": "acting"}
+    assert (tmp_path / "held.coverage.png").stat().st_size > 0
+    assert main(["inspect", str(data)]) == 2  # its coverage files exist: refused, nothing replaced
+    assert "exists; pass --overwrite" in capsys.readouterr().err
+    assert main(["inspect", str(data), "--out", str(tmp_path / "again")]) == 0
+    assert json.loads((tmp_path / "again.coverage.json").read_text()) == measured
+    with pytest.raises(SystemExit):  # argparse's refusal of the option, before anything runs
+        main([*collect, "--exploration", "brown", "--out", str(tmp_path / "b.npz")])
+    assert "not one of" in capsys.readouterr().err and not (tmp_path / "b.npz").exists()

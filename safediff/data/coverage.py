@@ -34,9 +34,10 @@ from safediff.data.dataset import Dataset, exploration_record
 GRID = 20  # arena cells per side for the share visited
 FIT_TRANSITIONS = 20_000  # transitions the quadratic fit is made from (and a fifth of it to test on)
 WINDOWS = 20_000  # horizon windows the displacement is measured on
-# The thresholds of the warnings: below a tenth of the reach per horizon the plans of a planner
-# trained on the data barely move (docs/robots.md: the Car's saturated uniform data moved 5 % of it); beyond half the controls saturated, or a control less than 0.9
-# explained by its transition, the inverse dynamics cannot be learned well.
+# The thresholds of the warnings: below a tenth of the reach per horizon, the plans of a planner
+# trained on the data barely move (docs/robots.md: the Car's uniform data within its acting range
+# moved 5 % of it); beyond half the controls saturated, or a control less than 0.9 explained by
+# its transition, the inverse dynamics cannot be learned well.
 COVERAGE_WARNINGS = {"displacement": 0.1, "saturated": 0.5, "explained": 0.9}
 
 

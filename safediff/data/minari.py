@@ -34,7 +34,7 @@ from types import ModuleType
 import numpy as np
 
 import envs
-from safediff.data.dataset import Dataset, next_states
+from safediff.data.dataset import Dataset, exploration_record, next_states
 from safediff.paths import check_output_folder
 
 INSTALL = 'pip install "safediff[minari]"'
@@ -130,6 +130,7 @@ def export(dataset: Dataset, dataset_id: str | None = None, overwrite: bool = Fa
                 },
             )
         )
+    recipe = ", ".join(f"{k}={v}" for k, v in exploration_record(dataset.metadata).items())
     folder = datasets_folder() / dataset_id
     replaced = folder.with_name(f".{folder.name}.replaced")  # Minari lists no hidden folder
     shutil.rmtree(replaced, ignore_errors=True)
@@ -141,10 +142,10 @@ def export(dataset: Dataset, dataset_id: str | None = None, overwrite: bool = Fa
             episodes,
             env=envs.gym_id(robot, SCENARIO),
             eval_env=envs.gym_id(robot, "dynamic"),  # where the benchmark evaluates planners
-            algorithm_name="uniformly random actions (safediff collect)",
+            algorithm_name=f"{recipe} random actions (safediff collect)",
             author="safediff",
             code_permalink="https://pypi.org/project/safediff/",
-            description=f"{robot.name}: {dataset.trajectories} trajectories of uniformly random actions without "
+            description=f"{robot.name}: {dataset.trajectories} trajectories of random actions ({recipe}) without "
             "obstacles, from `safediff collect`; infos['held_out'] marks the held-out split, infos['cost'] is the "
             "safe-RL cost of each step (zero: no obstacles).",
             requirements=["safediff"],
