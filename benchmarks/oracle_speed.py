@@ -46,7 +46,7 @@ def bare_steps(env, steps: int) -> float:
 
 def oracle_step_seconds(robot: envs.RobotSpec, threads: int, episodes: int, steps: int) -> float:
     """The median seconds of one oracle control step per episode, over `steps` warm-started steps."""
-    config = PlannerConfig(method="oracle").with_settings(rollout_threads=threads)
+    config = PlannerConfig(method="oracle").with_settings(rollout_threads=max(threads, 1))
     environments = [envs.load(robot.name, "dynamic", task_kwargs={"random": 1000 + e}) for e in range(episodes)]
     observations = [environment.reset().observation for environment in environments]
     planner = OracleMPC(robot, config, list(range(episodes)))

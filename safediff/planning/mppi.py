@@ -303,7 +303,7 @@ class OracleMPC(SampledMPC):
             known = self.episodes[e]
             goal = np.asarray(observation["goal"], dtype=np.float64)
             if known is None or known.schedule is not physics.schedule or not np.array_equal(known.goal, goal):
-                threads = self.config.oracle.rollout_threads
+                threads = self.config.oracle.threads
                 field = DistanceField.around(goal, physics.schedule, self.inflation, self.robot.arena)
                 known = self.episodes[e] = _Episode(physics.schedule, goal, Rollouts(physics, threads), field)
             found.append((known, physics.snapshot(), physics.data.qacc_warmstart.copy()))

@@ -184,10 +184,10 @@ class OracleSettings:
         default=1.5, metadata={"help": "the oracle's planning horizon in s, rounded to control steps"}
     )
     rollout_threads: int = field(
-        default=CORES,
+        default=0,
         metadata={
-            "help": "threads of MuJoCo's rollouts, by default one per core, 0 for the calling thread (the results "
-            "do not depend on it)"
+            "help": "threads of MuJoCo's rollouts: 0 one per core, 1 the calling thread (the results do not depend "
+            "on it)"
         },
     )
 
@@ -199,6 +199,11 @@ class OracleSettings:
             {"oracle_samples": (self.oracle_samples, 2, 65536), "rollout_threads": (self.rollout_threads, 0, 256)}
         )
         check_numbers({"oracle_horizon": (self.oracle_horizon, self.oracle_horizon > 0, "> 0")})
+
+    @property
+    def threads(self) -> int:
+        """The rollout threads to run: `rollout_threads`, 0 meaning one per core."""
+        return self.rollout_threads or CORES
 
     def steps(self, robot: RobotSpec) -> int:
         """The horizon in control steps, at least one."""
