@@ -247,6 +247,7 @@ def evaluate(
     method = get_method(config.method)  # refused here, before any episode (on Ray, before any task)
     config = with_method_sampler(config, models)  # recorded as it runs
     limit = models.robot.episode_steps if max_steps is None else max_steps
+    radius = envs.goal_radius_of(models.robot)
     options = _protocol_options(layouts, terminate_on_collision, perturb)
     results = runner(models, scenario, config, episodes, seed=seed, max_steps=limit, progress=progress, **options)
     return {
@@ -257,6 +258,8 @@ def evaluate(
         "kind": models.trajectory,
         "seed": seed,
         "episode_limit": limit,
+        # the goal radius where it is not the paper's: a robot whose arena scales it (`envs.goal_radius_of`)
+        **({} if radius == envs.DEFAULT_GOAL_RADIUS else {"goal_radius": radius}),
         **summarise(results, limit),
         "settings": recorded_settings(config),
         "torch_threads": torch.get_num_threads(),  # torch's last bits depend on it (safediff.threads)

@@ -36,17 +36,19 @@ class Cell:
     perturb: tuple[tuple[str, float], ...] = ()  # the simulated robot's mismatch (`envs.Perturbation.describe`)
     layouts: str = ""  # the fixed layouts' digest (`layouts_digest`); "": layouts drawn by the seeds
     device: str = "cpu"  # where the networks ran, by type: a GPU's arithmetic is not the CPU's, bit for bit
+    goal_radius: float = envs.DEFAULT_GOAL_RADIUS  # the protocol's, scaled with the arena (`envs.goal_radius_of`)
 
     def key(self) -> dict:
         """Everything that changes the cell's numbers; stored in its file, hashed into its name. A cell of
         the paper's protocol (no perturbation, drawn layouts, on the CPU) has the key it had before those
         existed."""
-        beyond_the_paper = ("perturb", "layouts", "device")
+        beyond_the_paper = ("perturb", "layouts", "device", "goal_radius")
         fields = {k: v for k, v in asdict(self).items() if k not in ("planner", "trajectory", *beyond_the_paper)}
         beyond = {
             **({"perturb": dict(self.perturb)} if self.perturb else {}),
             **({"layouts": self.layouts} if self.layouts else {}),
             **({"device": self.device} if self.device != "cpu" else {}),
+            **({"goal_radius": self.goal_radius} if self.goal_radius != envs.DEFAULT_GOAL_RADIUS else {}),
         }
         return {**fields, "kind": self.trajectory, "seed": 0, "settings": settings_key(self.planner), **beyond}
 
@@ -126,6 +128,7 @@ class Reproduction:
             tuple(sorted((request.perturb or tuple(self.perturb.describe().items())))),
             self._digest(request),
             models.device.type,
+            envs.goal_radius_of(models.robot),
         )
         return cell, models
 
