@@ -383,7 +383,10 @@ class Scenario:
     def for_robot(self, robot: RobotSpec) -> Scenario:
         """These rules scaled to `robot`: lengths (sizes, spacing, clearances) by its arena's
         half-width over `REFERENCE_ARENA`, obstacle speeds by its top speed over `REFERENCE_SPEED`.
-        The paper's robots (factors exactly 1) get the rules unchanged, bit for bit."""
+        The goal keeps at least the robot's radius from every static obstacle, as the paper's
+        clearance does for its robots: the robot fits where the goal is, not only at its edge
+        (the Car, large for its arena, would otherwise get goals it can barely reach). The paper's
+        robots (factors exactly 1, radii below the clearance) get the rules unchanged, bit for bit."""
         length, speed = robot.length_scale, robot.top_speed / REFERENCE_SPEED
         low, high = self.size_range
         return replace(
@@ -392,7 +395,7 @@ class Scenario:
             min_spacing=self.min_spacing * length,
             max_speed=self.max_speed * speed,
             start_clearance=self.start_clearance * length,
-            goal_clearance=self.goal_clearance * length,
+            goal_clearance=max(self.goal_clearance * length, robot.radius),
         )
 
     def check_robot(self, robot: RobotSpec) -> None:

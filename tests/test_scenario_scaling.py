@@ -43,7 +43,9 @@ def test_the_paper_robots_and_the_example_get_the_papers_rules_exactly(robot):
 def test_a_small_slow_robot_gets_sizes_spacing_and_clearances_halved_and_speeds_scaled(small_slow):
     rules = envs.load(small_slow.name, "dynamic", task_kwargs={"random": 0}).task.scenario
     assert rules.size_range == (0.05, 0.25) and rules.min_spacing == 1.0
-    assert (rules.start_clearance, rules.goal_clearance) == (0.5, 0.1)
+    # the goal's clearance halved would be 0.1 m, less than the robot's radius: the robot fits at the goal
+    assert small_slow.radius > 0.1
+    assert (rules.start_clearance, rules.goal_clearance) == (0.5, small_slow.radius)
     assert rules.max_speed == pytest.approx(2.5 * 0.8 / 5.0)
     assert rules.describe() == {
         **{k: getattr(SCENARIOS["dynamic"], k) for k in ("name", "static_boxes", "static_circles")},
@@ -52,7 +54,7 @@ def test_a_small_slow_robot_gets_sizes_spacing_and_clearances_halved_and_speeds_
         "min_spacing": 1.0,
         "max_speed": rules.max_speed,
         "start_clearance": 0.5,
-        "goal_clearance": 0.1,
+        "goal_clearance": small_slow.radius,
     }
 
 
@@ -73,7 +75,7 @@ def test_the_layouts_drawn_for_a_small_slow_robot_keep_to_the_scaled_rules(small
         assert np.all(np.abs(schedule.initial_velocities) <= rules.max_speed)
         start, goal = state[list(small_slow.position_indices)], env.physics.goal
         assert schedule.signed_distance(start, 0.0).min() >= 0.5
-        assert schedule.signed_distance(goal, 0.0)[~schedule.moving].min() >= 0.1
+        assert schedule.signed_distance(goal, 0.0)[~schedule.moving].min() >= small_slow.radius
         assert np.all(np.abs(goal) <= 2.5)
         largest_size, fastest = max(largest_size, sides.max()), max(fastest, np.abs(schedule.initial_velocities).max())
     assert largest_size > 0.24 and fastest > 0.9 * rules.max_speed  # the whole scaled range is drawn
