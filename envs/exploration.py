@@ -16,6 +16,10 @@ are drawn:
 - `ou`: an Ornstein-Uhlenbeck process with a correlation time of `correlation` steps, the same
   scale and clipping.
 
+For `pink` and `ou`, `common` is the share of each control's noise that all controls share (their
+correlation): a robot that moves only when its actuators agree (a car's two wheels driving it
+straight) turns on the spot under independent noise, and moves far under shared noise.
+
 Every recipe draws in the unit cube, one entry per row of the robot's `ActionSet`, so that a
 rotated action set (the quadrotor's total thrust and thrust difference) gets its noise in its own
 coordinates. `controls="acting"` first shrinks a box action set to the controls where no actuator
@@ -36,6 +40,7 @@ from envs.robot import ActionSet
 RECIPES = ("uniform", "held", "pink", "ou")
 Recipe = Literal["uniform", "held", "pink", "ou"]
 _OWN_PARAMETERS = {"uniform": (), "held": ("hold",), "pink": ("scale",), "ou": ("scale", "correlation")}
+_MIXED = ("pink", "ou")  # the recipes with Gaussian noise, which `common` correlates across controls
 SATURATION_WARNING_SHARE = 0.5  # `register` warns when more than this share of uniform actions saturate
 
 
@@ -51,6 +56,7 @@ class Exploration:
     hold: int = 10  # held: control steps each action is held
     scale: float = 0.5  # pink and ou: standard deviation, as a fraction of each control's half-range
     correlation: float = 10.0  # ou: correlation time, control steps
+    common: float = 0.0  # pink and ou: the correlation between every two controls' noise, in [0, 1)
     # "acting": within the controls where every actuator acts (`acting_range`); "all": the whole action set
     controls: Literal["acting", "all"] = "acting"
 
@@ -63,6 +69,12 @@ class Exploration:
             raise ValueError(f"exploration: scale must be positive, got {self.scale!r}")
         if not (np.isfinite(self.correlation) and self.correlation >= 1):
             raise ValueError(f"exploration: correlation must be at least 1 control step, got {self.correlation!r}")
+        if not (np.isfinite(self.common) and 0.0 <= self.common < 1.0):
+            raise ValueError(f"exploration: common must be in [0, 1), got {self.common!r}")
+        if self.common and self.recipe not in _MIXED:
+            raise ValueError(
+                f"exploration: common correlates Gaussian noise, of {_MIXED}; recipe {self.recipe!r} has none"
+            )
         if self.controls not in ("acting", "all"):
             raise ValueError(f"exploration: controls must be 'acting' or 'all', got {self.controls!r}")
 
@@ -71,7 +83,7 @@ class Exploration:
         """From the command line's spelling: a recipe, then its parameters, e.g. `held`, `pink,scale=0.3`,
         `uniform,controls=all`."""
         recipe, *options = [part.strip() for part in text.split(",")]
-        kinds = {"hold": int, "scale": float, "correlation": float, "controls": str}
+        kinds = {"hold": int, "scale": float, "correlation": float, "common": float, "controls": str}
         values: dict = {}
         for option in options:
             key, equals, value = option.partition("=")
@@ -88,8 +100,10 @@ class Exploration:
         return cls(recipe, **values)
 
     def describe(self) -> dict:
-        """The recipe and the parameters it uses, as datasets record it."""
-        own = {name: value for name, value in asdict(self).items() if name in _OWN_PARAMETERS[self.recipe]}
+        """The recipe and the parameters it uses, as datasets record it (`common` where it is not 0, so
+        that the records made before it existed still describe their data)."""
+        used = _OWN_PARAMETERS[self.recipe] + (("common",) if self.common and self.recipe in _MIXED else ())
+        own = {name: value for name, value in asdict(self).items() if name in used}
         return {"recipe": self.recipe, **own, "controls": self.controls}
 
     def __str__(self) -> str:
@@ -129,9 +143,23 @@ class ActionNoise:
     def restart(self, slots: np.ndarray) -> None:
         self.step[slots] = 0
         if self.recipe.recipe == "pink":
-            self.sequences[slots] = pink_noise(self.random, (len(slots), self.dim), self.max_length).transpose(0, 2, 1)
+            noise = pink_noise(self.random, (len(slots), self.dim + self._shared), self.max_length)
+            self.sequences[slots] = self._mixed(noise.transpose(0, 2, 1))
         elif self.recipe.recipe == "ou":  # from the process's stationary distribution
-            self.current[slots] = self.random.normal(0.0, 1.0, size=(len(slots), self.dim))
+            self.current[slots] = self._mixed(self.random.normal(0.0, 1.0, size=(len(slots), self.dim + self._shared)))
+
+    @property
+    def _shared(self) -> int:
+        """1 where the controls share a noise (`Exploration.common`), drawn as one more control's."""
+        return int(self.recipe.common > 0)
+
+    def _mixed(self, noise: np.ndarray) -> np.ndarray:
+        """Unit-variance noise (..., dim + shared) as the controls' (..., dim): each control's own, plus the
+        shared last entry where there is one, weighted so that every two controls correlate by `common`."""
+        if not self._shared:
+            return noise
+        common = self.recipe.common
+        return np.sqrt(1.0 - common) * noise[..., :-1] + np.sqrt(common) * noise[..., -1:]
 
     def draw(self) -> np.ndarray:
         recipe, random = self.recipe, self.random
@@ -146,7 +174,7 @@ class ActionNoise:
             unit = recipe.scale * self.sequences[np.arange(len(self.step)), np.minimum(self.step, self.max_length - 1)]
         else:
             keep = np.exp(-1.0 / recipe.correlation)
-            fresh = random.normal(0.0, 1.0, size=self.current.shape)
+            fresh = self._mixed(random.normal(0.0, 1.0, size=(len(self.step), self.dim + self._shared)))
             self.current = keep * self.current + np.sqrt(1.0 - keep**2) * fresh
             unit = recipe.scale * self.current
         self.step += 1

@@ -64,6 +64,33 @@ def test_ornstein_uhlenbeck_actions_are_correlated_over_their_correlation_time()
     assert lagged[1] == pytest.approx(np.exp(-1), abs=0.06)
 
 
+@pytest.mark.parametrize("recipe", ["pink", "ou"])
+def test_shared_noise_correlates_the_controls_by_common_and_keeps_each_ones_statistics(recipe):
+    square = envs.ActionSet.box([-1.0, -1.0], [1.0, 1.0])  # unit coordinates: no clipping at scale 0.3
+    noise = Exploration(recipe, scale=0.3, common=0.8).noise(square, 200, 400, np.random.RandomState(0))
+    noise.restart(np.arange(200))
+    actions = np.stack([noise.draw() for _ in range(400)], axis=1)
+    between = np.corrcoef(actions[..., 0].ravel(), actions[..., 1].ravel())[0, 1]
+    # 80 000 draws, correlated in time over about 10 steps: about 8 000 independent, a spread of
+    # (1 - 0.8^2) / sqrt(8 000) = 0.004 in the correlation; 5 spreads
+    assert between == pytest.approx(0.8, abs=0.02)
+    # each control's scale kept (0.3 of its half-range); pink noise's variance spreads by 0.009 over seeds at
+    # 5 times these draws (its own test), about 0.02 here: 10 % of the deviation is 20 % of the variance, 5 spreads
+    assert actions.std() == pytest.approx(0.3, rel=0.1)
+    independent = Exploration(recipe, scale=0.3).noise(square, 200, 400, np.random.RandomState(0))
+    independent.restart(np.arange(200))
+    drawn = np.stack([independent.draw() for _ in range(400)], axis=1)
+    assert abs(np.corrcoef(drawn[..., 0].ravel(), drawn[..., 1].ravel())[0, 1]) < 0.02
+
+
+def test_common_is_recorded_where_it_is_set_and_refused_where_it_means_nothing():
+    assert "common" not in Exploration("ou").describe()  # records made before it existed still match
+    assert Exploration.parse("ou,common=0.8").describe()["common"] == 0.8
+    for recipe, common, said in [("held", 0.5, "correlates Gaussian noise"), ("ou", 1.0, r"in \[0, 1\)")]:
+        with pytest.raises(ValueError, match=said):
+            Exploration(recipe, common=common)
+
+
 @pytest.mark.parametrize("recipe", ["uniform", "held", "pink", "ou"])
 def test_every_recipe_is_seeded_and_stays_in_the_action_set(recipe):
     first, again = _draws(Exploration(recipe), 30), _draws(Exploration(recipe), 30)
