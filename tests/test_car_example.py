@@ -17,6 +17,9 @@ from envs import Obstacle, Outcome
 from envs.exploration import acting_range
 from envs.rollout import Rollouts
 from envs.scene import build_model
+from safediff.config import DataConfig
+from safediff.data.coverage import coverage
+from safediff.data.dataset import collect
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples" / "car"))
 from safediff_car import SPEC, files  # noqa: E402
@@ -94,7 +97,13 @@ def test_the_oracles_rollouts_of_the_car_equal_stepping_its_environment_through_
     np.testing.assert_array_equal(paths.states[1], np.array(stepped))
 
 
-def test_the_cars_data_are_drawn_where_its_wheels_act_with_its_own_recipe(car):
-    assert car.exploration == envs.Exploration("ou", correlation=30.0, scale=1.0)
+def test_the_cars_data_are_drawn_where_its_wheels_act_and_its_recipe_moves_it(car):
     low, high = acting_range(build_model(car, envs.ObstaclePool(0, 0)))
     np.testing.assert_array_equal(np.stack([low, high]), np.stack(car.actions.bounding_box))
+    moved = {}
+    for name, recipe in [("own", car.exploration), ("independent", replace(car.exploration, common=0.0))]:
+        config = DataConfig(trajectories=96, parallel=96, threads=1, exploration=recipe)
+        moved[name] = coverage(collect(car, config, car.horizon, seed=1000, progress=False), car)
+    assert not moved["own"].warnings
+    # 300 trajectories of each gave medians of 0.548 and 0.247 m (docs/robots.md): a ratio of 2.2
+    assert moved["own"].displacement_median > 1.5 * moved["independent"].displacement_median

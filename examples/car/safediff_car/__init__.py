@@ -9,9 +9,10 @@ follows the control (beyond it the forcerange holds the force at its cap, and a 
 nothing more: `envs.exploration.acting_range`).
 
 Its wheels set its speed within a control step (0.01 drives it at 0.34 m/s, 0.02 at 0.81 m/s),
-so actions drawn afresh every 0.1 s only shake it in place; its data are collected with
-Ornstein-Uhlenbeck noise of a 3 s correlation time, which covered it best (docs/robots.md,
-"Will the planner learn my robot?").
+so actions drawn afresh every 0.1 s only shake it in place, and it drives straight only while
+its wheels agree; its data are collected with Ornstein-Uhlenbeck noise of a 3 s correlation time
+that its wheels share by 0.8, which covered it best (docs/robots.md, "Will the planner learn my
+robot?").
 
 `python -m safediff_car` fetches the file (`files.fetch`); `pip install -e examples/car` makes it
 `--robot car` through the `safediff.robots` entry point, which registers the spec.
@@ -40,7 +41,7 @@ SPEC = envs.RobotSpec(
     position=("x", "y"),
     plane=(0, 1),
     actions=envs.ActionSet.box([-0.02, -0.02], [0.02, 0.02]),  # where the forcerange lets the force follow
-    exploration=envs.Exploration("ou", correlation=30.0, scale=1.0),
+    exploration=envs.Exploration("ou", correlation=30.0, scale=1.0, common=0.8),
     control_timestep=0.1,  # 25 physics steps of the file's 4 ms
     episode_steps=200,
     horizon=20,  # 2 s, as the paper's robots
