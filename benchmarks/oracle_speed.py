@@ -45,8 +45,9 @@ def bare_steps(env, steps: int) -> float:
 
 
 def oracle_step_seconds(robot: envs.RobotSpec, threads: int, episodes: int, steps: int) -> float:
-    """The median seconds of one oracle control step per episode, over `steps` warm-started steps."""
-    config = PlannerConfig(method="oracle").with_settings(rollout_threads=max(threads, 1))
+    """The median seconds of one oracle control step per episode, over `steps` warm-started steps,
+    on `threads` rollout threads (1: the calling thread)."""
+    config = PlannerConfig(method="oracle").with_settings(rollout_threads=threads)
     environments = [envs.load(robot.name, "dynamic", task_kwargs={"random": 1000 + e}) for e in range(episodes)]
     observations = [environment.reset().observation for environment in environments]
     planner = OracleMPC(robot, config, list(range(episodes)))
@@ -93,7 +94,7 @@ def main() -> None:
     print(header)
     print("-" * len(header))
     for name in args.robots:
-        for threads in args.threads:
+        for threads in sorted({max(threads, 1) for threads in args.threads}):  # --threads 0: the calling thread
             seconds = oracle_step_seconds(envs.robot_spec(name), threads, args.episodes, args.steps)
             print(f"{name:<12} {threads:>7} {seconds:>23.3f}")
     print("the oracle at its default settings (PlannerConfig().oracle), --episodes episodes of the dynamic scenario")

@@ -110,11 +110,6 @@ class Exploration:
         described = self.describe()
         return ",".join([described.pop("recipe"), *(f"{k}={v}" for k, v in described.items())])
 
-    @property
-    def is_papers(self) -> bool:
-        """The paper's recipe: uniform over the whole action set."""
-        return self.recipe == "uniform" and self.controls == "all"
-
     def noise(self, actions: ActionSet, count: int, max_length: int, random: np.random.RandomState) -> ActionNoise:
         return ActionNoise(self, actions, count, max_length, random)
 

@@ -19,6 +19,7 @@ ARRAYS = ("states", "actions", "rewards", "goals", "starts", "lengths", "test")
 @pytest.fixture
 def minari_folder(tmp_path, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    monkeypatch.chdir(tmp_path)  # `collect` writes a Minari dataset's coverage under runs/ of the working folder
     return tmp_path / "minari"
 
 

@@ -20,7 +20,7 @@ It warns where the data cannot teach a planner to move (`COVERAGE_WARNINGS`).
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -56,8 +56,8 @@ class Coverage:
     speed_median: float  # m/s, planar
     speed_p90: float
     top_speed: float
-    saturated: float | None  # share of control entries beyond the acting range; None without the model
-    acting_range: list | None
+    saturated: float  # share of control entries beyond the acting range
+    acting_range: list  # [low, high] per control, read from the robot's compiled model
     arena_visited: float
     explained: list[float]  # per control: share of its variance a quadratic fit of the transition explains
     warnings: list[str] = field(default_factory=list)
@@ -68,12 +68,11 @@ class Coverage:
     visits: np.ndarray = field(default=None, repr=False)
 
     def to_dict(self) -> dict:
-        measured = {k: v for k, v in asdict(self).items() if not isinstance(v, np.ndarray) and v is not None}
+        measured = {k: v for k, v in asdict(self).items() if not isinstance(v, np.ndarray)}
         return {**measured, "displacement_of_reach": self.displacement_median / self.reach}
 
     def summary(self) -> str:
         """A few lines for the terminal."""
-        saturated = "unknown" if self.saturated is None else f"{self.saturated:.0%}"
         lines = [
             f"coverage of {self.trajectories} trajectories of {self.robot} ({self.exploration['recipe']} actions):",
             f"  displacement over one horizon ({self.horizon_steps} steps): median {self.displacement_median:.3g} m, "
@@ -81,7 +80,7 @@ class Coverage:
             f"({self.displacement_median / self.reach:.0%})",
             f"  planar speed: median {self.speed_median:.3g} m/s, 90 % {self.speed_p90:.3g} m/s, top speed "
             f"{self.top_speed:.3g} m/s",
-            f"  controls beyond where the actuators act: {saturated}; arena visited: {self.arena_visited:.0%}",
+            f"  controls beyond where the actuators act: {self.saturated:.0%}; arena visited: {self.arena_visited:.0%}",
             "  control explained by its transition: " + ", ".join(f"{value:.2f}" for value in self.explained),
         ]
         return "\n".join(lines + [f"  warning: {warning}" for warning in self.warnings])
@@ -171,7 +170,7 @@ def _with_warnings(found: Coverage) -> Coverage:
             f"{found.reach:.3g} m it covers at top speed: a planner trained on these data learns to stand still; "
             "try actions held over several steps (`--exploration held`) or pink noise (`--exploration pink`)"
         )
-    if found.saturated is not None and found.saturated > limits["saturated"]:
+    if found.saturated > limits["saturated"]:
         warnings.append(
             f"{found.saturated:.0%} of the controls lie beyond where the actuators act (a force limit caps them): the "
             "control behind a transition cannot be told; collect within the acting range (Exploration(controls="
@@ -184,7 +183,7 @@ def _with_warnings(found: Coverage) -> Coverage:
             f"the transition explains little of {values} (share of variance a quadratic fit explains): the inverse "
             "dynamics will be poor; states-actions plans (w/o ID) do not need it"
         )
-    return Coverage(**{**found.__dict__, "warnings": warnings})
+    return replace(found, warnings=warnings)
 
 
 def coverage_files(stem: Path) -> tuple[Path, Path]:

@@ -130,7 +130,7 @@ def export(dataset: Dataset, dataset_id: str | None = None, overwrite: bool = Fa
                 },
             )
         )
-    recipe = ", ".join(f"{k}={v}" for k, v in exploration_record(dataset.metadata).items())
+    recipe = str(envs.Exploration(**exploration_record(dataset.metadata)))
     folder = datasets_folder() / dataset_id
     replaced = folder.with_name(f".{folder.name}.replaced")  # Minari lists no hidden folder
     shutil.rmtree(replaced, ignore_errors=True)
