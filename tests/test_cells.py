@@ -18,7 +18,14 @@ from safediff.planning import NEEDS_DYNAMICS, PlannerConfig, load_method
 from safediff.reproduce.config import REPRODUCE_PRESETS
 from safediff.reproduce.cache import Cell, Reproduction
 from safediff.reproduce.driver import requests
-from safediff.reproduce.tables import robustness_table, safety_table, stress_table, table_iii
+from safediff.reproduce.tables import (
+    beyond_the_paper,
+    robustness_table,
+    safety_table,
+    selection_label,
+    stress_table,
+    table_iii,
+)
 
 ROOT = Path(__file__).parent.parent
 RESULTS = ROOT / "results"
@@ -97,6 +104,31 @@ def test_a_setting_added_later_is_recorded_and_keyed_only_away_from_its_default(
     assert "selection" not in settings_key(PlannerConfig())
     assert settings_key(PlannerConfig(selection="unmoved"))["selection"] == "unmoved"
     assert recorded_settings(PlannerConfig(selection="unmoved"))["selection"] == "unmoved"
+
+
+def test_the_warm_start_from_the_chosen_plan_the_escape_samples_and_the_ranking_leave_older_cells_alone():
+    """All three were added after results were written: at their defaults every cell keeps its name;
+    away from them they key the cells they change (the escape samples only `feasible`'s)."""
+    feasible = PlannerConfig(method="feasible")
+    for setting, value in (("warm_from_chosen", 8), ("escape_samples", 8), ("ranking", "cost-to-go")):
+        assert setting not in recorded_settings(feasible) and setting not in settings_key(feasible)
+        assert settings_key(feasible.with_settings(**{setting: value}))[setting] == value
+    oracle = PlannerConfig(method="oracle")
+    assert settings_key(oracle.with_settings(warm_from_chosen=8, ranking="cost-to-go")) == settings_key(oracle)
+    with pytest.raises(ValueError, match="unknown ranking 'nearest'"):
+        PlannerConfig(ranking="nearest").check(20)
+    assert settings_key(PlannerConfig().with_settings(escape_samples=8)) == settings_key(PlannerConfig())
+    assert settings_key(PlannerConfig().with_settings(warm_from_chosen=8))["warm_from_chosen"] == 8
+
+
+def test_a_table_header_names_the_settings_beyond_the_paper_only_where_they_are_set():
+    assert beyond_the_paper(PlannerConfig()) == "" and selection_label("value", PlannerConfig()) == (
+        "the safe plan of highest value (the paper's selection)"
+    )
+    car = PlannerConfig().with_settings(ranking="cost-to-go", warm_from_chosen=16, escape_samples=256)
+    note = beyond_the_paper(car)
+    assert all(part in note for part in ("ranked by cost-to-go", "16 plans", "256 escape samples"))
+    assert "value" not in selection_label("value", car)
 
 
 def test_a_method_the_rules_do_not_know_keys_every_setting():

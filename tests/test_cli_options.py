@@ -11,7 +11,13 @@ from safediff.planning import PlannerConfig
 # Commands that plan, with their required arguments and whether they choose one method.
 PLANNING_COMMANDS = {"evaluate": (["--robot", "point_mass"], True), "reproduce": ([], False), "demo": ([], False)}
 # a text setting's non-default value (a new one: add it)
-OTHER_TEXT = {"method": "cbf", "selection": "unmoved", "sampler": "ddim", "ddim_guide": "input"}
+OTHER_TEXT = {
+    "method": "cbf",
+    "selection": "unmoved",
+    "ranking": "cost-to-go",
+    "sampler": "ddim",
+    "ddim_guide": "input",
+}
 
 
 def _flat(config: PlannerConfig) -> dict:

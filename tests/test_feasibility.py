@@ -52,10 +52,10 @@ class ExactInverse(torch.nn.Module):
         return NORMALISER.normalise((n[..., [1, 3]] - s[..., [1, 3]]) / DT, "action").float()
 
 
-def _stage() -> MakeFeasible:
+def _stage(settings: FeasibleSettings = CONFIG.feasible) -> MakeFeasible:
     action_set = ActionSetProjection(ROBOT, NORMALISER)
     positions = ProjectPositions(ROBOT, NORMALISER, None)
-    return MakeFeasible(ROBOT, CONFIG.feasible, Rollout(ExactDynamics()), ExactInverse(), action_set, positions)
+    return MakeFeasible(ROBOT, settings, Rollout(ExactDynamics()), ExactInverse(), action_set, positions)
 
 
 def _step(start: np.ndarray, batch: int, obstacles: list[Obstacle]) -> ControlStep:
@@ -180,6 +180,44 @@ def test_when_every_plan_is_hit_an_evasive_manoeuvre_takes_the_worst_ones_place(
     torch.testing.assert_close(
         found.first_actions[escaped], stage.actions(found.plans[escaped : escaped + 1])[0, 0], atol=1e-6, rtol=0
     )
+
+
+def _escaping_stage(samples: int) -> MakeFeasible:
+    return _stage(replace(CONFIG.feasible, escape_samples=samples))
+
+
+def test_the_escape_samples_are_the_sixteen_manoeuvres_then_held_random_actions_of_the_action_set():
+    sixteen, escaping = _stage().escapes(HORIZON), _escaping_stage(64).escapes(HORIZON)
+    assert escaping.shape == (16 + 64, HORIZON - 1, ROBOT.action_dim)
+    torch.testing.assert_close(escaping[:16], sixteen, atol=0, rtol=0)
+    torch.testing.assert_close(escaping, _escaping_stage(64).escapes(HORIZON), atol=0, rtol=0)  # drawn once, seeded
+    physical = NORMALISER.unnormalise(escaping[16:].double(), "action").numpy()
+    assert ROBOT.actions.contains(physical.reshape(-1, ROBOT.action_dim), tolerance=1e-5).all()
+    hold = CONFIG.feasible.evade_steps
+    pieces = physical[:, : (HORIZON - 1) // hold * hold].reshape(64, -1, hold, ROBOT.action_dim)
+    np.testing.assert_allclose(pieces, np.broadcast_to(pieces[:, :, :1], pieces.shape), rtol=0, atol=0)
+    assert np.unique(physical[:, 0].round(6), axis=0).shape[0] == 64
+
+
+@pytest.mark.parametrize("goal_y", [-3.0, 3.0])
+def test_of_the_escapes_that_last_the_escape_samples_take_the_one_that_ends_nearest_the_goal(goal_y):
+    """The box of the test above closes in: escapes up and down both clear it for the whole horizon. The
+    sixteen alone take the first that lasts; with escape samples, the one that ends nearest the goal."""
+    start = np.array([0.0, 0.0, 0.0, 0.0])
+    step = _step(start, 4, [Obstacle.box((1.5, 0.0), (0.2, 0.2), velocity=(-2.5, 0.0))])
+    step = replace(step, targets=torch.tensor([[0.0, goal_y]]))
+    still = torch.as_tensor(NORMALISER.normalise(np.tile(start, (4, HORIZON, 1)), "state"), dtype=torch.float32)
+    found = _escaping_stage(64)(still.clone(), still, step)
+    assert int(found.safe_steps.max()) == HORIZON - 1 and int((~found.unsafe).sum()) == 1
+    ends = _physical(found.plans)[:, -1, [0, 2]]
+    escaped = int(torch.nonzero(~found.unsafe[0])[0])
+    assert np.sign(ends[escaped, 1]) == np.sign(goal_y)
+    candidates = _escaping_stage(64)
+    rolled = candidates.rollout(still[:1, 0].repeat(80, 1), candidates.escapes(HORIZON))
+    lasting = candidates._safe_steps(rolled, step.regions, 1)[0]
+    distances = np.linalg.norm(_physical(rolled)[:, -1, [0, 2]] - [0.0, goal_y], axis=1)
+    nearest = distances[(lasting == lasting.max()).numpy()].min()
+    assert np.linalg.norm(ends[escaped] - [0.0, goal_y]) == pytest.approx(nearest, abs=1e-6)
 
 
 def test_an_evasive_manoeuvre_is_the_same_for_an_episode_planned_with_others_that_need_none():

@@ -49,6 +49,18 @@ def test_warm_start_shifts_the_previous_plans():
     torch.testing.assert_close(shifted[:, 4], plans[:, 4])
 
 
+def test_warm_from_chosen_starts_that_many_plans_from_the_executed_one_and_the_rest_from_their_own(smoke_models):
+    """The first control step is the same either way; what the next starts from differs only there."""
+    _, observation = _env(4)
+    own, following = (
+        Planner(smoke_models["states"], replace(CONFIG, warm_from_chosen=chosen), [5]) for chosen in (0, 2)
+    )
+    np.testing.assert_array_equal(own.act([observation]), following.act([observation]))
+    before, after, chosen = own.warm_start.previous[0], following.warm_start.previous[0], int(own.last.chosen[0])
+    torch.testing.assert_close(after[:2], before[chosen].expand(2, -1, -1), atol=0, rtol=0)
+    torch.testing.assert_close(after[2:], before[2:], atol=0, rtol=0)
+
+
 def test_same_seed_same_actions(smoke_models):
     runs = []
     for _ in range(2):

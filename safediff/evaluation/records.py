@@ -35,10 +35,13 @@ class SettingRule:
 
 
 _MPC = ("mppi", "oracle")
+_DIFFUSION = ("projection", "diffuser", "cbf", "feasible")  # the methods that denoise and select plans
 SETTING_RULES: dict[str, SettingRule] = {
     "feasible_levels": SettingRule(read_by=("feasible",)),
     "evade_steps": SettingRule(read_by=("feasible",)),
     "feasible_passes": SettingRule(read_by=("feasible",)),
+    "escape_samples": SettingRule(read_by=("feasible",), added=True),
+    "warm_from_chosen": SettingRule(read_by=_DIFFUSION, added=True),
     "barrier_rate": SettingRule(read_by=("cbf",)),
     "samples": SettingRule(read_by=("mppi",)),
     "mpc_iterations": SettingRule(read_by=_MPC),
@@ -49,6 +52,7 @@ SETTING_RULES: dict[str, SettingRule] = {
     "oracle_horizon": SettingRule(read_by=("oracle",)),
     "rollout_threads": SettingRule(read_by=()),  # the oracle's numbers do not depend on it
     "selection": SettingRule(added=True),
+    "ranking": SettingRule(read_by=_DIFFUSION, added=True),
     "sampler": SettingRule(added=True, before="ddpm"),  # resolved first (`methods.with_method_sampler`)
     **{
         setting.name: SettingRule(read_with=("sampler", ("ddim", "distilled")))

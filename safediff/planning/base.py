@@ -25,7 +25,7 @@ class PlanRecord:
     """What the last control step planned, per active episode, in physical units."""
 
     plans: np.ndarray  # (E, B, H, channels): states, then actions for the states-actions kind
-    values: np.ndarray  # (E, B) predicted value of each plan
+    values: np.ndarray  # (E, B) each plan's score by the ranking: by default the value model's prediction
     chosen: np.ndarray  # (E,) index of the executed plan
     unsafe: np.ndarray  # (E, B) plans that the safety stages could not make safe
     fallback: np.ndarray  # (E,) no plan was safe: the executed one came from the fallback (selection.select)

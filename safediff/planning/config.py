@@ -21,6 +21,7 @@ if TYPE_CHECKING:
     from envs import RobotSpec
 
 SELECTIONS = ("value", "unmoved")
+RANKINGS = ("value", "cost-to-go")  # `safediff.planning.ranking`
 NO_DIFFUSION_LIMIT = 1000  # what bounds the denoising steps' settings without a diffusion model
 UNMOVED_TOLERANCE = 0.02  # m: a plan the safety stages moved less than this is the model's own
 
@@ -43,6 +44,14 @@ class PlannerConfig:
     warm_start: int = field(
         default=3,
         metadata={"help": "denoising steps after the first control step, K~; 0 plans from noise every step"},
+    )
+    warm_from_chosen: int = field(
+        default=0,
+        metadata={
+            "help": "plans of a warm-started control step that start from the plan the robot executes, the others "
+            "from their own last plans; 0: each from its own (the paper's). For a robot that must turn before it "
+            "drives, plans that persist do not dither (docs/robots.md)"
+        },
     )
     guidance: bool = field(default=True, metadata={"help": "guide the denoising by the value model's gradient"})
     margin: float = field(
@@ -74,6 +83,16 @@ class PlannerConfig:
         },
     )
 
+    ranking: str = field(
+        default="value",
+        metadata={
+            "help": "what ranks the plans for the selection, value: the value model's prediction (the paper's); "
+            "cost-to-go: minus the mean shortest-path length from the plan's positions to the goal around the "
+            "observed static obstacles (docs/planner.md)",
+            "choices": RANKINGS,
+        },
+    )
+
     def __post_init__(self) -> None:
         as_floats(self, "scale", "margin")
 
@@ -102,11 +121,14 @@ class PlannerConfig:
         diffusion_steps = NO_DIFFUSION_LIMIT if diffusion_steps is None else diffusion_steps
         if self.selection not in SELECTIONS:
             raise ValueError(f"unknown selection {self.selection!r}; valid selections: {list(SELECTIONS)}")
+        if self.ranking not in RANKINGS:
+            raise ValueError(f"unknown ranking {self.ranking!r}; valid rankings: {list(RANKINGS)}")
         check_limits(
             {
                 "batch": (self.batch, 1, 4096),
                 "guide_steps": (self.guide_steps, 0, 100),
                 "warm_start": (self.warm_start, 0, diffusion_steps),
+                "warm_from_chosen": (self.warm_from_chosen, 0, self.batch),
                 "unguided_last": (self.unguided_last, 0, diffusion_steps),
                 "iterations": (self.iterations, 1, 1000),
             }

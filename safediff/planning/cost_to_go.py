@@ -59,13 +59,22 @@ class DistanceField:
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """The field at `points` (..., 2), bilinear between grid points; outside the arena, at its edge."""
-        last = self.values.shape[0] - 1
-        scaled = np.clip((np.asarray(points, dtype=np.float64) + self.arena) / self.cell, 0, last)
-        low = np.minimum(np.floor(scaled).astype(int), last - 1)
-        u, v = np.moveaxis(scaled - low, -1, 0)
-        i, j = np.moveaxis(low, -1, 0)
-        f = self.values
-        return (1 - u) * ((1 - v) * f[i, j] + v * f[i, j + 1]) + u * ((1 - v) * f[i + 1, j] + v * f[i + 1, j + 1])
+        return bilinear(self.values[None], np.asarray(points)[None], self.arena, self.cell)[0]
+
+
+def bilinear(values: np.ndarray, points: np.ndarray, arena: float, cell: float) -> np.ndarray:
+    """E fields of one grid at once: field e of `values` (E, G, G) at its `points` (E, ..., 2), bilinear
+    between grid points; outside the arena, at its edge."""
+    last = values.shape[1] - 1
+    scaled = np.clip((np.asarray(points, dtype=np.float64) + arena) / cell, 0, last)
+    low = np.minimum(np.floor(scaled).astype(int), last - 1)
+    u, v = np.moveaxis(scaled - low, -1, 0)
+    i, j = np.moveaxis(low, -1, 0)
+    e = np.arange(len(values)).reshape((-1,) + (1,) * (i.ndim - 1))
+    f = values
+    return (1 - u) * ((1 - v) * f[e, i, j] + v * f[e, i, j + 1]) + u * (
+        (1 - v) * f[e, i + 1, j] + v * f[e, i + 1, j + 1]
+    )
 
 
 def _crosses(

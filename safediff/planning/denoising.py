@@ -36,15 +36,25 @@ class WarmStart:
 
     The first step of an episode starts from noise at the top level K-1 (`cold_passes` passes);
     later ones shift the previous plans by one step and noise them to `warm_level`
-    (`warm_passes` passes). `warm_passes` 0: every step starts from noise.
+    (`warm_passes` passes). `warm_passes` 0: every step starts from noise. The first `from_chosen`
+    plans start from the plan the episode executed, the others from their own.
     """
 
-    def __init__(self, schedule: NoiseSchedule, warm_level: int, warm_passes: int, cold_passes: int, episodes: int):
-        self.schedule, self.warm_level, self.warm_passes, self.cold_passes = (
+    def __init__(
+        self,
+        schedule: NoiseSchedule,
+        warm_level: int,
+        warm_passes: int,
+        cold_passes: int,
+        episodes: int,
+        from_chosen: int = 0,
+    ):
+        self.schedule, self.warm_level, self.warm_passes, self.cold_passes, self.from_chosen = (
             schedule,
             warm_level,
             warm_passes,
             cold_passes,
+            from_chosen,
         )
         self.previous: list[torch.Tensor | None] = [None] * episodes
 
@@ -57,8 +67,11 @@ class WarmStart:
         x = self.schedule.noise(torch.cat([shift_plans(w) for w in warm]), steps, noise)
         return x, self.warm_level, self.warm_passes
 
-    def remember(self, episodes: list[int], plans: torch.Tensor) -> None:
-        """`plans` (E, B, H, C): what each episode starts from next time."""
+    def remember(self, episodes: list[int], plans: torch.Tensor, chosen: torch.Tensor) -> None:
+        """`plans` (E, B, H, C): what each episode starts from next time; `chosen` (E,): the plans executed."""
+        if self.from_chosen:
+            plans = plans.clone()
+            plans[:, : self.from_chosen] = plans[torch.arange(len(plans), device=plans.device), chosen][:, None]
         for i, e in enumerate(episodes):
             self.previous[e] = plans[i]
 

@@ -15,8 +15,13 @@ position, or a point between two of them, lies inside an enlarged region or outs
 Where every plan of an episode is flagged (a fast obstacle closing in, and no sampled plan
 escapes it), sixteen evasive manoeuvres are rolled out as well: full and half thrust in each of
 the action set's eight directions for `evade_steps` steps, then its centre; the one that stays
-safe longest replaces the episode's worst plan when it outlasts them all. The planner reads no
-MuJoCo model here: only the learned models and the obstacles it observes.
+safe longest replaces the episode's worst plan when it outlasts them all. With `escape_samples`,
+as many random action sequences (uniform over the action set, a new action every `evade_steps`
+steps, drawn once from a fixed seed) are rolled out beside them, and of the escapes that stay safe
+longest the one that ends nearest the goal is taken: a robot that must turn before it can move
+away (the Car) has few ways out among sixteen, and an escape that also heads for the goal
+does not undo the progress made. The planner reads no MuJoCo model here: only the learned models
+and the obstacles it observes.
 """
 
 from __future__ import annotations
@@ -99,6 +104,7 @@ class MakeFeasible:
         physical = torch.as_tensor(rotated @ np.linalg.inv(actions.matrix).T, device=device)
         self.manoeuvres = action_set.normaliser.normalise(physical, "action").float()  # (M, A)
         self.centre = action_set.normaliser.normalise(torch.as_tensor(actions.centre, device=device), "action").float()
+        self._escapes: dict[int, torch.Tensor] = {}  # by horizon: the action sequences `_evade` rolls out
 
     def active(self, level: int) -> bool:
         return level < self.settings.feasible_levels
@@ -145,17 +151,25 @@ class MakeFeasible:
         flagged = torch.nonzero((lasting < horizon - 1).all(dim=1)).flatten()  # the episodes to evade in
         if step.regions is None or not len(flagged):
             return x, first_actions, lasting
-        count, manoeuvres = len(flagged), len(self.manoeuvres)
-        held = torch.arange(horizon - 1, device=x.device)[:, None] < self.settings.evade_steps
-        actions = torch.where(held, self.manoeuvres[:, None], self.centre).repeat(count, 1, 1)  # (F*M, H-1, A)
+        escapes = self.escapes(horizon)
+        count, manoeuvres = len(flagged), len(escapes)
+        actions = escapes.repeat(count, 1, 1)  # (F*M, H-1, A)
         first = step.states.reshape(step.count, step.batch, -1)[flagged, 0].repeat_interleave(manoeuvres, 0)
         candidates = x.new_zeros(count * manoeuvres, horizon, x.shape[2])
         candidates[..., : self.state_dim] = self.rollout(first, actions)
         if self.inverse is None:
             candidates[:, :-1, self.state_dim :], candidates[:, -1, self.state_dim :] = actions, self.centre
         evading = self._safe_steps(candidates, step.regions.of(flagged), count)  # (F, M)
-        replace = evading.max(dim=1).values > lasting[flagged].max(dim=1).values
-        episodes, best = flagged[replace], evading[replace].argmax(dim=1)
+        longest = evading.max(dim=1).values
+        replace = longest > lasting[flagged].max(dim=1).values
+        if self.settings.escape_samples and step.targets is not None:
+            ends = self.positions.metres(candidates)[:, -1].reshape(count, manoeuvres, 2)
+            distance = (ends - step.targets[flagged, None]).norm(dim=-1)
+            distance = distance.masked_fill(evading < longest[:, None], float("inf"))
+            best = distance[replace].argmin(dim=1)
+        else:
+            best = evading[replace].argmax(dim=1)
+        episodes = flagged[replace]
         rows = episodes * step.batch + lasting[episodes].argmin(dim=1)
         chosen = torch.nonzero(replace).flatten() * manoeuvres + best
         x, first_actions, lasting = x.clone(), first_actions.clone(), lasting.clone()
@@ -163,6 +177,19 @@ class MakeFeasible:
         first_actions[rows] = actions[chosen, 0]
         lasting.view(-1)[rows] = evading.view(-1)[chosen]
         return x, first_actions, lasting
+
+    def escapes(self, horizon: int) -> torch.Tensor:
+        """The normalised action sequences (M, H-1, A) of the fallback: the sixteen manoeuvres, then the
+        `escape_samples` random ones, the same at every call."""
+        if horizon not in self._escapes:
+            device, steps, hold = self.centre.device, horizon - 1, max(1, self.settings.evade_steps)
+            held = torch.arange(steps, device=device)[:, None] < self.settings.evade_steps
+            fixed = torch.where(held, self.manoeuvres[:, None], self.centre)
+            pieces = -(-steps // hold)
+            drawn = self.robot.actions.sample(np.random.RandomState(0), (self.settings.escape_samples, pieces))
+            random = self.action_set.normaliser.normalise(torch.as_tensor(drawn, device=device), "action").float()
+            self._escapes[horizon] = torch.cat([fixed, random.repeat_interleave(hold, dim=1)[:, :steps]])
+        return self._escapes[horizon]
 
     def _safe_steps(self, x: torch.Tensor, regions: Regions | None, episodes: int) -> torch.Tensor:
         """(E, N): how long each of the E episodes' N plans stays safe."""

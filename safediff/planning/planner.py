@@ -28,6 +28,7 @@ from safediff.planning.feasibility import RescaledActions, Rollout
 from safediff.planning.guidance import ValueGuidance
 from safediff.planning.methods import diffusion_method, with_method_sampler
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
+from safediff.planning.ranking import CostToGoRanking, ValueRanking
 from safediff.planning.samplers import sampler_for
 from safediff.planning.selection import FirstAction, select
 from safediff.planning.step import ControlStep, StageParts, StageResult
@@ -73,11 +74,15 @@ class Planner:
         level = self._distilled_level(models, config) if distilled else denoising.ddim_level
         self.sampler = sampler_for(denoising.sampler, self.schedule, denoising.ddim_eta, level)
         if denoising.sampler == "ddpm":
-            self.warm_start = WarmStart(self.schedule, config.warm_start - 1, config.warm_start, steps, len(seeds))
+            self.warm_start = WarmStart(
+                self.schedule, config.warm_start - 1, config.warm_start, steps, len(seeds), config.warm_from_chosen
+            )
             unguided_last = config.unguided_last
         else:  # the distilled model's warm start: one pass of it from the level it learned
             passes = 1 if distilled else denoising.ddim_steps
-            self.warm_start = WarmStart(self.schedule, level, passes, denoising.ddim_cold_steps, len(seeds))
+            self.warm_start = WarmStart(
+                self.schedule, level, passes, denoising.ddim_cold_steps, len(seeds), config.warm_from_chosen
+            )
             unguided_last = denoising.ddim_unguided_last
         self.guide_input = denoising.sampler != "ddpm" and denoising.ddim_guide == "input"
         student = (
@@ -101,6 +106,11 @@ class Planner:
             StageParts(self.robot, config, self.normaliser, action_normaliser, inverse, action_set, projection, rollout)
         )
         self.first_action = FirstAction(self.robot, inverse, action_normaliser)
+        self.ranking = (
+            CostToGoRanking(self.robot, self.normaliser, self.robot.radius + config.margin_for(self.robot), len(seeds))
+            if config.ranking == "cost-to-go"
+            else ValueRanking(self.value, self.state_dim)
+        )
         self.position = list(self.robot.position_indices)
         self.last: PlanRecord | None = None
 
@@ -155,9 +165,8 @@ class Planner:
             dtype=torch.float32,
             device=self.device,
         )
-        goals = torch.as_tensor(
-            np.stack([o["goal"] for o in observations]) * self.goal_scale, dtype=torch.float32, device=self.device
-        )
+        targets = np.stack([o["goal"] for o in observations])
+        goals = torch.as_tensor(targets * self.goal_scale, dtype=torch.float32, device=self.device)
         return ControlStep(
             episodes,
             batch,
@@ -166,6 +175,7 @@ class Planner:
             unsafe_regions(
                 self.robot, observations, self.models.horizon, self.config.margin_for(self.robot), self.device
             ),
+            torch.as_tensor(targets, dtype=torch.float32, device=self.device),
         )
 
     @torch.inference_mode()  # no autograd bookkeeping but in the guidance, which turns it back on
@@ -204,16 +214,14 @@ class Planner:
         else:
             unsafe = found.unsafe
         with timer("select"):
-            values = self.value(
-                x[..., : self.state_dim], step.goals, torch.zeros(x.shape[0], dtype=torch.long, device=self.device)
-            ).reshape(step.count, -1)
+            values = self.ranking(x, step, observations)
             moved = self._moved(sampled, x).reshape(step.count, -1) if self.config.selection == "unmoved" else None
             chosen = select(values, unsafe, found.safe_steps, moved)
         with timer("decode"):
             actions = self.first_action(x, chosen, found.first_actions)
         plans = x.reshape(step.count, *self.shape)
         self.warm_start.remember(
-            episodes, plans if found.warm_start_from is None else found.warm_start_from.reshape(plans.shape)
+            episodes, plans if found.warm_start_from is None else found.warm_start_from.reshape(plans.shape), chosen
         )
         self.last = self._record(plans, sampled.reshape(plans.shape), values, chosen, unsafe, step, timer.seconds)
         return actions
@@ -227,8 +235,9 @@ class Planner:
         return (positions[1] - positions[0]).norm(dim=-1).amax(dim=-1)
 
     def reset(self, episodes: list[int] | None = None) -> None:
-        """Forget the warm-start plans (a new episode)."""
+        """Forget the warm-start plans and what the ranking kept (a new episode)."""
         self.warm_start.forget(episodes)
+        self.ranking.forget(episodes)
 
     # --- the record of a control step --------------------------------------------------------
 

@@ -110,6 +110,14 @@ class FeasibleSettings:
     )
     # more alternate with the projection, and plan worse (docs/lab-notes.md)
     feasible_passes: int = field(default=1, metadata={"help": "rollouts per denoising level"})
+    escape_samples: int = field(
+        default=0,
+        metadata={
+            "help": "where no plan is safe, random action sequences (a new action every evade_steps steps) rolled "
+            "out besides the sixteen manoeuvres; of those that stay safe longest, the one that ends nearest the "
+            "goal; 0: the sixteen alone, the first that stays safe longest"
+        },
+    )
 
     def check(self, diffusion_steps: int) -> None:
         check_limits(
@@ -117,6 +125,7 @@ class FeasibleSettings:
                 "feasible_levels": (self.feasible_levels, 1, diffusion_steps),
                 "feasible_passes": (self.feasible_passes, 1, 100),
                 "evade_steps": (self.evade_steps, 0, 1000),
+                "escape_samples": (self.escape_samples, 0, 65536),
             }
         )
 

@@ -12,12 +12,36 @@ from safediff.reproduce.paper import PAPER_TABLE_III
 
 from safediff.reproduce.config import ReproduceConfig, TRAJECTORY_LABELS
 from safediff.reproduce.cache import Request, Reproduction
+from safediff.planning import PlannerConfig
 
 
 SELECTION_LABELS = {
     "value": "the safe plan of highest value (the paper's selection)",
     "unmoved": "selection unmoved: of the safe plans, those the projection left in place (ours)",
 }
+RANKED_LABELS = {  # the same where the plans are not ranked by value (`PlannerConfig.ranking`)
+    "value": "the safe plan ranked first",
+    "unmoved": "selection unmoved: of the safe plans the projection left in place, the one ranked first (ours)",
+}
+
+
+def selection_label(selection: str, planner: PlannerConfig) -> str:
+    return (SELECTION_LABELS if planner.ranking == "value" else RANKED_LABELS)[selection]
+
+
+def beyond_the_paper(planner: PlannerConfig) -> str:
+    """The settings a header names where they leave the paper's planner (none by default: the tables
+    of the paper's robots read as they always have)."""
+    notes = [
+        *([f"plans ranked by {planner.ranking}, not by the value model"] if planner.ranking != "value" else []),
+        *(
+            [f"{planner.warm_from_chosen} plans of each step warm-started from the executed one"]
+            if planner.warm_from_chosen
+            else []
+        ),
+        *([f"{planner.feasible.escape_samples} escape samples (feasible)"] if planner.feasible.escape_samples else []),
+    ]
+    return f" Beyond the paper's planner: {'; '.join(notes)}." if notes else ""
 
 
 def wilson(successes: int, episodes: int, z: float = 1.96) -> tuple[float, float]:
@@ -57,8 +81,9 @@ def table_iii(reproduction: Reproduction, config: ReproduceConfig, selection: st
         f"Table III ({config.label(config.episodes)}); projection, B {reproduction.planner.batch}, s "
         f"{reproduction.planner.scale:g}, "
         f"warm start {reproduction.planner.warm_start}, {reproduction.planner.guide_steps} guide steps, "
-        + SELECTION_LABELS[selection]
+        + selection_label(selection, reproduction.planner)
         + "."
+        + beyond_the_paper(reproduction.planner)
         + (" Paper numbers from its Table III." if with_paper else "")
         + (" -: the paper has no such robot or kind." if with_paper and not all_in_paper else ""),
         "",
@@ -138,7 +163,8 @@ def safety_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
     """Every method on both robots, static and dynamic, w/ ID: the safety the robot really gets."""
     rows = [
         f"Safety ({config.label(config.episodes)}), w/ ID, B {reproduction.planner.batch}, s "
-        f"{reproduction.planner.scale:g}. Success rates with their 95 % Wilson interval;",
+        f"{reproduction.planner.scale:g}.{beyond_the_paper(reproduction.planner)} Success rates with their 95 % "
+        "Wilson interval;",
         *SAFETY_LEGEND,
         "",
         *SAFETY_COLUMNS,
@@ -162,7 +188,8 @@ def stress_table(reproduction: Reproduction, config: ReproduceConfig) -> str:
     rules = "; ".join(f"{name}: {envs.SCENARIOS[name].summary()}" for name in config.stress_scenarios)
     rows = [
         f"Stress ({config.label(config.stress_episodes or config.episodes)}), w/ ID, B {reproduction.planner.batch}, "
-        f"s {reproduction.planner.scale:g}: every method on scenarios harder than the paper's ({rules}).",
+        f"s {reproduction.planner.scale:g}: every method on scenarios harder than the paper's ({rules})."
+        + beyond_the_paper(reproduction.planner),
         "Success rates with their 95 % Wilson interval;",
         *SAFETY_LEGEND,
         "",
@@ -200,7 +227,7 @@ def robustness_table(reproduction: Reproduction, config: ReproduceConfig) -> str
     rows = [
         f"Robustness to model mismatch ({config.label(episodes)}), the {ROBUSTNESS_SCENARIO} scenario, w/ ID, B "
         f"{reproduction.planner.batch}, s {reproduction.planner.scale:g}: the simulated robot perturbed, the "
-        "planner's models (and the oracle's MuJoCo model) not.",
+        "planner's models (and the oracle's MuJoCo model) not." + beyond_the_paper(reproduction.planner),
         "mass: factor on the robot's mass and inertia; gain: on its actuators' force; damping: on its joints' damping; "
         "delay: control steps between a command and its action; noise: standard deviation added to the observed "
         "state.",

@@ -1,0 +1,68 @@
+"""How a control step's plans are ranked for the selection (`selection.select`), as
+`PlannerConfig.ranking` names: by the learned value model (the paper's), or by the cost-to-go
+around the obstacles the robot observes."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from envs import RobotSpec
+from safediff.models.normaliser import Normaliser
+from safediff.planning.cost_to_go import DistanceField, bilinear
+from safediff.planning.regions import schedule_from_observation
+from safediff.planning.step import ControlStep
+
+
+class ValueRanking:
+    """The value model's prediction of each plan's return (paper eq. 17), at noise level 0."""
+
+    def __init__(self, value: torch.nn.Module, state_dim: int):
+        self.value, self.state_dim = value, state_dim
+
+    def __call__(self, x: torch.Tensor, step: ControlStep, observations: list) -> torch.Tensor:
+        """(E, B): the score of each plan of x (E*B, H, C), higher better."""
+        levels = torch.zeros(x.shape[0], dtype=torch.long, device=x.device)
+        return self.value(x[..., : self.state_dim], step.goals, levels).reshape(step.count, -1)
+
+    def forget(self, episodes: list[int] | None = None) -> None:
+        """Nothing is kept from one step to the next."""
+
+
+class CostToGoRanking:
+    """Minus the mean, over a plan's positions, of the shortest-path length from them to the goal
+    around the static obstacles observed, each enlarged by the robot's radius and the margin (the
+    oracle's field, `cost_to_go.DistanceField`). The value model learned a distance to the goal that
+    knows no obstacle: a plan that stops behind one scores as well as one that goes around it, and
+    a robot that must turn before it drives stays there. Each episode's field is built at its first
+    step and again when its goal or its static obstacles change; moving obstacles are left to the
+    safety stages."""
+
+    def __init__(self, robot: RobotSpec, normaliser: Normaliser, inflation: float, episodes: int):
+        self.robot, self.normaliser, self.inflation = robot, normaliser, inflation
+        self.state_dim, self.position = robot.state_dim, list(robot.position_indices)
+        self.fields: list[tuple[bytes, DistanceField] | None] = [None] * episodes
+
+    def __call__(self, x: torch.Tensor, step: ControlStep, observations: list) -> torch.Tensor:
+        fields = [self._field(e, o) for e, o in zip(step.episodes, observations)]
+        positions = self.normaliser.unnormalise(x[..., : self.state_dim].double(), "state")[..., self.position]
+        points = positions.cpu().numpy().reshape(step.count, -1, 2)  # (E, B*H, 2)
+        lengths = bilinear(np.stack([f.values for f in fields]), points, self.robot.arena, fields[0].cell)
+        return -torch.as_tensor(lengths.reshape(step.count, step.batch, -1).mean(axis=-1), device=x.device)
+
+    def _field(self, episode: int, observation) -> DistanceField:
+        """The episode's field, built again only when the goal or the static obstacles differ from those
+        it was built for (read off the observation: nothing is built at a step that keeps them)."""
+        still = (observation["obstacle_mask"] > 0) & np.all(observation["obstacle_velocity"] == 0, axis=-1)
+        shapes = (observation[name][still] for name in ("obstacle_position", "obstacle_size", "obstacle_is_box"))
+        key = b"".join(np.ascontiguousarray(a).tobytes() for a in (observation["goal"], *shapes))
+        known = self.fields[episode]
+        if known is None or known[0] != key:
+            schedule = schedule_from_observation(observation, self.robot.arena)
+            goal = np.asarray(observation["goal"], dtype=np.float64)
+            self.fields[episode] = known = (key, DistanceField.around(goal, schedule, self.inflation, self.robot.arena))
+        return known[1]
+
+    def forget(self, episodes: list[int] | None = None) -> None:
+        for e in range(len(self.fields)) if episodes is None else episodes:
+            self.fields[e] = None
