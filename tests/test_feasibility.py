@@ -220,6 +220,27 @@ def test_of_the_escapes_that_last_the_escape_samples_take_the_one_that_ends_near
     assert np.linalg.norm(ends[escaped] - [0.0, goal_y]) == pytest.approx(nearest, abs=1e-6)
 
 
+def test_where_no_escape_of_the_library_lasts_the_search_finds_one():
+    """The box of the test above, taller, closes in, and the library's manoeuvres push for one step only:
+    none of them, nor of the random escapes, stays safe for the horizon. Two rounds of the search around
+    the best of them find an escape that does, in the action set and following the model."""
+    start = np.array([0.0, 0.0, 0.0, 0.0])
+    step = _step(start, 4, [Obstacle.box((1.5, 0.0), (0.2, 0.6), velocity=(-2.5, 0.0))])
+    still = torch.as_tensor(NORMALISER.normalise(np.tile(start, (4, HORIZON, 1)), "state"), dtype=torch.float32)
+    library = replace(CONFIG.feasible, evade_steps=1, escape_samples=64)
+    assert int(_stage(library)(still.clone(), still, step).safe_steps.max()) < HORIZON - 1
+    stage = _stage(replace(library, escape_rounds=2))
+    found = stage(still.clone(), still, step)
+    assert int(found.safe_steps.max()) == HORIZON - 1 and int((~found.unsafe).sum()) == 1
+    escaped = int(torch.nonzero(~found.unsafe[0])[0])
+    plan = found.plans[escaped : escaped + 1]
+    actions = stage.actions(plan)
+    physical = NORMALISER.unnormalise(actions.double(), "action").numpy()
+    assert ROBOT.actions.contains(physical.reshape(-1, ROBOT.action_dim), tolerance=1e-5).all()
+    torch.testing.assert_close(stage.rollout(plan[:, 0], actions), plan, atol=1e-5, rtol=0)
+    torch.testing.assert_close(found.first_actions[escaped], actions[0, 0], atol=1e-6, rtol=0)
+
+
 def test_an_evasive_manoeuvre_is_the_same_for_an_episode_planned_with_others_that_need_none():
     """Two episodes together, the first with the box of the test above closing in, the second with a
     box far away: the first's plans are those it gets alone, the second's are left as they were."""

@@ -41,6 +41,7 @@ SETTING_RULES: dict[str, SettingRule] = {
     "evade_steps": SettingRule(read_by=("feasible",)),
     "feasible_passes": SettingRule(read_by=("feasible",)),
     "escape_samples": SettingRule(read_by=("feasible",), added=True),
+    "escape_rounds": SettingRule(read_by=("feasible",), added=True),
     "warm_from_chosen": SettingRule(read_by=_DIFFUSION, added=True),
     "barrier_rate": SettingRule(read_by=("cbf",)),
     "samples": SettingRule(read_by=("mppi",)),
@@ -50,6 +51,7 @@ SETTING_RULES: dict[str, SettingRule] = {
     "noise_hold": SettingRule(read_by=_MPC),
     "oracle_samples": SettingRule(read_by=("oracle",)),
     "oracle_horizon": SettingRule(read_by=("oracle",)),
+    "oracle_replan_every": SettingRule(read_by=("oracle",), added=True),
     "rollout_threads": SettingRule(read_by=()),  # the oracle's numbers do not depend on it
     "selection": SettingRule(added=True),
     "ranking": SettingRule(read_by=_DIFFUSION, added=True),

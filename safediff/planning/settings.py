@@ -119,9 +119,18 @@ class FeasibleSettings:
         },
     )
 
+    escape_rounds: int = field(
+        default=0,
+        metadata={
+            "help": "where no plan is safe, rounds of a cross-entropy search through the forward model after the "
+            "escapes above, each rolling out as many sequences again around the 16 best so far; 0: none"
+        },
+    )
+
     def check(self, diffusion_steps: int) -> None:
         check_limits(
             {
+                "escape_rounds": (self.escape_rounds, 0, 100),
                 "feasible_levels": (self.feasible_levels, 1, diffusion_steps),
                 "feasible_passes": (self.feasible_passes, 1, 100),
                 "evade_steps": (self.evade_steps, 0, 1000),
@@ -192,6 +201,14 @@ class OracleSettings:
     oracle_horizon: float = field(
         default=1.5, metadata={"help": "the oracle's planning horizon in s, rounded to control steps"}
     )
+    oracle_replan_every: int = field(
+        default=1,
+        metadata={
+            "help": "control steps each safe oracle plan runs before the next is made (an unsafe one: one step): its "
+            "rollouts are what the episode does, so a plan runs as it was rolled out (but for a perturbed robot's); "
+            "1 replans at every step"
+        },
+    )
     rollout_threads: int = field(
         default=0,
         metadata={
@@ -205,7 +222,11 @@ class OracleSettings:
 
     def check(self) -> None:
         check_limits(
-            {"oracle_samples": (self.oracle_samples, 2, 65536), "rollout_threads": (self.rollout_threads, 0, 256)}
+            {
+                "oracle_samples": (self.oracle_samples, 2, 65536),
+                "oracle_replan_every": (self.oracle_replan_every, 1, 1000),
+                "rollout_threads": (self.rollout_threads, 0, 256),
+            }
         )
         check_numbers({"oracle_horizon": (self.oracle_horizon, self.oracle_horizon > 0, "> 0")})
 
