@@ -241,6 +241,55 @@ def test_where_no_escape_of_the_library_lasts_the_search_finds_one():
     torch.testing.assert_close(found.first_actions[escaped], actions[0, 0], atol=1e-6, rtol=0)
 
 
+class EquationsOfMotion(torch.nn.Module):
+    """Any robot's `RobotSpec.equations` stepped by `RobotSpec.integrate`, in normalised units: the
+    exact forward model of the paper's robots, as a test instrument."""
+
+    def __init__(self, robot: envs.RobotSpec, normaliser: Normaliser):
+        super().__init__()
+        self.robot, self.normaliser = robot, normaliser
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        states, actions = (
+            self.normaliser.unnormalise(v.double(), k).numpy() for v, k in ((state, "state"), (action, "action"))
+        )
+        return self.normaliser.normalise(torch.as_tensor(self.robot.integrate(states, actions)), "state").float()
+
+
+@pytest.mark.parametrize(
+    "robot_name, start, evade_steps, rounds",
+    [("point_mass", [0.0] * 4, 1, 2), ("quadrotor2d", [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0], 2, 4)],
+)
+def test_the_escape_search_finds_an_escape_where_the_library_has_none(robot_name, start, evade_steps, rounds):
+    """A box closes in at 2.5 m/s on the robot at rest (the quadrotor hovering), with manoeuvres held
+    for one or two steps only: no escape of the library (sixteen manoeuvres, 64 random) stays safe for
+    the horizon; the search's rounds around the best of them, through the exact model, find one."""
+    robot = envs.ROBOTS[robot_name]
+    normaliser = Normaliser.for_robot(robot)
+    schedule = ObstacleSchedule([Obstacle.box((1.5, 0.0), (0.2, 0.5), velocity=(-2.5, 0.0))], robot.arena)
+    times = np.arange(HORIZON)[None] * robot.control_timestep
+    regions = Regions.from_schedules([schedule], times, robot.radius + CONFIG.margin)
+    states = torch.as_tensor(normaliser.normalise(np.array(start), "state"), dtype=torch.float32)[None]
+    step = ControlStep([0], 1, states, torch.zeros(1, 2), regions)
+
+    def search(escape_rounds: int) -> tuple[torch.Tensor, torch.Tensor, int, MakeFeasible]:
+        settings = FeasibleSettings(evade_steps=evade_steps, escape_samples=64, escape_rounds=escape_rounds)
+        action_set, positions = ActionSetProjection(robot, normaliser), ProjectPositions(robot, normaliser, None)
+        stage = MakeFeasible(
+            robot, settings, Rollout(EquationsOfMotion(robot, normaliser)), None, action_set, positions
+        )
+        plans, actions, lasting = stage._search(torch.tensor([0]), HORIZON, robot.state_dim + robot.action_dim, step)
+        return plans, actions, int(lasting[0]), stage
+
+    assert search(0)[2] < HORIZON - 1
+    plans, actions, lasting, stage = search(rounds)
+    assert lasting == HORIZON - 1
+    physical = normaliser.unnormalise(actions.double(), "action").numpy()
+    assert robot.actions.contains(physical.reshape(-1, robot.action_dim), tolerance=1e-5).all()
+    followed = stage.rollout(plans[:, 0, : robot.state_dim], actions)
+    torch.testing.assert_close(followed, plans[..., : robot.state_dim], atol=1e-5, rtol=0)
+
+
 def test_an_evasive_manoeuvre_is_the_same_for_an_episode_planned_with_others_that_need_none():
     """Two episodes together, the first with the box of the test above closing in, the second with a
     box far away: the first's plans are those it gets alone, the second's are left as they were."""

@@ -182,34 +182,3 @@ def test_the_oracle_tells_unsafe_steps_from_those_that_end_the_episode():
         "edge": False,
         "out": True,
     }
-
-
-def test_an_oracle_that_replans_every_few_steps_runs_its_plans_as_rolled_out():
-    """Between its plans the robot goes where the last plan said, to the bit (the rollouts are the
-    episode's); it plans, its stages timed, at every `oracle_replan_every`-th step only."""
-    robot, every = envs.ROBOTS["quadrotor2d"], 4
-    env = envs.load("quadrotor2d", "dynamic", task_kwargs={"random": 2})
-    config = PlannerConfig(method="oracle", oracle=OracleSettings(oracle_samples=16, oracle_replan_every=every))
-    planner = OracleMPC(robot, config, [0])
-    planner.bind([env])
-    observation, position = env.reset().observation, list(robot.position_indices)
-    for step in range(3 * every):
-        action = planner.act([observation])[0]
-        planned = planner.last.plans[0, 0][:, position]
-        ran = step % every
-        if ran == 0:
-            plan = planned
-            assert planner.last.timings["rollout"] > 0
-        else:
-            assert not planner.last.timings
-            np.testing.assert_array_equal(planned[: planner.horizon - ran], plan[ran:])
-        time_step = env.step(action)
-        observation = time_step.observation
-        np.testing.assert_array_equal(env.physics.robot_position(), plan[ran + 1])
-        assert not time_step.last()
-
-
-def test_the_oracle_refuses_to_replan_less_often_than_its_plans_last():
-    config = PlannerConfig(method="oracle", oracle=OracleSettings(oracle_horizon=1.0, oracle_replan_every=11))
-    with pytest.raises(ValueError, match="oracle_replan_every 11 is longer than the oracle's plans, 10 control steps"):
-        OracleMPC(envs.ROBOTS["point_mass"], config, [0])

@@ -79,48 +79,14 @@ class SampledMPC:
         self.spread = config.mpc.exploration * (self.high - self.low) / 2
         self.position = list(robot.position_indices)
         self.noise = EpisodeNoise(seeds, device)
-        # Per episode: the sequence still to run (its next action first), the positions it plans, its
-        # score and unsafe flag, and the control steps it has run.
         self.means: list[torch.Tensor | None] = [None] * len(seeds)
-        self.plans: list[torch.Tensor | None] = [None] * len(seeds)
-        self.scores: list[torch.Tensor | None] = [None] * len(seeds)
-        self.unsafe: list[torch.Tensor | None] = [None] * len(seeds)
-        self.ran = [0] * len(seeds)
-        self.replan_every = 1
         self.last: PlanRecord | None = None
 
     def act(self, observations, episodes: list[int] | None = None) -> np.ndarray:
         """Actions (E, action_dim) for the observations of `episodes` (default: all, in order): the
-        task's dictionaries or flat Gymnasium observations, as `Planner.act` takes them. An episode
-        plans anew once its plan has run `replan_every` control steps (1, at every step, but for an
-        oracle told otherwise), or at once where its plan is unsafe; until then it runs the plan's next action."""
+        task's dictionaries or flat Gymnasium observations, as `Planner.act` takes them."""
         observations, episodes = episode_observations(self.robot, observations, episodes, len(self.means))
-        timer = StageTimer(self.device)
-        due = [
-            i
-            for i, e in enumerate(episodes)
-            if self.means[e] is None or self.ran[e] >= self.replan_every or self.unsafe[e]
-        ]
-        regions = self._plan([observations[i] for i in due], [episodes[i] for i in due], timer) if due else None
-        if len(due) < len(episodes):
-            regions = unsafe_regions(
-                self.robot, observations, self.horizon, self.config.margin_for(self.robot), self.device
-            )
-        actions = torch.stack([self.means[e][0] for e in episodes])
-        plans = torch.stack([self.plans[e] for e in episodes])
-        centre = (self.low + self.high) / 2
-        for e in episodes:
-            self.means[e] = torch.cat([self.means[e][1:], centre[None]])
-            self.plans[e] = torch.cat([self.plans[e][1:], self.plans[e][-1:]])
-            self.ran[e] += 1
-        scores, unsafe = (torch.stack([values[e] for e in episodes]) for values in (self.scores, self.unsafe))
-        self.last = self._record(plans, scores, unsafe, regions, timer.seconds)
-        return self.robot.actions.project(self._actions(actions))
-
-    def _plan(self, observations: list, episodes: list[int], timer: StageTimer) -> Regions | None:
-        """One MPC update for `episodes`, from the sequences they still have to run: their chosen
-        sequences (`means`), plans' positions, scores and unsafe flags; the unsafe regions it read."""
-        count, steps = len(episodes), self.horizon - 1
+        timer, count, steps = StageTimer(self.device), len(episodes), self.horizon - 1
         with timer("initialise"):
             start = self._start(observations, episodes)
             regions = unsafe_regions(
@@ -128,7 +94,9 @@ class SampledMPC:
             )
             centre = (self.low + self.high) / 2
             warm = [self.means[e] for e in episodes]
-            mean = torch.stack([centre.expand(steps, -1) if w is None else w for w in warm])
+            mean = torch.stack(
+                [centre.expand(steps, -1) if w is None else torch.cat([w[1:], centre[None]]) for w in warm]
+            )
             # All of a call's episodes get the first step's updates if one of them starts: in an
             # evaluation they all start together, so an episode's result does not depend on the others.
             iterations = self.config.mpc.mpc_iterations * (FIRST_STEP_ITERATIONS if any(w is None for w in warm) else 1)
@@ -153,14 +121,10 @@ class SampledMPC:
             sequence = torch.cat([mean[:, None], sequences], dim=1)[rows, chosen]
             unsafe = lasting[rows, chosen] < steps
         for i, e in enumerate(episodes):
-            self.means[e], self.plans[e], self.scores[e], self.unsafe[e] = (
-                sequence[i],
-                plan[i],
-                -cost[i, chosen[i]],
-                unsafe[i],
-            )
-            self.ran[e] = 0
-        return regions
+            self.means[e] = sequence[i]
+        actions = self.robot.actions.project(self._actions(sequence[:, 0]))
+        self.last = self._record(plan, -cost[rows, chosen], unsafe, regions, timer.seconds)
+        return actions
 
     def reset(self, episodes: list[int] | None = None) -> None:
         """Forget the mean sequences (a new episode)."""
@@ -306,13 +270,6 @@ class OracleMPC(SampledMPC):
     def __init__(self, robot: RobotSpec, config: PlannerConfig, seeds: list[int]):
         settings = config.oracle
         super().__init__(robot, config, settings.steps(robot) + 1, settings.oracle_samples, seeds)
-        self.replan_every = settings.oracle_replan_every
-        if self.replan_every > self.horizon - 1:
-            raise ValueError(
-                f"oracle_replan_every {self.replan_every} is longer than the oracle's plans, {self.horizon - 1} "
-                f"control steps ({settings.oracle_horizon} s on {robot.name}): replan at most every "
-                f"{self.horizon - 1} steps"
-            )
         self.inflation = robot.radius + config.margin_for(robot)
         self.physics: list[NavigationPhysics] | None = None
         self.tasks: list[NavigationTask] = []

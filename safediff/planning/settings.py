@@ -118,7 +118,6 @@ class FeasibleSettings:
             "goal; 0: the sixteen alone, the first that stays safe longest"
         },
     )
-
     escape_rounds: int = field(
         default=0,
         metadata={
@@ -201,14 +200,6 @@ class OracleSettings:
     oracle_horizon: float = field(
         default=1.5, metadata={"help": "the oracle's planning horizon in s, rounded to control steps"}
     )
-    oracle_replan_every: int = field(
-        default=1,
-        metadata={
-            "help": "control steps each safe oracle plan runs before the next is made (an unsafe one: one step): its "
-            "rollouts are what the episode does, so a plan runs as it was rolled out (but for a perturbed robot's); "
-            "1 replans at every step"
-        },
-    )
     rollout_threads: int = field(
         default=0,
         metadata={
@@ -222,11 +213,7 @@ class OracleSettings:
 
     def check(self) -> None:
         check_limits(
-            {
-                "oracle_samples": (self.oracle_samples, 2, 65536),
-                "oracle_replan_every": (self.oracle_replan_every, 1, 1000),
-                "rollout_threads": (self.rollout_threads, 0, 256),
-            }
+            {"oracle_samples": (self.oracle_samples, 2, 65536), "rollout_threads": (self.rollout_threads, 0, 256)}
         )
         check_numbers({"oracle_horizon": (self.oracle_horizon, self.oracle_horizon > 0, "> 0")})
 
