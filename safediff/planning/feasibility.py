@@ -39,14 +39,6 @@ from safediff.planning.step import ControlStep, StageResult
 from safediff.planning.settings import FeasibleSettings
 
 
-ELITE = 16  # escapes each round of the escape search starts from
-
-
-def _take(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-    """`values` (F, M, ...) at `index` (F, K) along their second dimension."""
-    return torch.take_along_dim(values, index.reshape(*index.shape, *[1] * (values.dim() - 2)), dim=1)
-
-
 class RescaledActions(torch.nn.Module):
     """A forward model fed actions in another model's scaling (the inverse dynamics' or the
     diffusion model's): two scalings differ by an affine map, applied before the model."""
@@ -113,7 +105,6 @@ class MakeFeasible:
         self.manoeuvres = action_set.normaliser.normalise(physical, "action").float()  # (M, A)
         self.centre = action_set.normaliser.normalise(torch.as_tensor(actions.centre, device=device), "action").float()
         self._escapes: dict[int, torch.Tensor] = {}  # by horizon: the action sequences `_evade` rolls out
-        self._noise: dict[tuple[int, int], list[torch.Tensor]] = {}  # by horizon and size: the search's rounds
 
     def active(self, level: int) -> bool:
         return level < self.settings.feasible_levels
@@ -154,67 +145,38 @@ class MakeFeasible:
     def _evade(
         self, x: torch.Tensor, first_actions: torch.Tensor, lasting: torch.Tensor, step: ControlStep
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Where every plan is flagged, the best escape (`_search`) replaces the worst plan if it stays
-        safe longer than every plan: the plans, their first actions and how long each stays safe."""
+        """Where every plan is flagged, the evasive manoeuvre that stays safe longest replaces the
+        worst plan if it outlasts every plan: the plans, their first actions and how long each stays safe."""
         horizon = x.shape[1]
         flagged = torch.nonzero((lasting < horizon - 1).all(dim=1)).flatten()  # the episodes to evade in
         if step.regions is None or not len(flagged):
             return x, first_actions, lasting
-        candidates, actions, evading = self._search(flagged, horizon, x.shape[2], step)
-        replace = evading > lasting[flagged].max(dim=1).values
+        escapes = self.escapes(horizon)
+        count, manoeuvres = len(flagged), len(escapes)
+        actions = escapes.repeat(count, 1, 1)  # (F*M, H-1, A)
+        first = step.states.reshape(step.count, step.batch, -1)[flagged, 0].repeat_interleave(manoeuvres, 0)
+        candidates = x.new_zeros(count * manoeuvres, horizon, x.shape[2])
+        candidates[..., : self.state_dim] = self.rollout(first, actions)
+        if self.inverse is None:
+            candidates[:, :-1, self.state_dim :], candidates[:, -1, self.state_dim :] = actions, self.centre
+        evading = self._safe_steps(candidates, step.regions.of(flagged), count)  # (F, M)
+        longest = evading.max(dim=1).values
+        replace = longest > lasting[flagged].max(dim=1).values
+        if self.settings.escape_samples and step.targets is not None:
+            ends = self.positions.metres(candidates)[:, -1].reshape(count, manoeuvres, 2)
+            distance = (ends - step.targets[flagged, None]).norm(dim=-1)
+            distance = distance.masked_fill(evading < longest[:, None], float("inf"))
+            best = distance[replace].argmin(dim=1)
+        else:
+            best = evading[replace].argmax(dim=1)
         episodes = flagged[replace]
         rows = episodes * step.batch + lasting[episodes].argmin(dim=1)
+        chosen = torch.nonzero(replace).flatten() * manoeuvres + best
         x, first_actions, lasting = x.clone(), first_actions.clone(), lasting.clone()
-        x[rows] = candidates[replace]
-        first_actions[rows] = actions[replace, 0]
-        lasting.view(-1)[rows] = evading[replace]
+        x[rows] = candidates[chosen]
+        first_actions[rows] = actions[chosen, 0]
+        lasting.view(-1)[rows] = evading.view(-1)[chosen]
         return x, first_actions, lasting
-
-    def _search(
-        self, flagged: torch.Tensor, horizon: int, channels: int, step: ControlStep
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The best escape of each flagged episode: its plan (F, H, C), actions (F, H-1, A) and safe steps
-        (F,). The escape library first; then `escape_rounds` rounds of a cross-entropy search through
-        the forward model, each rolling out as many sequences again around the best so far, held noise of
-        half the last round's spread added."""
-        escapes = self.escapes(horizon)
-        count, size = len(flagged), len(escapes)
-        first = step.states.reshape(step.count, step.batch, -1)[flagged, 0]
-        targets = None if step.targets is None or not self.settings.escape_samples else step.targets[flagged]
-        actions = escapes.expand(count, -1, -1, -1)  # (F, M, H-1, A)
-        candidates, score, evading = self._escape_rollouts(first, actions, channels, step.regions.of(flagged), targets)
-        for noise in self._search_noise(horizon, size):
-            elite = score.topk(min(ELITE, size), dim=1).indices  # (F, K)
-            parents = _take(actions, elite)
-            children = self.action_set(parents.repeat_interleave(noise.shape[0] // elite.shape[1], dim=1) + noise)
-            found = self._escape_rollouts(first, children, channels, step.regions.of(flagged), targets)
-            actions = torch.cat([parents, children], dim=1)
-            candidates, score, evading = (
-                torch.cat([_take(old, elite), new], dim=1) for old, new in zip((candidates, score, evading), found)
-            )
-        best = score.argmax(dim=1)
-        rows = torch.arange(count, device=best.device)
-        return candidates[rows, best], actions[rows, best], evading[rows, best]
-
-    def _escape_rollouts(
-        self, first: torch.Tensor, actions: torch.Tensor, channels: int, regions: Regions, targets: torch.Tensor | None
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The plans (F, M, H, C) of the action sequences `actions` (F, M, H-1, A) from the states `first`
-        (F, S), their scores (F, M) and safe steps: the longer safe the better, and of two as long the
-        one that ends nearer the target (where `targets` (F, 2) are given)."""
-        count, size, steps = actions.shape[:3]
-        plans = actions.new_zeros(count * size, steps + 1, channels)
-        flat = actions.reshape(count * size, steps, -1)
-        plans[..., : self.state_dim] = self.rollout(first.repeat_interleave(size, 0), flat)
-        if self.inverse is None:
-            plans[:, :-1, self.state_dim :], plans[:, -1, self.state_dim :] = flat, self.centre
-        evading = self._safe_steps(plans, regions, count)  # (F, M)
-        score = evading.double()
-        if targets is not None:
-            ends = self.positions.metres(plans)[:, -1].reshape(count, size, 2)
-            # below one step: the distance orders plans that stay safe as long
-            score = score - (ends - targets[:, None]).norm(dim=-1).double() / (4 * self.robot.arena + 1)
-        return plans.reshape(count, size, steps + 1, channels), score, evading
 
     def escapes(self, horizon: int) -> torch.Tensor:
         """The normalised action sequences (M, H-1, A) of the fallback: the sixteen manoeuvres, then the
@@ -228,22 +190,6 @@ class MakeFeasible:
             random = self.action_set.normaliser.normalise(torch.as_tensor(drawn, device=device), "action").float()
             self._escapes[horizon] = torch.cat([fixed, random.repeat_interleave(hold, dim=1)[:, :steps]])
         return self._escapes[horizon]
-
-    def _search_noise(self, horizon: int, size: int) -> list[torch.Tensor]:
-        """The normalised noise (N, H-1, A) of each round of the escape search, N the largest multiple of
-        the elite within `size`: held for `evade_steps` steps, its spread half the action set's half-width
-        in the first round and halved at every round after; drawn once from a fixed seed."""
-        key = (horizon, size)
-        if key not in self._noise:
-            actions, steps, hold = self.robot.actions, horizon - 1, max(1, self.settings.evade_steps)
-            elite = min(ELITE, size)
-            count, pieces = size // elite * elite, -(-steps // hold)
-            drawn = np.random.RandomState(1).standard_normal((self.settings.escape_rounds, count, pieces, actions.dim))
-            spread = 0.5 ** np.arange(1, self.settings.escape_rounds + 1)[:, None, None, None]
-            physical = torch.as_tensor(actions.from_unit(spread * drawn), device=self.centre.device)
-            noise = self.action_set.normaliser.normalise(physical, "action").float() - self.centre
-            self._noise[key] = list(noise.repeat_interleave(hold, dim=2)[:, :, :steps])
-        return self._noise[key]
 
     def _safe_steps(self, x: torch.Tensor, regions: Regions | None, episodes: int) -> torch.Tensor:
         """(E, N): how long each of the E episodes' N plans stays safe."""

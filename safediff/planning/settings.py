@@ -118,18 +118,10 @@ class FeasibleSettings:
             "goal; 0: the sixteen alone, the first that stays safe longest"
         },
     )
-    escape_rounds: int = field(
-        default=0,
-        metadata={
-            "help": "where no plan is safe, rounds of a cross-entropy search through the forward model after the "
-            "escapes above, each rolling out as many sequences again around the 16 best so far; 0: none"
-        },
-    )
 
     def check(self, diffusion_steps: int) -> None:
         check_limits(
             {
-                "escape_rounds": (self.escape_rounds, 0, 100),
                 "feasible_levels": (self.feasible_levels, 1, diffusion_steps),
                 "feasible_passes": (self.feasible_passes, 1, 100),
                 "evade_steps": (self.evade_steps, 0, 1000),
