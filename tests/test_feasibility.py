@@ -52,10 +52,10 @@ class ExactInverse(torch.nn.Module):
         return NORMALISER.normalise((n[..., [1, 3]] - s[..., [1, 3]]) / DT, "action").float()
 
 
-def _stage(settings: FeasibleSettings = CONFIG.feasible, edge: float | None = None) -> MakeFeasible:
+def _stage(settings: FeasibleSettings = CONFIG.feasible) -> MakeFeasible:
     action_set = ActionSetProjection(ROBOT, NORMALISER)
     positions = ProjectPositions(ROBOT, NORMALISER, None)
-    return MakeFeasible(ROBOT, settings, Rollout(ExactDynamics()), ExactInverse(), action_set, positions, edge)
+    return MakeFeasible(ROBOT, settings, Rollout(ExactDynamics()), ExactInverse(), action_set, positions)
 
 
 def _step(start: np.ndarray, batch: int, obstacles: list[Obstacle]) -> ControlStep:
@@ -118,22 +118,6 @@ def test_a_safe_feasible_plan_is_left_as_it_is():
     found = stage(plan.clone(), plan, step)
     torch.testing.assert_close(found.plans, plan, atol=1e-5, rtol=0)
     assert not found.unsafe.any()
-
-
-def test_with_the_edge_margin_a_plan_near_the_arena_s_edge_is_flagged(smoke_models):
-    """A robot at rest a tenth of the margin inside the arena's edge, its plans staying put: safe by
-    the arena alone; flagged where plans keep the margin from the edge, as the planner builds the stage
-    under `edge_margin`."""
-    margin = CONFIG.margin_for(ROBOT)
-    start = np.array([ROBOT.arena - margin / 10, 0.0, 0.0, 0.0])
-    step = _step(start, 4, [Obstacle.circle((-3.0, -3.0), 0.3)])
-    still = torch.as_tensor(NORMALISER.normalise(np.tile(start, (4, HORIZON, 1)), "state"), dtype=torch.float32)
-    assert not _stage()(still.clone(), still, step).unsafe.any()
-    near = _stage(edge=ROBOT.arena - margin)
-    assert near(still.clone(), still, step).unsafe.all()
-    planner = Planner(smoke_models["states"], replace(CONFIG, feasible=replace(CONFIG.feasible, edge_margin=True)))
-    (built,) = [s for s in planner.safety if isinstance(s, MakeFeasible)]
-    assert built.edge == pytest.approx(smoke_models["states"].robot.arena - margin)
 
 
 def test_where_projection_asks_the_impossible_the_feasible_plan_is_reachable_and_says_it_hits():

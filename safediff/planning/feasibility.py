@@ -11,8 +11,7 @@ current state through the forward model learned from the offline data. After the
 the plan is exactly a rollout of feasible actions (the next control step still warm-starts
 from the projected denoised plans: rollouts lie off the diffusion model's distribution, and
 warm-starting from them planned worse, docs/lab-notes.md); it is flagged unsafe when a rollout
-position, or a point between two of them, lies inside an enlarged region or outside the arena
-(with `edge_margin`, within the margin of its edge).
+position, or a point between two of them, lies inside an enlarged region or outside the arena.
 Where every plan of an episode is flagged (a fast obstacle closing in, and no sampled plan
 escapes it), sixteen evasive manoeuvres are rolled out as well: full and half thrust in each of
 the action set's eight directions for `evade_steps` steps, then its centre; the one that stays
@@ -87,9 +86,7 @@ class MakeFeasible:
         inverse: torch.nn.Module | None,
         action_set: ActionSetProjection,
         positions: ProjectPositions,
-        edge: float | None = None,
     ):
-        """`edge`: the half-width of the square a safe plan stays in (None: the arena's)."""
         self.robot, self.settings, self.forward_model, self.inverse, self.action_set, self.positions = (
             robot,
             settings,
@@ -98,7 +95,6 @@ class MakeFeasible:
             action_set,
             positions,
         )
-        self.edge = robot.arena if edge is None else edge
         self.state_dim = robot.state_dim
         actions = robot.actions
         centre, half = (actions.high + actions.low) / 2, (actions.high - actions.low) / 2
@@ -197,4 +193,4 @@ class MakeFeasible:
 
     def _safe_steps(self, x: torch.Tensor, regions: Regions | None, episodes: int) -> torch.Tensor:
         """(E, N): how long each of the E episodes' N plans stays safe."""
-        return safe_steps(self.positions.metres(x).reshape(episodes, -1, x.shape[1], 2), regions, self.edge)
+        return safe_steps(self.positions.metres(x).reshape(episodes, -1, x.shape[1], 2), regions, self.robot.arena)

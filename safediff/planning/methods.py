@@ -329,10 +329,8 @@ def _cbf(parts: StageParts) -> list[SafetyStage]:
 def _feasible(parts: StageParts) -> list[SafetyStage]:
     from safediff.planning.feasibility import MakeFeasible
 
-    config, robot = parts.config, parts.robot
-    edge = robot.arena - (config.margin_for(robot) if config.feasible.edge_margin else 0.0)
     feasible = MakeFeasible(
-        robot, config.feasible, parts.rollout, parts.inverse, parts.action_set, parts.projection, edge
+        parts.robot, parts.config.feasible, parts.rollout, parts.inverse, parts.action_set, parts.projection
     )
     return [parts.projection, feasible]
 

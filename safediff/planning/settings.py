@@ -119,14 +119,6 @@ class FeasibleSettings:
         },
     )
 
-    edge_margin: bool = field(
-        default=False,
-        metadata={
-            "help": "flag plans that come within the safety margin of the arena's edge, as they are flagged within it "
-            "of an obstacle (the oracle's rule); off: only plans that leave the arena"
-        },
-    )
-
     def check(self, diffusion_steps: int) -> None:
         check_limits(
             {
