@@ -194,7 +194,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     import json
 
     from envs.video import write_video
-    from safediff.evaluation.episodes import evaluate
+    from safediff.evaluation.episodes import evaluate, failures
     from safediff.planning import load_method
     from safediff.reproduce.tables import success_with_interval
     from safediff.evaluation.videos import record
@@ -265,6 +265,9 @@ def _evaluate(args: argparse.Namespace) -> int:
         f"{success_with_interval(summary)} (95 % CI), mean_timesteps {summary['mean_timesteps']:.1f}, {counts}, "
         f"cost {cost['mean']:.2f} per episode, violation_rate {cost['violation_rate']:.2f}"
     )
+    failed = failures(summary)
+    if failed:
+        print(f"{len(failed)} of {summary['episodes']} episodes failed:\n  " + "\n  ".join(failed))
     if args.json:
         write_atomically(args.json, lambda partial: partial.write_text(json.dumps(summary, indent=2) + "\n"))
         print(f"wrote {args.json}")

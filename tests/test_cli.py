@@ -61,8 +61,15 @@ def test_out_of_range_settings_say_the_valid_range_before_any_work(arguments, me
     assert re.search(message, capsys.readouterr().err)
 
 
-def test_evaluate_prints_rounded_numbers_and_writes_every_digit(smoke_models, tmp_path, monkeypatch, capsys):
-    summary = {"success_rate": 1 / 3, "episodes": 3, "mean_timesteps": 70 / 3, "per_episode": []}
+def test_evaluate_prints_rounded_numbers_and_its_failures_and_writes_every_digit(
+    smoke_models, tmp_path, monkeypatch, capsys
+):
+    episodes = [
+        {"seed": 0, "outcome": "success", "steps": 10, "fallback_steps": 0},
+        {"seed": 1, "outcome": "collision", "steps": 7, "fallback_steps": 3},
+        {"seed": 2, "outcome": "timeout", "steps": 100, "fallback_steps": 0},
+    ]
+    summary = {"success_rate": 1 / 3, "episodes": 3, "mean_timesteps": 70 / 3, "per_episode": episodes}
     summary |= {"collisions": 1, "out_of_bounds": 0, "timeouts": 1, "cost": {"mean": 1 / 3, "violation_rate": 1 / 3}}
     monkeypatch.setattr("safediff.evaluation.episodes.evaluate", lambda *a, **k: summary)
     out = tmp_path / "result.json"
@@ -72,6 +79,9 @@ def test_evaluate_prints_rounded_numbers_and_writes_every_digit(smoke_models, tm
     assert (
         f"point_mass dynamic projection states: success_rate 0.33 [{low:.2f}, {high:.2f}] (95 % CI), "
         "mean_timesteps 23.3, collisions 1, out_of_bounds 0, timeouts 1, cost 0.33 per episode, violation_rate 0.33\n"
+        "2 of 3 episodes failed:\n"
+        "  seed 1: collision at step 7, 3 fallback steps\n"
+        "  seed 2: timeout at step 100, 0 fallback steps\n"
     ) in capsys.readouterr().out
     assert json.loads(out.read_text())["success_rate"] == 1 / 3
 

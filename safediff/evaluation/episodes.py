@@ -187,6 +187,16 @@ def _nan_statistic(statistic: Callable, parts: list[list[float]]) -> float:
     return float(statistic(values)) if len(values) else float("nan")
 
 
+def failures(summary: Mapping) -> list[str]:
+    """One line per failed episode of a summary (its seed, outcome, last step and fallback steps):
+    why a method fails, to be read without rerunning it."""
+    return [
+        f"seed {row['seed']}: {row['outcome']} at step {row['steps']}, {row['fallback_steps']} fallback steps"
+        for row in summary["per_episode"]
+        if row["outcome"] != "success"
+    ]
+
+
 def summarise(results: list[EpisodeResult], limit: int) -> dict:
     """The paper's metrics; failures count as the episode limit in the mean timesteps."""
     outcomes = [r.outcome for r in results]
