@@ -345,6 +345,10 @@ def save_layouts(path: str | Path, layouts: Sequence[Layout]) -> Path:
     return write_atomically(path, lambda partial: partial.write_text(text))
 
 
+# m of the paper's arena: how far a robot's body may reach over the arena's edge at a start or goal drawn
+# anywhere in it, as the paper's robots and the example unicycle may (radii 0.05, 0.1 and 0.117 m, so their
+# layouts stay as they were); `Scenario.for_robot` keeps a larger robot to it
+PAPER_EDGE_OVERLAP = 0.125
 SCATTER_RESTARTS = 10  # scatters of a layout's obstacles before its rules are called impossible (1 in 1 500 needs 2)
 
 
@@ -378,6 +382,7 @@ class Scenario:
     max_speed: float = 2.5
     start_clearance: float = 1.0
     goal_clearance: float = 0.2
+    edge_clearance: float = 0.0  # the start and the goal keep this from the arena's edge (the paper's: none)
     max_tries: int = 10_000
 
     def for_robot(self, robot: RobotSpec) -> Scenario:
@@ -385,8 +390,11 @@ class Scenario:
         half-width over `REFERENCE_ARENA`, obstacle speeds by its top speed over `REFERENCE_SPEED`.
         The goal keeps at least the robot's radius from every static obstacle, as the paper's
         clearance does for its robots: the robot fits where the goal is, not only at its edge
-        (the Car, large for its arena, would otherwise get goals it can barely reach). The paper's
-        robots (factors exactly 1, radii below the clearance) get the rules unchanged, bit for bit."""
+        (the Car, large for its arena, would otherwise get goals it can barely reach). The start and
+        the goal keep the robot's radius from the arena's edge, less what the paper's robots may
+        overlap it by (`PAPER_EDGE_OVERLAP`, scaled): a robot large for its arena does not start
+        with its body over the edge (the Car could start 4 mm from it, and a car cannot step sideways).
+        The paper's robots (factors exactly 1, radii below the clearances) get the rules unchanged, bit for bit."""
         length, speed = robot.length_scale, robot.top_speed / REFERENCE_SPEED
         low, high = self.size_range
         return replace(
@@ -396,6 +404,7 @@ class Scenario:
             max_speed=self.max_speed * speed,
             start_clearance=self.start_clearance * length,
             goal_clearance=max(self.goal_clearance * length, robot.radius),
+            edge_clearance=max(self.edge_clearance * length, robot.radius - PAPER_EDGE_OVERLAP * length, 0.0),
         )
 
     def check_robot(self, robot: RobotSpec) -> None:
@@ -428,7 +437,7 @@ class Scenario:
         return {
             name: list(value) if isinstance(value, tuple) else value
             for name, value in asdict(self).items()
-            if name != "max_tries"
+            if name != "max_tries" and not (name == "edge_clearance" and value == 0)  # records from before it match
         }
 
     def summary(self) -> str:
@@ -491,10 +500,10 @@ class Scenario:
         return obstacles
 
     def sample_start(self, random: np.random.RandomState, obstacles: ObstacleSchedule) -> np.ndarray:
-        arena = obstacles.arena
+        reach = obstacles.arena - self.edge_clearance
         return self._draw(
             random,
-            lambda: random.uniform(-arena, arena, size=2),
+            lambda: random.uniform(-reach, reach, size=2),
             lambda p: self._start_allowed(p, obstacles),
             "start positions",
         )
@@ -502,10 +511,10 @@ class Scenario:
     def sample_goal(
         self, random: np.random.RandomState, obstacles: ObstacleSchedule, start, goal_radius: float
     ) -> np.ndarray:
-        arena = obstacles.arena
+        reach = obstacles.arena - self.edge_clearance
         return self._draw(
             random,
-            lambda: random.uniform(-arena, arena, size=2),
+            lambda: random.uniform(-reach, reach, size=2),
             lambda g: self._goal_allowed(g, obstacles, start, goal_radius),
             "goal positions",
         )

@@ -2,6 +2,7 @@
 robot gets them shrunk and slowed (and its drawn layouts keep to them), and a robot the rules'
 obstacles leave no gap for is refused at `envs.load`, naming the fix."""
 
+import json
 from dataclasses import replace
 from types import SimpleNamespace
 
@@ -13,6 +14,7 @@ import envs
 from envs import SCENARIOS, Layout, ObstacleSchedule
 from safediff.evaluation.episodes import EpisodeResult, evaluate
 from safediff.planning import PlannerConfig
+from safediff.reproduce.cache import Cell, Reproduction
 from test_registry import _spec, _write_robot
 
 SEEDS = 150  # episodes drawn per check: every seed's layout is checked against the scaled rules
@@ -46,6 +48,8 @@ def test_a_small_slow_robot_gets_sizes_spacing_and_clearances_halved_and_speeds_
     # the goal's clearance halved would be 0.1 m, less than the robot's radius: the robot fits at the goal
     assert small_slow.radius > 0.1
     assert (rules.start_clearance, rules.goal_clearance) == (0.5, small_slow.radius)
+    # its body reaches over the edge no further than the paper's robots' may, 0.125 m of their arena halved
+    assert rules.edge_clearance == pytest.approx(small_slow.radius - 0.0625)
     assert rules.max_speed == pytest.approx(2.5 * 0.8 / 5.0)
     assert rules.describe() == {
         **{k: getattr(SCENARIOS["dynamic"], k) for k in ("name", "static_boxes", "static_circles")},
@@ -55,13 +59,14 @@ def test_a_small_slow_robot_gets_sizes_spacing_and_clearances_halved_and_speeds_
         "max_speed": rules.max_speed,
         "start_clearance": 0.5,
         "goal_clearance": small_slow.radius,
+        "edge_clearance": rules.edge_clearance,
     }
 
 
 def test_the_layouts_drawn_for_a_small_slow_robot_keep_to_the_scaled_rules(small_slow):
     env = envs.load(small_slow.name, "dynamic")
     rules = env.task.scenario
-    largest_size, fastest = 0.0, 0.0
+    largest_size, fastest, nearest_edge = 0.0, 0.0, np.inf
     for seed in range(SEEDS):
         env.task.seed(seed)
         state = env.reset().observation["state"]
@@ -76,9 +81,13 @@ def test_the_layouts_drawn_for_a_small_slow_robot_keep_to_the_scaled_rules(small
         start, goal = state[list(small_slow.position_indices)], env.physics.goal
         assert schedule.signed_distance(start, 0.0).min() >= 0.5
         assert schedule.signed_distance(goal, 0.0)[~schedule.moving].min() >= small_slow.radius
-        assert np.all(np.abs(goal) <= 2.5)
+        assert np.all(np.abs(start) <= 2.5 - rules.edge_clearance) and np.all(
+            np.abs(goal) <= 2.5 - rules.edge_clearance
+        )
+        nearest_edge = min(nearest_edge, 2.5 - np.abs(np.concatenate([start, goal])).max())
         largest_size, fastest = max(largest_size, sides.max()), max(fastest, np.abs(schedule.initial_velocities).max())
     assert largest_size > 0.24 and fastest > 0.9 * rules.max_speed  # the whole scaled range is drawn
+    assert nearest_edge < rules.edge_clearance + 0.05  # starts and goals drawn up to their edge clearance
 
 
 def test_an_evaluation_records_the_rules_its_episodes_were_drawn_by(small_slow):
@@ -114,3 +123,17 @@ def test_an_arena_too_small_for_the_robot_between_obstacles_is_refused_with_the_
     envs.load(cramped.name, "static", task_kwargs={"layout": layout}).reset()  # a layout decides its own obstacles
     wide_enough = _robot(tmp_path, "wide_enough", arena=5 * 2 * cramped.radius + 1e-3)
     envs.load(wide_enough.name, "dynamic", task_kwargs={"random": 0}).reset()
+
+
+def test_a_cell_of_a_robot_with_scaled_rules_is_keyed_by_them(small_slow):
+    """Layouts drawn by other rules are other episodes: the cells of a robot whose scaled rules are not the
+    paper's name them (a rule changed renames its cells, which then run again); the paper's robots' cells
+    keep the names they had."""
+    rules = Reproduction._rules("dynamic", small_slow)
+    assert json.loads(rules) == SCENARIOS["dynamic"].for_robot(small_slow).describe()
+    assert Reproduction._rules("dynamic", envs.ROBOTS["point_mass"]) == ""
+    cell = Cell(small_slow.name, "dynamic", "feasible", "states", PlannerConfig(method="feasible"), 100, 200, "abc")
+    keyed = replace(cell, rules=rules)
+    assert "scenario_rules" not in cell.key() and keyed.key() == {**cell.key(), "scenario_rules": json.loads(rules)}
+    older = replace(keyed, rules=json.dumps({**json.loads(rules), "edge_clearance": 0.0}, sort_keys=True))
+    assert len({cell.name, keyed.name, older.name}) == 3

@@ -37,18 +37,20 @@ class Cell:
     layouts: str = ""  # the fixed layouts' digest (`layouts_digest`); "": layouts drawn by the seeds
     device: str = "cpu"  # where the networks ran, by type: a GPU's arithmetic is not the CPU's, bit for bit
     goal_radius: float = envs.DEFAULT_GOAL_RADIUS  # the protocol's, scaled with the arena (`envs.goal_radius_of`)
+    rules: str = ""  # the scenario's rules scaled to the robot (JSON of `Scenario.describe`); "": the paper's
 
     def key(self) -> dict:
         """Everything that changes the cell's numbers; stored in its file, hashed into its name. A cell of
         the paper's protocol (no perturbation, drawn layouts, on the CPU) has the key it had before those
-        existed."""
-        beyond_the_paper = ("perturb", "layouts", "device", "goal_radius")
+        existed, and so does a robot that draws its layouts by the paper's rules."""
+        beyond_the_paper = ("perturb", "layouts", "device", "goal_radius", "rules")
         fields = {k: v for k, v in asdict(self).items() if k not in ("planner", "trajectory", *beyond_the_paper)}
         beyond = {
             **({"perturb": dict(self.perturb)} if self.perturb else {}),
             **({"layouts": self.layouts} if self.layouts else {}),
             **({"device": self.device} if self.device != "cpu" else {}),
             **({"goal_radius": self.goal_radius} if self.goal_radius != envs.DEFAULT_GOAL_RADIUS else {}),
+            **({"scenario_rules": json.loads(self.rules)} if self.rules else {}),
         }
         return {**fields, "kind": self.trajectory, "seed": 0, "settings": settings_key(self.planner), **beyond}
 
@@ -129,8 +131,16 @@ class Reproduction:
             self._digest(request),
             models.device.type,
             envs.goal_radius_of(models.robot),
+            self._rules(request.scenario, models.robot),
         )
         return cell, models
+
+    @staticmethod
+    def _rules(scenario: str, robot: envs.RobotSpec) -> str:
+        """The scenario's rules as the robot draws its layouts by them, where they are not the paper's."""
+        papers = envs.scenario(scenario)
+        scaled = papers.for_robot(robot)
+        return "" if scaled == papers else json.dumps(scaled.describe(), sort_keys=True)
 
     def _digest(self, request: Request) -> str:
         """The digest of the request's fixed layouts ("" for none), read and checked for its robot and
