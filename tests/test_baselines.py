@@ -109,6 +109,16 @@ def test_when_no_plan_is_safe_the_longest_safe_is_chosen_not_the_best_valued():
     assert select(values, unsafe, lasting).tolist() == [1, 2]
 
 
+def test_with_contact_steps_the_fallback_takes_the_plan_out_of_contact_longest_then_the_longest_safe():
+    values = torch.tensor([[3.0, 2.0, 1.0], [1.0, 2.0, 3.0], [1.0, 2.0, 3.0]])
+    unsafe = torch.tensor([[True, True, True], [True, True, True], [False, True, False]])
+    lasting = torch.tensor([[1, 4, 2], [3, 4, 3], [9, 0, 9]])
+    contact = torch.tensor([[9, 6, 9], [6, 6, 5], [9, 9, 9]])
+    # out of contact longest, then safe longest, then the value; a safe plan is chosen as ever
+    assert select(values, unsafe, lasting, contact_steps=contact).tolist() == [2, 1, 2]
+    assert select(values, unsafe, lasting).tolist() == [1, 1, 2]
+
+
 def test_the_unmoved_selection_prefers_the_plans_the_projection_left_in_place():
     values = torch.tensor([[3.0, 2.0, 1.0], [3.0, 2.0, 1.0], [3.0, 2.0, 1.0]])
     unsafe = torch.tensor([[False, False, False], [False, False, True], [True, True, True]])

@@ -220,6 +220,24 @@ def test_of_the_escapes_that_last_the_escape_samples_take_the_one_that_ends_near
     assert np.linalg.norm(ends[escaped] - [0.0, goal_y]) == pytest.approx(nearest, abs=1e-6)
 
 
+def test_with_the_contact_fallback_the_escape_stays_out_of_contact_longest_then_safe_longest():
+    """A box closes in at 4 m/s: no plan nor escape stays safe. The stage says how long each plan
+    stays out of contact (the box enlarged by the robot's radius alone), and the escape it takes is
+    the one of all escapes that stays out of contact longest, then safe longest."""
+    start = np.array([0.0, 0.0, 0.0, 0.0])
+    step = _step(start, 4, [Obstacle.box((1.5, 0.0), (0.2, 0.6), velocity=(-4.0, 0.0))])
+    still = torch.as_tensor(NORMALISER.normalise(np.tile(start, (4, HORIZON, 1)), "state"), dtype=torch.float32)
+    stage = _stage(replace(CONFIG.feasible, contact_fallback=True))
+    found = stage(still.clone(), still, step)
+    touching = step.regions.enlarged(ROBOT.radius)
+    assert found.unsafe.all() and found.contact_steps is not None
+    torch.testing.assert_close(found.contact_steps, stage._safe_steps(found.plans, touching, 1), atol=0, rtol=0)
+    escapes = stage.rollout(still[:1, 0].repeat(16, 1), stage.escapes(HORIZON))
+    rank = stage._safe_steps(escapes, touching, 1) * HORIZON + stage._safe_steps(escapes, step.regions, 1)
+    assert int((found.contact_steps * HORIZON + found.safe_steps).max()) == int(rank.max())
+    assert _stage()(still.clone(), still, step).contact_steps is None  # off: the fallback by safe steps alone
+
+
 def test_an_evasive_manoeuvre_is_the_same_for_an_episode_planned_with_others_that_need_none():
     """Two episodes together, the first with the box of the test above closing in, the second with a
     box far away: the first's plans are those it gets alone, the second's are left as they were."""

@@ -41,6 +41,7 @@ SETTING_RULES: dict[str, SettingRule] = {
     "evade_steps": SettingRule(read_by=("feasible",)),
     "feasible_passes": SettingRule(read_by=("feasible",)),
     "escape_samples": SettingRule(read_by=("feasible",), added=True),
+    "contact_fallback": SettingRule(read_by=("feasible",), added=True),
     "warm_from_chosen": SettingRule(read_by=_DIFFUSION, added=True),
     "barrier_rate": SettingRule(read_by=("cbf",)),
     "samples": SettingRule(read_by=("mppi",)),

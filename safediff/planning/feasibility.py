@@ -35,6 +35,7 @@ from envs import RobotSpec
 from safediff.models.normaliser import Normaliser
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
 from safediff.planning.regions import Regions, safe_steps
+from safediff.planning.selection import fallback_rank
 from safediff.planning.step import ControlStep, StageResult
 from safediff.planning.settings import FeasibleSettings
 
@@ -139,18 +140,27 @@ class MakeFeasible:
         for _ in range(self.settings.feasible_passes - 1):
             x = self.positions(self._followed(x)[0], before, step).plans
         x, first_actions = self._followed(x)
-        x, first_actions, lasting = self._evade(x, first_actions, self._safe_steps(x, step.regions, step.count), step)
-        return StageResult(x, lasting < x.shape[1] - 1, lasting, first_actions, warm_start_from=projected)
+        lasting = self._safe_steps(x, step.regions, step.count)
+        contact = self._contact_steps(x, step.regions, step.count)
+        x, first_actions, lasting, contact = self._evade(x, first_actions, lasting, contact, step)
+        unsafe = lasting < x.shape[1] - 1
+        return StageResult(x, unsafe, lasting, first_actions, warm_start_from=projected, contact_steps=contact)
 
     def _evade(
-        self, x: torch.Tensor, first_actions: torch.Tensor, lasting: torch.Tensor, step: ControlStep
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Where every plan is flagged, the evasive manoeuvre that stays safe longest replaces the
-        worst plan if it outlasts every plan: the plans, their first actions and how long each stays safe."""
+        self,
+        x: torch.Tensor,
+        first_actions: torch.Tensor,
+        lasting: torch.Tensor,
+        contact: torch.Tensor | None,
+        step: ControlStep,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Where every plan is flagged, the evasive manoeuvre that stays safe longest (with
+        `contact_fallback`: out of contact, then safe) replaces the worst plan if it outlasts every
+        plan: the plans, their first actions and how long each stays safe and out of contact."""
         horizon = x.shape[1]
         flagged = torch.nonzero((lasting < horizon - 1).all(dim=1)).flatten()  # the episodes to evade in
         if step.regions is None or not len(flagged):
-            return x, first_actions, lasting
+            return x, first_actions, lasting, contact
         escapes = self.escapes(horizon)
         count, manoeuvres = len(flagged), len(escapes)
         actions = escapes.repeat(count, 1, 1)  # (F*M, H-1, A)
@@ -160,23 +170,30 @@ class MakeFeasible:
         if self.inverse is None:
             candidates[:, :-1, self.state_dim :], candidates[:, -1, self.state_dim :] = actions, self.centre
         evading = self._safe_steps(candidates, step.regions.of(flagged), count)  # (F, M)
-        longest = evading.max(dim=1).values
-        replace = longest > lasting[flagged].max(dim=1).values
+        touching = self._contact_steps(candidates, step.regions.of(flagged), count)
+        escape_rank, plan_rank = evading, lasting
+        if contact is not None:
+            escape_rank, plan_rank = fallback_rank(evading, touching, horizon), fallback_rank(lasting, contact, horizon)
+        longest = escape_rank.max(dim=1).values
+        replace = longest > plan_rank[flagged].max(dim=1).values
         if self.settings.escape_samples and step.targets is not None:
             ends = self.positions.metres(candidates)[:, -1].reshape(count, manoeuvres, 2)
             distance = (ends - step.targets[flagged, None]).norm(dim=-1)
-            distance = distance.masked_fill(evading < longest[:, None], float("inf"))
+            distance = distance.masked_fill(escape_rank < longest[:, None], float("inf"))
             best = distance[replace].argmin(dim=1)
         else:
-            best = evading[replace].argmax(dim=1)
+            best = escape_rank[replace].argmax(dim=1)
         episodes = flagged[replace]
-        rows = episodes * step.batch + lasting[episodes].argmin(dim=1)
+        rows = episodes * step.batch + plan_rank[episodes].argmin(dim=1)
         chosen = torch.nonzero(replace).flatten() * manoeuvres + best
         x, first_actions, lasting = x.clone(), first_actions.clone(), lasting.clone()
         x[rows] = candidates[chosen]
         first_actions[rows] = actions[chosen, 0]
         lasting.view(-1)[rows] = evading.view(-1)[chosen]
-        return x, first_actions, lasting
+        if contact is not None:
+            contact = contact.clone()
+            contact.view(-1)[rows] = touching.view(-1)[chosen]
+        return x, first_actions, lasting, contact
 
     def escapes(self, horizon: int) -> torch.Tensor:
         """The normalised action sequences (M, H-1, A) of the fallback: the sixteen manoeuvres, then the
@@ -190,6 +207,13 @@ class MakeFeasible:
             random = self.action_set.normaliser.normalise(torch.as_tensor(drawn, device=device), "action").float()
             self._escapes[horizon] = torch.cat([fixed, random.repeat_interleave(hold, dim=1)[:, :steps]])
         return self._escapes[horizon]
+
+    def _contact_steps(self, x: torch.Tensor, regions: Regions | None, episodes: int) -> torch.Tensor | None:
+        """(E, N) with `contact_fallback`: how long each plan stays out of contact with the bare obstacles
+        (enlarged by the robot's radius alone) and inside the arena; None without it."""
+        if not self.settings.contact_fallback:
+            return None
+        return self._safe_steps(x, None if regions is None else regions.enlarged(self.robot.radius), episodes)
 
     def _safe_steps(self, x: torch.Tensor, regions: Regions | None, episodes: int) -> torch.Tensor:
         """(E, N): how long each of the E episodes' N plans stays safe."""

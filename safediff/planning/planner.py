@@ -216,7 +216,7 @@ class Planner:
         with timer("select"):
             values = self.ranking(x, step, observations)
             moved = self._moved(sampled, x).reshape(step.count, -1) if self.config.selection == "unmoved" else None
-            chosen = select(values, unsafe, found.safe_steps, moved)
+            chosen = select(values, unsafe, found.safe_steps, moved, contact_steps=found.contact_steps)
         with timer("decode"):
             actions = self.first_action(x, chosen, found.first_actions)
         plans = x.reshape(step.count, *self.shape)

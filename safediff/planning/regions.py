@@ -77,7 +77,11 @@ class Regions:
 
     def bare(self) -> Regions:
         """The obstacles themselves: the regions less their inflation on every side."""
-        return Regions(self.centers, self.half_sizes - self.inflation, self.is_box, self.valid)
+        return self.enlarged(0.0)
+
+    def enlarged(self, inflation: float) -> Regions:
+        """The same obstacles enlarged by `inflation` instead (the robot's radius alone: where it touches them)."""
+        return Regions(self.centers, self.half_sizes - self.inflation + inflation, self.is_box, self.valid, inflation)
 
 
 def schedule_from_observation(observation, arena: float) -> ObstacleSchedule:

@@ -16,6 +16,7 @@ def select(
     safe_steps: torch.Tensor | None = None,
     moved: torch.Tensor | None = None,
     tolerance: float = UNMOVED_TOLERANCE,
+    contact_steps: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Per episode, the plan of highest value among the safe ones, (E, B) -> (E,). With `moved`
     (m, how far the last safety stages moved each plan's positions), only the safe plans moved
@@ -23,19 +24,26 @@ def select(
     diffusion model's own, whose states and actions agree, where a moved plan's actions (and,
     for the robot, its turns) were made for states it no longer has. When none is safe (the
     fallback, reported as `PlanRecord.fallback`): the best-valued of the plans that stay safe
-    for the most steps, as every safety stage counts them; without a safety stage (`diffuser`),
-    the plan of highest value."""
+    for the most steps, as every safety stage counts them (with `contact_steps`, of those that stay
+    out of contact the longest); without a safety stage (`diffuser`), the plan of highest value."""
     candidates = ~unsafe
     if moved is not None:
         unmoved = candidates & (moved <= tolerance)
         least = moved.masked_fill(~candidates, float("inf")).amin(dim=1, keepdim=True)
         candidates = torch.where(unmoved.any(dim=1, keepdim=True), unmoved, candidates & (moved == least))
     if safe_steps is not None:
-        candidates = candidates | (
-            unsafe.all(dim=1, keepdim=True) & (safe_steps == safe_steps.max(dim=1, keepdim=True).values)
+        rank = (
+            safe_steps if contact_steps is None else fallback_rank(safe_steps, contact_steps, int(safe_steps.max()) + 1)
         )
+        candidates = candidates | (unsafe.all(dim=1, keepdim=True) & (rank == rank.max(dim=1, keepdim=True).values))
     ranked = values.masked_fill(~candidates, float("-inf"))
     return torch.where(candidates.any(dim=1, keepdim=True), ranked, values).argmax(dim=1)
+
+
+def fallback_rank(safe_steps: torch.Tensor, contact_steps: torch.Tensor, beyond: int) -> torch.Tensor:
+    """Plans ordered by the steps they stay out of contact, then by those they stay safe (the oracle's
+    order), as one number each, the larger the better; `beyond`: more than any plan's safe steps."""
+    return contact_steps * beyond + safe_steps
 
 
 class FirstAction:

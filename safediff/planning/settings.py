@@ -119,6 +119,14 @@ class FeasibleSettings:
         },
     )
 
+    contact_fallback: bool = field(
+        default=False,
+        metadata={
+            "help": "where no plan is safe, rank the plans and escapes by how long they stay out of contact (the "
+            "bare obstacles, the arena), then by how long they stay safe: the oracle's order; off: safe steps alone"
+        },
+    )
+
     def check(self, diffusion_steps: int) -> None:
         check_limits(
             {

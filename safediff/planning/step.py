@@ -50,6 +50,8 @@ class StageResult:
     safe_steps: torch.Tensor | None = None  # (E, B) plan steps before a plan's first violation
     first_actions: torch.Tensor | None = None  # (E*B, A) normalised: the action each plan starts with
     warm_start_from: torch.Tensor | None = None  # (E*B, H, C) what the next control step starts from
+    # (E, B) plan steps before a plan's first contact (the bare obstacles, the arena's edge): the fallback's first rank
+    contact_steps: torch.Tensor | None = None
 
     def then(self, later: StageResult) -> StageResult:
         """This result followed by a later stage's, which has the last word where it says anything."""
@@ -62,6 +64,7 @@ class StageResult:
                     (self.safe_steps, later.safe_steps),
                     (self.first_actions, later.first_actions),
                     (self.warm_start_from, later.warm_start_from),
+                    (self.contact_steps, later.contact_steps),
                 )
             ),
         )
