@@ -222,5 +222,10 @@ def test_reproduce_check_says_the_committed_results_are_complete_and_lists_what_
     assert main(_command(committed_copy, "--check")) == 1
     assert f"{committed_copy / 'safety.md'} would be written other than it is" in capsys.readouterr().out
     assert (committed_copy / "safety.md").read_text() == "edited\n"  # --check writes nothing
+    (committed_copy / "safety.md").write_text((RESULTS / "safety.md").read_text())
+    stray = committed_copy / "runs" / f"{gone.stem[:-10]}0000000000.json"  # a cell of other settings, left behind
+    shutil.copy(gone, stray)
+    assert main(_command(committed_copy, "--check")) == 1
+    assert f"cell file {stray} is read by no table or figure of this reproduce" in capsys.readouterr().out
     assert main(_command(committed_copy, "--check", "--overwrite")) == 2
     assert "--check runs and writes nothing: leave out --overwrite and --ray" in capsys.readouterr().err

@@ -304,7 +304,8 @@ def check(
     device: str = "cpu",
 ) -> list[str]:
     """What `reproduce` into `out` would change, found without running or writing anything: each
-    cell it would run (no file, or one of other settings), each rollout video it would record,
+    cell it would run (no file, or one of other settings), each cell file it would read for nothing
+    (left by other settings: the page lists every cell file), each rollout video it would record,
     and each table or `reproduce.json` it would write other than it is. None: it runs nothing
     and rewrites those files byte for byte (the figures are redrawn from the same cells; their
     PNG bytes depend on matplotlib's version)."""
@@ -314,6 +315,12 @@ def check(
     models = _prepare(config, checkpoints, planner, device)
     reproduction = Reproduction(out, planner, models, config.max_steps, False, config.perturbation)
     problems = [f"cell {name} would run: {why}" for name, why in reproduction.missing(requests(config)).items()]
+    read = {reproduction.resolve(request)[0].name for request in requests(config)}
+    problems += [
+        f"cell file {path} is read by no table or figure of this reproduce, and its page would list it: remove it"
+        for path in sorted(reproduction.runs.glob("*.json"))
+        if path.stem not in read
+    ]
     record = out / "reproduce.json"
     if not record.is_file() or record.read_text() != _manifest_text(_manifest(config, planner, models)):
         problems.append(f"{record} would be written with other settings (or is missing)")
