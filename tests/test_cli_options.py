@@ -15,6 +15,7 @@ OTHER_TEXT = {
     "method": "cbf",
     "selection": "unmoved",
     "ranking": "cost-to-go",
+    "goal_obstacles": "shrunk",
     "sampler": "ddim",
     "ddim_guide": "input",
 }

@@ -105,6 +105,25 @@ def test_an_obstacle_around_the_goal_is_left_out_of_the_cost_to_go():
     assert field(np.array([0.0, 1.5])) == pytest.approx(1.5, abs=1e-9)
 
 
+@pytest.mark.parametrize(
+    "obstacle, behind",
+    [(Obstacle.circle((0.0, 0.4), 0.2), (0.0, 1.0)), (Obstacle.box((0.3, 0.4), (0.2, 0.2)), (0.8, 1.0))],
+)
+def test_an_obstacle_around_the_goal_shrunk_leaves_the_goal_outside_and_the_way_around_it(obstacle, behind):
+    """The goal lies inside the obstacle's enlargement, beside it (for the box, off its corner):
+    shrunk, the obstacle keeps out of the field all but the goal, and the way from behind it runs
+    around it, longer than the straight line that dropping it gives."""
+    near = ObstacleSchedule([obstacle], 2.0)
+    goal, behind = np.array([0.0, 0.0]), np.array(behind)  # grid points, where the field is exact
+    dropped = DistanceField.around(goal, near, 0.3, 2.0, cells=40)
+    shrunk = DistanceField.around(goal, near, 0.3, 2.0, cells=40, goal_obstacles="shrunk")
+    assert dropped(behind) == pytest.approx(np.linalg.norm(behind), abs=1e-9)
+    assert shrunk(behind) > np.linalg.norm(behind) * 1.05
+    assert shrunk(goal) == pytest.approx(0.0, abs=1e-9)  # the goal itself is outside the shrunk obstacle
+    with pytest.raises(ValueError, match="unknown goal_obstacles 'kept'"):
+        DistanceField.around(goal, near, 0.3, 2.0, goal_obstacles="kept")
+
+
 def _run(env, planner) -> envs.Outcome:
     observation, time_step = env.reset().observation, None
     while time_step is None or not time_step.last():

@@ -54,6 +54,7 @@ SETTING_RULES: dict[str, SettingRule] = {
     "rollout_threads": SettingRule(read_by=()),  # the oracle's numbers do not depend on it
     "selection": SettingRule(added=True),
     "ranking": SettingRule(read_by=_DIFFUSION, added=True),
+    "goal_obstacles": SettingRule(read_by=("oracle", *_DIFFUSION), added=True),
     "sampler": SettingRule(added=True, before="ddpm"),  # resolved first (`methods.with_method_sampler`)
     **{
         setting.name: SettingRule(read_with=("sampler", ("ddim", "distilled")))

@@ -22,6 +22,7 @@ if TYPE_CHECKING:
 
 SELECTIONS = ("value", "unmoved")
 RANKINGS = ("value", "cost-to-go")  # `safediff.planning.ranking`
+GOAL_OBSTACLES = ("dropped", "shrunk")  # `safediff.planning.cost_to_go.DistanceField.around`
 NO_DIFFUSION_LIMIT = 1000  # what bounds the denoising steps' settings without a diffusion model
 UNMOVED_TOLERANCE = 0.02  # m: a plan the safety stages moved less than this is the model's own
 
@@ -93,6 +94,16 @@ class PlannerConfig:
         },
     )
 
+    goal_obstacles: str = field(
+        default="dropped",
+        metadata={
+            "help": "the cost-to-go (the oracle's, and the cost-to-go ranking's) where a static obstacle's enlargement "
+            "holds the goal: dropped, the way runs straight through it; shrunk, enlarged by less so that the goal "
+            "lies just outside it, the way runs around it",
+            "choices": GOAL_OBSTACLES,
+        },
+    )
+
     def __post_init__(self) -> None:
         as_floats(self, "scale", "margin")
 
@@ -123,6 +134,8 @@ class PlannerConfig:
             raise ValueError(f"unknown selection {self.selection!r}; valid selections: {list(SELECTIONS)}")
         if self.ranking not in RANKINGS:
             raise ValueError(f"unknown ranking {self.ranking!r}; valid rankings: {list(RANKINGS)}")
+        if self.goal_obstacles not in GOAL_OBSTACLES:
+            raise ValueError(f"unknown goal_obstacles {self.goal_obstacles!r}; valid: {list(GOAL_OBSTACLES)}")
         check_limits(
             {
                 "batch": (self.batch, 1, 4096),

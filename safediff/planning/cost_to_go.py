@@ -13,7 +13,8 @@ bilinearly:
   goal that ends on one that sees it, at most 2.7 % longer than the true one for the hidden part;
 - inside an enlarged obstacle a step costs `INSIDE` times its length, so the field is finite
   everywhere (a sample that strays inside still knows the way out), and an obstacle whose
-  enlargement holds the goal itself is left out (the goal is reached from inside it).
+  enlargement holds the goal itself is left out (the goal is reached from inside it), or, with
+  `goal_obstacles="shrunk"`, enlarged by less, so that the goal lies just outside it.
 """
 
 from __future__ import annotations
@@ -24,9 +25,11 @@ import numpy as np
 
 from envs import ObstacleSchedule
 from envs.obstacles import shape_distance
+from safediff.planning.config import GOAL_OBSTACLES
 
 CELLS = 100  # grid cells across the arena's width: 0.1 m in the paper's ±5 m arena
 INSIDE = 10.0  # cost of a metre inside an enlarged obstacle, in metres outside
+SHRUNK_SHARE = 0.95  # a shrunk obstacle's enlargement, as a share of the room the goal leaves
 # the 16 steps (1, 0), (1, 1), (2, 1), (1, 2) and their turns: no two along one direction
 STENCIL = np.array([(a, b) for a in range(-2, 3) for b in range(-2, 3) if np.gcd(a, b) == 1])
 
@@ -41,17 +44,35 @@ class DistanceField:
 
     @classmethod
     def around(
-        cls, goal: np.ndarray, schedule: ObstacleSchedule, inflation: float, arena: float, cells: int = CELLS
+        cls,
+        goal: np.ndarray,
+        schedule: ObstacleSchedule,
+        inflation: float,
+        arena: float,
+        cells: int = CELLS,
+        goal_obstacles: str = "dropped",
     ) -> DistanceField:
-        """The field to `goal` around the static obstacles of `schedule`, each enlarged by `inflation` (m)."""
+        """The field to `goal` around the static obstacles of `schedule`, each enlarged by `inflation` (m).
+        An obstacle whose enlargement holds the goal is `goal_obstacles`: "dropped" (the way to the goal
+        runs straight through it), or "shrunk", enlarged by less, so that the goal lies just outside it
+        (the way runs around it, as a robot must go that cannot pass through it; dropped only where the
+        goal lies in the obstacle itself)."""
+        if goal_obstacles not in GOAL_OBSTACLES:
+            raise ValueError(f"unknown goal_obstacles {goal_obstacles!r}; valid: {list(GOAL_OBSTACLES)}")
         goal = np.asarray(goal, dtype=np.float64)
         axis = np.linspace(-arena, arena, cells + 1)
         points = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1)
         static = ~schedule.moving
-        centers, half = schedule.centers[static], schedule.sizes[static] + inflation
-        is_box = schedule.is_box[static]
-        around_goal = shape_distance(goal - centers, half, is_box) < 0
-        centers, half, is_box = centers[~around_goal], half[~around_goal], is_box[~around_goal]
+        centers, sizes, is_box = schedule.centers[static], schedule.sizes[static], schedule.is_box[static]
+        offset = goal - centers
+        holds_goal = shape_distance(offset, sizes + inflation, is_box) < 0
+        kept, enlarged = ~holds_goal, np.full(len(sizes), inflation)
+        if goal_obstacles == "shrunk":
+            # the largest enlargement that leaves the goal outside: a box grows by as much along each axis
+            room = np.where(is_box, (np.abs(offset) - sizes).max(axis=-1), shape_distance(offset, sizes, is_box))
+            kept |= room > 0
+            enlarged = np.where(holds_goal, SHRUNK_SHARE * room, inflation)
+        centers, half, is_box = centers[kept], (sizes + enlarged[:, None])[kept], is_box[kept]
         inside = (shape_distance(points[:, :, None] - centers, half, is_box) < 0).any(axis=-1)
         sees = ~_crosses(points, goal, centers, half, is_box)
         values = np.where(sees, np.linalg.norm(points - goal, axis=-1), np.inf)

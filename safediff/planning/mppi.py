@@ -304,7 +304,9 @@ class OracleMPC(SampledMPC):
             goal = np.asarray(observation["goal"], dtype=np.float64)
             if known is None or known.schedule is not physics.schedule or not np.array_equal(known.goal, goal):
                 threads = self.config.oracle.threads
-                field = DistanceField.around(goal, physics.schedule, self.inflation, self.robot.arena)
+                field = DistanceField.around(
+                    goal, physics.schedule, self.inflation, self.robot.arena, goal_obstacles=self.config.goal_obstacles
+                )
                 known = self.episodes[e] = _Episode(physics.schedule, goal, Rollouts(physics, threads), field)
             found.append((known, physics.snapshot(), physics.data.qacc_warmstart.copy()))
         return found

@@ -107,7 +107,13 @@ class Planner:
         )
         self.first_action = FirstAction(self.robot, inverse, action_normaliser)
         self.ranking = (
-            CostToGoRanking(self.robot, self.normaliser, self.robot.radius + config.margin_for(self.robot), len(seeds))
+            CostToGoRanking(
+                self.robot,
+                self.normaliser,
+                self.robot.radius + config.margin_for(self.robot),
+                len(seeds),
+                config.goal_obstacles,
+            )
             if config.ranking == "cost-to-go"
             else ValueRanking(self.value, self.state_dim)
         )

@@ -38,8 +38,11 @@ class CostToGoRanking:
     step and again when its goal or its static obstacles change; moving obstacles are left to the
     safety stages."""
 
-    def __init__(self, robot: RobotSpec, normaliser: Normaliser, inflation: float, episodes: int):
-        self.robot, self.normaliser, self.inflation = robot, normaliser, inflation
+    def __init__(
+        self, robot: RobotSpec, normaliser: Normaliser, inflation: float, episodes: int, goal_obstacles: str = "dropped"
+    ):
+        """`goal_obstacles`: `DistanceField.around`'s, what the field makes of an obstacle around the goal."""
+        self.robot, self.normaliser, self.inflation, self.goal_obstacles = robot, normaliser, inflation, goal_obstacles
         self.state_dim, self.position = robot.state_dim, list(robot.position_indices)
         self.fields: list[tuple[bytes, DistanceField] | None] = [None] * episodes
 
@@ -60,7 +63,10 @@ class CostToGoRanking:
         if known is None or known[0] != key:
             schedule = schedule_from_observation(observation, self.robot.arena)
             goal = np.asarray(observation["goal"], dtype=np.float64)
-            self.fields[episode] = known = (key, DistanceField.around(goal, schedule, self.inflation, self.robot.arena))
+            field = DistanceField.around(
+                goal, schedule, self.inflation, self.robot.arena, goal_obstacles=self.goal_obstacles
+            )
+            self.fields[episode] = known = (key, field)
         return known[1]
 
     def forget(self, episodes: list[int] | None = None) -> None:
