@@ -169,8 +169,9 @@ class MakeFeasible:
         candidates[..., : self.state_dim] = self.rollout(first, actions)
         if self.inverse is None:
             candidates[:, :-1, self.state_dim :], candidates[:, -1, self.state_dim :] = actions, self.centre
-        evading = self._safe_steps(candidates, step.regions.of(flagged), count)  # (F, M)
-        touching = self._contact_steps(candidates, step.regions.of(flagged), count)
+        regions = step.regions.of(flagged)
+        evading = self._safe_steps(candidates, regions, count)  # (F, M)
+        touching = self._contact_steps(candidates, regions, count)
         escape_rank, plan_rank = evading, lasting
         if contact is not None:
             escape_rank, plan_rank = fallback_rank(evading, touching, horizon), fallback_rank(lasting, contact, horizon)

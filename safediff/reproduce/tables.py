@@ -40,6 +40,16 @@ def beyond_the_paper(planner: PlannerConfig) -> str:
             else []
         ),
         *([f"{planner.feasible.escape_samples} escape samples (feasible)"] if planner.feasible.escape_samples else []),
+        *(
+            ["no safe plan: ranked by the steps out of contact first (feasible)"]
+            if planner.feasible.contact_fallback
+            else []
+        ),
+        *(
+            [f"obstacles around the goal {planner.goal_obstacles} in the cost-to-go"]
+            if planner.goal_obstacles != "dropped"
+            else []
+        ),
     ]
     return f" Beyond the paper's planner: {'; '.join(notes)}." if notes else ""
 
