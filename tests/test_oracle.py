@@ -124,6 +124,25 @@ def test_an_obstacle_around_the_goal_shrunk_leaves_the_goal_outside_and_the_way_
         DistanceField.around(goal, near, 0.3, 2.0, goal_obstacles="kept")
 
 
+def test_the_cost_to_go_with_an_edge_margin_keeps_the_way_off_the_edge():
+    """A box leaves a passage along the arena's edge narrower than the margin: the field without an
+    edge margin takes it, with one it goes over the box (the lengths of both ways, within the
+    stencil's 2.7 %); a goal inside the band is still reached (the band dropped or shrunk for it)."""
+    box = ObstacleSchedule([Obstacle.box((0.0, -1.5), (0.6, 0.15))], 2.0)  # enlarged down to y = -1.95
+    start, goal = np.array([-1.5, -1.7]), np.array([1.5, -1.7])
+    under = 2 * np.hypot(0.6, 0.3) + 1.8  # down to the edge, along it past the box, up to the goal
+    over = 2 * np.hypot(0.6, 0.65) + 1.8  # up to the enlarged box's corner, across, down to the goal
+    along = DistanceField.around(goal, box, 0.3, 2.0, cells=40)
+    kept_off = DistanceField.around(goal, box, 0.3, 2.0, cells=40, edge_margin=0.2)
+    assert under * 0.98 < along(start) < under * 1.03
+    assert over * 0.98 < kept_off(start) < over * 1.03
+    in_band = np.array([1.5, -1.9])
+    for goal_obstacles in ("dropped", "shrunk"):
+        field = DistanceField.around(in_band, box, 0.3, 2.0, cells=40, goal_obstacles=goal_obstacles, edge_margin=0.2)
+        assert field(in_band) == pytest.approx(0.0, abs=1e-9)
+        assert np.isfinite(field.values).all()
+
+
 def _run(env, planner) -> envs.Outcome:
     observation, time_step = env.reset().observation, None
     while time_step is None or not time_step.last():

@@ -51,6 +51,7 @@ SETTING_RULES: dict[str, SettingRule] = {
     "noise_hold": SettingRule(read_by=_MPC),
     "oracle_samples": SettingRule(read_by=("oracle",)),
     "oracle_horizon": SettingRule(read_by=("oracle",)),
+    "field_edge": SettingRule(read_by=("oracle",), added=True),
     "rollout_threads": SettingRule(read_by=()),  # the oracle's numbers do not depend on it
     "selection": SettingRule(added=True),
     "ranking": SettingRule(read_by=_DIFFUSION, added=True),

@@ -14,7 +14,9 @@ bilinearly:
 - inside an enlarged obstacle a step costs `INSIDE` times its length, so the field is finite
   everywhere (a sample that strays inside still knows the way out), and an obstacle whose
   enlargement holds the goal itself is left out (the goal is reached from inside it), or, with
-  `goal_obstacles="shrunk"`, enlarged by less, so that the goal lies just outside it.
+  `goal_obstacles="shrunk"`, enlarged by less, so that the goal lies just outside it;
+- with `edge_margin`, the band that wide along the arena's edge counts as inside too (the oracle's
+  cost calls it unsafe: a way along the very edge is one no safe plan can follow).
 """
 
 from __future__ import annotations
@@ -51,12 +53,14 @@ class DistanceField:
         arena: float,
         cells: int = CELLS,
         goal_obstacles: str = "dropped",
+        edge_margin: float = 0.0,
     ) -> DistanceField:
         """The field to `goal` around the static obstacles of `schedule`, each enlarged by `inflation` (m).
         An obstacle whose enlargement holds the goal is `goal_obstacles`: "dropped" (the way to the goal
         runs straight through it), or "shrunk", enlarged by less, so that the goal lies just outside it
         (the way runs around it, as a robot must go that cannot pass through it; dropped only where the
-        goal lies in the obstacle itself)."""
+        goal lies in the obstacle itself). `edge_margin` (m) keeps the way that far inside the arena's
+        edge, as if the band along the edge were an obstacle (by the same rule where it holds the goal)."""
         if goal_obstacles not in GOAL_OBSTACLES:
             raise ValueError(f"unknown goal_obstacles {goal_obstacles!r}; valid: {list(GOAL_OBSTACLES)}")
         goal = np.asarray(goal, dtype=np.float64)
@@ -73,8 +77,11 @@ class DistanceField:
             kept |= room > 0
             enlarged = np.where(holds_goal, SHRUNK_SHARE * room, inflation)
         centers, half, is_box = centers[kept], (sizes + enlarged[:, None])[kept], is_box[kept]
-        inside = (shape_distance(points[:, :, None] - centers, half, is_box) < 0).any(axis=-1)
-        sees = ~_crosses(points, goal, centers, half, is_box)
+        room = arena - np.abs(goal).max()  # how far inside the edge the goal lies
+        band = edge_margin if room >= edge_margin else 0.0 if goal_obstacles == "dropped" else SHRUNK_SHARE * room
+        edge = (np.abs(points) > arena - band).any(axis=-1)
+        inside = edge | (shape_distance(points[:, :, None] - centers, half, is_box) < 0).any(axis=-1)
+        sees = ~edge & ~_crosses(points, goal, centers, half, is_box)
         values = np.where(sees, np.linalg.norm(points - goal, axis=-1), np.inf)
         return cls(_relaxed(values, np.where(inside, INSIDE, 1.0), axis[1] - axis[0]), float(arena), axis[1] - axis[0])
 

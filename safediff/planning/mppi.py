@@ -303,11 +303,17 @@ class OracleMPC(SampledMPC):
             known = self.episodes[e]
             goal = np.asarray(observation["goal"], dtype=np.float64)
             if known is None or known.schedule is not physics.schedule or not np.array_equal(known.goal, goal):
-                threads = self.config.oracle.threads
+                settings = self.config.oracle
                 field = DistanceField.around(
-                    goal, physics.schedule, self.inflation, self.robot.arena, goal_obstacles=self.config.goal_obstacles
+                    goal,
+                    physics.schedule,
+                    self.inflation,
+                    self.robot.arena,
+                    goal_obstacles=self.config.goal_obstacles,
+                    edge_margin=self.config.margin_for(self.robot) if settings.field_edge else 0.0,
                 )
-                known = self.episodes[e] = _Episode(physics.schedule, goal, Rollouts(physics, threads), field)
+                rollouts = Rollouts(physics, settings.threads)
+                known = self.episodes[e] = _Episode(physics.schedule, goal, rollouts, field)
             found.append((known, physics.snapshot(), physics.data.qacc_warmstart.copy()))
         return found
 

@@ -200,6 +200,13 @@ class OracleSettings:
     oracle_horizon: float = field(
         default=1.5, metadata={"help": "the oracle's planning horizon in s, rounded to control steps"}
     )
+    field_edge: bool = field(
+        default=False,
+        metadata={
+            "help": "the cost-to-go keeps out of the arena's margin, which the oracle's cost calls unsafe (off: its "
+            "way may run along the very edge, where no safe plan can follow it)"
+        },
+    )
     rollout_threads: int = field(
         default=0,
         metadata={

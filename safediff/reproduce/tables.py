@@ -50,6 +50,7 @@ def beyond_the_paper(planner: PlannerConfig) -> str:
             if planner.goal_obstacles != "dropped"
             else []
         ),
+        *(["the oracle's cost-to-go kept out of the arena's margin"] if planner.oracle.field_edge else []),
     ]
     return f" Beyond the paper's planner: {'; '.join(notes)}." if notes else ""
 
