@@ -3,11 +3,12 @@ horizon from an episode of the dynamic scenario, per way of handling the obstacl
 from the schedule at every substep and armed; "ignored": disarmed, contacts off where nothing else
 can touch) and thread count, against as many bare `mj_step` calls on the episode's own model and
 data in one C call (obstacles armed where the episode put them). Then the oracle itself at its
-default settings: the median wall time of one control step per episode (`OracleMPC.act` on
---episodes episodes of the dynamic scenario, their first step, which iterates 4 times, left out),
-per robot and rollout thread count.
+default settings (or --oracle-samples and --oracle-horizon): the median wall time of one control
+step per episode (`OracleMPC.act` on --episodes episodes of the dynamic scenario, their first step,
+which iterates 4 times, left out), per robot and rollout thread count.
 
     python benchmarks/oracle_speed.py [--samples 512] [--repeats 5] [--threads 0 2] [--robots car]
+        [--oracle-samples 32 --oracle-horizon 3]
 """
 
 from __future__ import annotations
@@ -44,10 +45,8 @@ def bare_steps(env, steps: int) -> float:
     return time.perf_counter() - start
 
 
-def oracle_step_seconds(robot: envs.RobotSpec, threads: int, episodes: int, steps: int) -> float:
-    """The median seconds of one oracle control step per episode, over `steps` warm-started steps,
-    on `threads` rollout threads (1: the calling thread)."""
-    config = PlannerConfig(method="oracle").with_settings(rollout_threads=threads)
+def oracle_step_seconds(robot: envs.RobotSpec, config: PlannerConfig, episodes: int, steps: int) -> float:
+    """The median seconds of one oracle control step per episode, over `steps` warm-started steps."""
     environments = [envs.load(robot.name, "dynamic", task_kwargs={"random": 1000 + e}) for e in range(episodes)]
     observations = [environment.reset().observation for environment in environments]
     planner = OracleMPC(robot, config, list(range(episodes)))
@@ -69,6 +68,9 @@ def main() -> None:
     parser.add_argument("--robots", nargs="+", default=["point_mass", "quadrotor2d"])
     parser.add_argument("--episodes", type=int, default=2, help="episodes planned together by the oracle")
     parser.add_argument("--steps", type=int, default=10, help="oracle control steps timed")
+    oracle = PlannerConfig().oracle
+    parser.add_argument("--oracle-samples", type=int, default=oracle.oracle_samples)
+    parser.add_argument("--oracle-horizon", type=float, default=oracle.oracle_horizon, help="s")
     args = parser.parse_args()
     header = f"{'robot':<12} {'obstacles':<9} {'threads':>7} {'seconds':>8} {'us/step':>8}"
     print(header)
@@ -95,9 +97,15 @@ def main() -> None:
     print("-" * len(header))
     for name in args.robots:
         for threads in sorted({max(threads, 1) for threads in args.threads}):  # --threads 0: the calling thread
-            seconds = oracle_step_seconds(envs.robot_spec(name), threads, args.episodes, args.steps)
+            config = PlannerConfig(method="oracle").with_settings(
+                rollout_threads=threads, oracle_samples=args.oracle_samples, oracle_horizon=args.oracle_horizon
+            )
+            seconds = oracle_step_seconds(envs.robot_spec(name), config, args.episodes, args.steps)
             print(f"{name:<12} {threads:>7} {seconds:>23.3f}")
-    print("the oracle at its default settings (PlannerConfig().oracle), --episodes episodes of the dynamic scenario")
+    print(
+        f"the oracle at {args.oracle_samples} samples over {args.oracle_horizon:g} s (the defaults: "
+        f"{oracle.oracle_samples} over {oracle.oracle_horizon:g} s), --episodes episodes of the dynamic scenario"
+    )
 
 
 if __name__ == "__main__":
