@@ -27,9 +27,10 @@ CAPTION_BAND = (20, 20, 20)
 CAPTION_TEXT = (255, 255, 255)
 
 
-def write_video(path: str | Path, frames: Sequence[np.ndarray], fps: float) -> Path:
+def write_video(path: str | Path, frames: Sequence[np.ndarray], fps: float, crf: float | None = None) -> Path:
     """Encode `frames` to `path`, MP4 (H.264) or GIF by its suffix; written to a temporary file
-    first, so a failure leaves no half video."""
+    first, so a failure leaves no half video. `crf`: H.264's constant rate factor, higher for a
+    smaller file (None: mediapy's default)."""
     import mediapy  # here, not at the top: it takes most of a second to import
 
     path = Path(path)
@@ -37,7 +38,10 @@ def write_video(path: str | Path, frames: Sequence[np.ndarray], fps: float) -> P
         raise ValueError("no frames to write")
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
     codec = "gif" if path.suffix.lower() == ".gif" else "h264"
-    return write_atomically(path, lambda partial: mediapy.write_video(partial, list(frames), fps=fps, codec=codec))
+    quality = {} if crf is None or codec == "gif" else {"crf": crf}
+    return write_atomically(
+        path, lambda partial: mediapy.write_video(partial, list(frames), fps=fps, codec=codec, **quality)
+    )
 
 
 def read(path: str | Path) -> np.ndarray:

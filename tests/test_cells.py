@@ -216,7 +216,7 @@ def test_reproduce_check_says_the_committed_results_are_complete_and_lists_what_
     gone.unlink()
     assert main(_command(committed_copy, "--check")) == 1
     out = capsys.readouterr().out
-    assert f"cell {gone.stem} would run: no file" in out and "the tables were not compared" in out
+    assert f"cell {gone.stem} would run: no file" in out and "the tables and failure videos were not compared" in out
     shutil.copy(RESULTS / "runs" / gone.name, gone)
     (committed_copy / "safety.md").write_text("edited\n")
     assert main(_command(committed_copy, "--check")) == 1
@@ -227,5 +227,10 @@ def test_reproduce_check_says_the_committed_results_are_complete_and_lists_what_
     shutil.copy(gone, stray)
     assert main(_command(committed_copy, "--check")) == 1
     assert f"cell file {stray} is read by no table or figure of this reproduce" in capsys.readouterr().out
+    stray.unlink()
+    failure = next((committed_copy / "videos" / "failures").glob(f"{gone.stem}-seed*.mp4"))
+    failure.unlink()
+    assert main(_command(committed_copy, "--check")) == 1
+    assert f"video {failure} would be recorded" in capsys.readouterr().out
     assert main(_command(committed_copy, "--check", "--overwrite")) == 2
     assert "--check runs and writes nothing: leave out --overwrite and --ray" in capsys.readouterr().err

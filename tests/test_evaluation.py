@@ -134,9 +134,11 @@ def test_reproduce_writes_the_table_and_figures_and_keeps_finished_cells(smoke_m
         "fig1_scale_and_batch.png",
         "index.html",
     ]
-    videos = written[5:-1]
+    videos = [p for p in written if p.parent == tmp_path / "videos"]
     assert [p.name.split("-")[2] for p in videos] == list(SAFETY_METHODS)  # one per method, named after its cell
-    assert all(p.parent == tmp_path / "videos" and p.suffix == ".mp4" for p in videos)
+    assert all(p.suffix == ".mp4" for p in written[5:-1])
+    failures = [p for p in written if p.parent == tmp_path / "videos" / "failures"]
+    assert len(videos) + len(failures) == len(written) - 6
     table = (tmp_path / "table_iii.md").read_text()
     assert "fewer than the protocol's 100" in table and table.count("| point_mass |") == 4 and "| 0.99 |" in table
     assert re.search(r"\| \d\.\d\d \[\d\.\d\d, \d\.\d\d\] \|", table)  # every success rate with its interval
@@ -155,9 +157,21 @@ def test_reproduce_writes_the_table_and_figures_and_keeps_finished_cells(smoke_m
         len(runs) == 4 + 4 + 3 + 8 + 1 + 3
     )  # Table III twice (two selections); Fig. 2, the safety table and Fig. 1, less the cells shared with those before
     assert "selection unmoved" in (tmp_path / "table_iii_unmoved.md").read_text()
-    stamps = {p: p.stat().st_mtime_ns for p in [*runs, *videos]}
+    page = (tmp_path / "index.html").read_text()
+    shown = set()
+    for cell in runs:  # the first episode of each way its episodes failed, linked beside the cell
+        first = {}
+        for episode in json.loads(cell.read_text())["per_episode"]:
+            if episode["outcome"] != "success":
+                first.setdefault(episode["outcome"], episode["seed"])
+        for outcome, seed in first.items():
+            video = tmp_path / "videos" / "failures" / f"{cell.stem}-seed{seed}.mp4"
+            assert video in failures and f"href='videos/failures/{video.name}'>{outcome}, seed {seed}" in page
+            shown.add(video)
+    assert shown == set(failures) and failures  # the smoke models' short episodes time out
+    stamps = {p: p.stat().st_mtime_ns for p in [*runs, *videos, *failures]}
     reproduce(config, tmp_path, checkpoints, CONFIG, progress=False)
-    assert {p: p.stat().st_mtime_ns for p in [*runs, *videos]} == stamps  # no cell run, no video recorded again
+    assert {p: p.stat().st_mtime_ns for p in [*runs, *videos, *failures]} == stamps  # nothing run or recorded again
     saved = json.loads(runs[0].read_text())
     assert (
         saved["episodes"] == 1

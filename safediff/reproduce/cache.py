@@ -157,6 +157,15 @@ class Reproduction:
             self._layouts_by_digest[digest] = layouts
         return self._layouts[found]
 
+    def episode_options(self, cell: Cell, seed: int) -> dict:
+        """What the cell's episode `seed` runs on besides its seed, as `evaluation.videos.record` takes
+        it: its fixed layout (None: drawn by the seed) and the simulated robot's mismatch."""
+        layouts = self._layouts_by_digest.get(cell.layouts)
+        return {
+            "layout": None if layouts is None else layouts[seed],  # episode e is seed e, on layout e
+            "perturb": envs.Perturbation.from_mapping(dict(cell.perturb)),
+        }
+
     def cell(self, request: Request) -> dict:
         """The cell's summary: read back from its file, else evaluated here and written."""
         return self.cells([request])[0]

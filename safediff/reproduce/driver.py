@@ -21,7 +21,8 @@ folder would evaluate and which of its tables it would change.
   and dynamic, with projection, next to the paper's numbers.
 - Fig. 1: success and mean timesteps over guidance scale s x batch size B, empty, w/ ID.
 - Fig. 2: collisions and success, Diffuser vs projection, static and dynamic, w/ ID.
-- Rollouts: one video per robot and method (the first episode of its dynamic cell), and
+- Rollouts: one video per robot and method (the first episode of its dynamic cell), one per
+  cell and way of failing (its first collision, exit and time-out, `videos/failures/`), and
   `index.html`, the page that shows everything (`safediff.reproduce.report`).
 - Safety: every method (the Diffuser baseline, the paper's projection, SafeDiffuser's barrier,
   the feasible projection, MPPI on the learned forward model, and the oracle MPC on the true
@@ -274,6 +275,7 @@ def reproduce(
     if sweep_robots(config):
         written.append(figure_1(reproduction, config, figure1))
     videos = rollout_videos(reproduction, config, out / "videos") if config.videos else []
+    failures = failure_videos(reproduction, config, out / FAILURE_VIDEOS) if config.videos else {}
     pictures = {
         "Fig. 2: Diffuser vs projection": figure2,
         "Robustness: success under model mismatch": robustness,
@@ -291,9 +293,10 @@ def reproduce(
         {title: out / name for name, (title, _) in tables.items()},
         {title: path for title, path in pictures.items() if path in written},
         videos,
-        sorted(reproduction.runs.glob("*.json")),
+        {path: failures.get(path.stem, []) for path in sorted(reproduction.runs.glob("*.json"))},
     )
-    return [*written, *(video.path for video in videos), page]
+    failed = [video.path for cell in failures.values() for video in cell]
+    return [*written, *(video.path for video in videos), *failed, page]
 
 
 def check(
@@ -330,7 +333,11 @@ def check(
             if not path.exists():
                 problems.append(f"video {path} would be recorded")
     if any(problem.startswith("cell ") for problem in problems):
-        return [*problems, "the tables were not compared: they need the missing cells"]
+        return [*problems, "the tables and failure videos were not compared: they need the missing cells"]
+    if config.videos:
+        for cell, _, episode in _failures(reproduction, config):
+            if _recorded(out / FAILURE_VIDEOS, cell, episode["seed"]) is None:
+                problems.append(f"video {_failure_path(out / FAILURE_VIDEOS, cell, episode['seed'])} would be recorded")
     for name, (_, render) in _tables(config).items():
         path = out / name
         if not path.is_file() or path.read_text() != render(reproduction):
@@ -342,6 +349,11 @@ def video_requests(config: ReproduceConfig) -> list[Request]:
     """One cell per robot and method whose first episode (seed 0, dynamic) the report shows."""
     methods = config.safety_methods or FIGURE_2_METHODS
     return [Request(robot, "dynamic", method=m, episodes=config.episodes) for robot in config.robots for m in methods]
+
+
+FAILURE_VIDEOS = "videos/failures"  # in the reproduce folder
+FAILURE_VIDEO_SIZE = (320, 240)  # pixels: one video per cell and way of failing, linked from the page
+FAILURE_VIDEO_CRF = 36  # H.264 rate factor: a seventh of the default bytes, the obstacles and plans still clear
 
 
 def _video_path(folder: Path, cell: Cell) -> Path:
@@ -361,6 +373,79 @@ def rollout_videos(reproduction: Reproduction, config: ReproduceConfig, folder: 
         episode = reproduction.cell(request)["per_episode"][0]
         ending = f"{episode['outcome']} after {episode['steps']} steps"
         videos.append(report.Video(path, f"{request.robot}, dynamic, {request.method}: seed 0, {ending}"))
+    return videos
+
+
+def first_failures(summary: dict) -> list[dict]:
+    """The first episode of each way the cell's episodes failed (collision, out of bounds, time-out),
+    in the order they first fail: what its failure videos show."""
+    first: dict[str, dict] = {}
+    for episode in summary["per_episode"]:
+        if episode["outcome"] != envs.Outcome.SUCCESS.value:
+            first.setdefault(episode["outcome"], episode)
+    return list(first.values())
+
+
+def _failure_path(folder: Path, cell: Cell, seed: int, alone: str | None = None) -> Path:
+    """Named after the cell and the episode, so a video already there is the same and is kept; `alone`:
+    how the episode ended when the video ran it on its own, where that is not how it ended in the cell."""
+    return folder / f"{cell.name}-seed{seed}{'' if alone is None else f'-alone-{alone}'}.mp4"
+
+
+def _recorded(folder: Path, cell: Cell, seed: int) -> Path | None:
+    """The video of the cell's episode `seed` already there, if any."""
+    endings = (None, *(outcome.value for outcome in envs.Outcome), "stopped")
+    return next((p for p in (_failure_path(folder, cell, seed, e) for e in endings) if p.exists()), None)
+
+
+def _failures(reproduction: Reproduction, config: ReproduceConfig) -> list[tuple[Cell, Models, dict]]:
+    """Every cell of the reproduction once, with each of its first failing episodes; the cells are read
+    (or run, where missing)."""
+    found, seen = [], set()
+    for request in requests(config):
+        cell, models = reproduction.resolve(request)
+        if cell.name not in seen:
+            seen.add(cell.name)
+            found += [(cell, models, episode) for episode in first_failures(reproduction.cell(request))]
+    return found
+
+
+def failure_videos(reproduction: Reproduction, config: ReproduceConfig, folder: Path) -> dict[str, list[report.Video]]:
+    """By cell name, a video of the first episode of each way the cell's episodes failed, recorded where
+    missing (smaller than the rollouts': there are many). The video runs the episode again alone; where
+    it ends otherwise than the cell's episode did (a batch's arithmetic is not one episode's, bit for
+    bit), its name and caption say how, and a warning too."""
+    failures = _failures(reproduction, config)
+    missing = [f for f in failures if _recorded(folder, f[0], f[2]["seed"]) is None]
+    videos: dict[str, list[report.Video]] = {}
+    with tqdm(total=len(missing), desc="failure videos", unit="video", disable=not reproduction.progress) as bar:
+        for cell, models, episode in failures:
+            seed = episode["seed"]
+            path = _recorded(folder, cell, seed)
+            if path is None:
+                frames, outcome = record(
+                    models,
+                    cell.planner,
+                    cell.scenario,
+                    seed,
+                    *FAILURE_VIDEO_SIZE,
+                    max_steps=config.max_steps,
+                    **reproduction.episode_options(cell, seed),
+                )
+                ended = "stopped" if outcome is None else outcome.value
+                path = _failure_path(folder, cell, seed, None if ended == episode["outcome"] else ended)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                write_video(path, frames, 1 / models.robot.control_timestep, crf=FAILURE_VIDEO_CRF)
+                if ended != episode["outcome"]:
+                    tqdm.write(
+                        f"warning: {path.name} ends in {ended}, where the cell's episode {seed} ended in "
+                        f"{episode['outcome']} (run alone, not in its batch)"
+                    )
+                bar.update()
+            caption = f"{episode['outcome']}, seed {seed}, step {episode['steps']}"
+            if "-alone-" in path.name:
+                caption += f" (the video, run alone, ends in {path.stem.rsplit('-alone-', 1)[1]})"
+            videos.setdefault(cell.name, []).append(report.Video(path, caption))
     return videos
 
 

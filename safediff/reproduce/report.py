@@ -1,6 +1,6 @@
 """`<out>/index.html`: a reproduction on one page, offline (no script, style or font from
 elsewhere): the settings, Table III, the safety table, the figures, and one rollout video per
-robot and method, next to links to every cell's JSON.
+robot and method, next to links to every cell's JSON and to the videos of its failures.
 
 The page checks itself in the browser: a short inline script waits for every image and video
 and writes what failed to load into the banner at the top (`#media-check`), so a folder that
@@ -86,9 +86,10 @@ def write(
     tables: dict[str, Path],
     figures: dict[str, Path],
     videos: list[Video],
-    cells: list[Path],
+    cells: dict[Path, list[Video]],
 ) -> Path:
-    """The page at `out/index.html`; every path is written relative to `out`."""
+    """The page at `out/index.html`; every path is written relative to `out`. `cells`: every cell's
+    file, with the videos of its failures (linked, not shown: there are many)."""
 
     def link(path: Path) -> str:
         return html.escape(path.relative_to(out).as_posix(), quote=True)
@@ -112,9 +113,18 @@ def write(
             for v in videos
         )
         sections.append("</div>")
+
+    def failures(found: list[Video]) -> str:
+        listed = ", ".join(f"<a href='{link(v.path)}'>{html.escape(v.caption)}</a>" for v in found)
+        return f"; failures: {listed}" if found else ""
+
     sections.append(
-        "<h2>Cells</h2>\n<p>One JSON per evaluated configuration, with everything that produced it.</p>\n<ul>"
-        + "".join(f"<li><a href='{link(path)}'>{html.escape(path.name)}</a></li>" for path in cells)
+        "<h2>Cells</h2>\n<p>One JSON per evaluated configuration, with everything that produced it, and a "
+        "video of the first episode of each way its episodes failed.</p>\n<ul>"
+        + "".join(
+            f"<li><a href='{link(path)}'>{html.escape(path.name)}</a>{failures(found)}</li>"
+            for path, found in cells.items()
+        )
         + "</ul>"
     )
     page = (
