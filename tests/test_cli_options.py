@@ -16,6 +16,7 @@ OTHER_TEXT = {
     "selection": "unmoved",
     "ranking": "cost-to-go",
     "goal_obstacles": "shrunk",
+    "guide_by": "cost-to-go",
     "sampler": "ddim",
     "ddim_guide": "input",
 }

@@ -12,6 +12,7 @@ from envs import Obstacle, ObstacleSchedule
 from safediff.models.normaliser import Normaliser
 from safediff.planning import Planner, PlannerConfig
 from safediff.planning.cost_to_go import INSIDE, DistanceField, bilinear
+from safediff.planning.guidance import CostToGoValue
 from safediff.planning.ranking import CostToGoRanking
 from safediff.planning.regions import schedule_from_observation
 from safediff.planning.step import ControlStep
@@ -77,12 +78,12 @@ def test_episodes_ranked_together_score_as_each_alone():
 def test_the_field_is_built_once_an_episode_and_again_for_a_new_goal_or_a_new_static_obstacle():
     ranking = CostToGoRanking(ROBOT, NORMALISER, INFLATION, 1)
     moving = Obstacle.box((2.0, -2.0), (0.4, 0.4), velocity=(0.5, 0.0))
-    first = ranking._field(0, _observation([3.0, 0.0], [WALL, moving]))
+    first = ranking.field(0, _observation([3.0, 0.0], [WALL, moving]))
     moved = replace(moving, center=(2.5, -2.0))
-    assert ranking._field(0, _observation([3.0, 0.0], [WALL, moved])) is first  # moving obstacles are the stages'
-    assert ranking._field(0, _observation([3.0, 1.0], [WALL, moved])) is not first
-    second = ranking._field(0, _observation([3.0, 1.0], [WALL, Obstacle.circle((-2.0, 2.0), 0.3)]))
-    assert ranking._field(0, _observation([3.0, 1.0], [WALL])) is not second
+    assert ranking.field(0, _observation([3.0, 0.0], [WALL, moved])) is first  # moving obstacles are the stages'
+    assert ranking.field(0, _observation([3.0, 1.0], [WALL, moved])) is not first
+    second = ranking.field(0, _observation([3.0, 1.0], [WALL, Obstacle.circle((-2.0, 2.0), 0.3)]))
+    assert ranking.field(0, _observation([3.0, 1.0], [WALL])) is not second
     ranking.forget([0])
     assert ranking.fields == [None]
 
@@ -112,3 +113,36 @@ def test_the_planner_executes_the_safe_plan_of_least_cost_to_go(smoke_models, me
         assert last.values[0, last.chosen[0]] == last.values[0][safe].max()
     planner.reset()
     assert planner.ranking.fields == [None]
+
+
+def _climbed(paths: np.ndarray, goal, obstacles: list[Obstacle]) -> tuple[torch.Tensor, torch.Tensor]:
+    """`CostToGoValue` of plans along `paths` (N, H, 2) of one episode, and its gradient in their positions (m)."""
+    field = CostToGoRanking(ROBOT, NORMALISER, INFLATION, 1).field(0, _observation(goal, obstacles))
+    step = replace(_step([0], len(paths)), fields=torch.as_tensor(field.values[None], dtype=torch.float32))
+    value = CostToGoValue(ROBOT, NORMALISER, field.cell)
+    plans = _plans(paths).requires_grad_(True)
+    score = value(plans, step.goals, torch.zeros(len(paths), dtype=torch.long), step)
+    (gradient,) = torch.autograd.grad(score.sum(), plans)
+    bounds = torch.tensor([ROBOT.state[i].bound for i in ROBOT.position_indices])
+    return score.detach(), gradient[..., list(ROBOT.position_indices)] / bounds  # per metre
+
+
+def test_the_cost_to_go_value_is_the_value_models_target_where_the_goal_is_in_sight():
+    """Minus the RMS distance to the goal over the plan, in arena units (what `trainer.Value` fits)."""
+    goal, paths = np.array([3.0, -1.0]), np.stack([np.linspace([-2.0, 2.0], [1.0, 0.5], 5), np.full((5, 2), 0.7)])
+    score, _ = _climbed(paths, goal, [])
+    target = -np.sqrt(((paths - goal) ** 2).sum(-1).mean(-1)) / ROBOT.arena
+    np.testing.assert_allclose(score.numpy(), target, atol=0.02 * 0.1 / ROBOT.arena)  # 2 % of a 0.1 m cell
+
+
+def test_guidance_by_the_cost_to_go_climbs_towards_the_gap_in_a_wall():
+    """A plan held behind a wall, level with the goal on its far side: the learned value's target climbs
+    straight through the wall, the cost-to-go's along it to the gap at its top end."""
+    wall = [Obstacle.box((0.0, -1.5), (0.3, 3.5)), Obstacle.box((0.0, 4.2), (0.3, 0.8))]  # a gap at y 2-3.4
+    goal, paths = np.array([3.0, 0.0]), np.full((1, 6, 2), [-1.5, 0.0])
+    _, open_gradient = _climbed(paths, goal, [])
+    _, gradient = _climbed(paths, goal, wall)
+    # straight at the goal, but for the bilinear lookup's one-sided slope across a cell: cell / (2 distance)
+    cell, distance = 2 * ROBOT.arena / 100, 4.5
+    assert abs(open_gradient[0, :, 1].sum()) < cell / distance * abs(open_gradient[0, :, 0].sum())
+    assert gradient[0, :, 1].sum() > abs(gradient[0, :, 0].sum())  # more up, towards the gap, than ahead

@@ -197,3 +197,14 @@ def test_the_distilled_sampler_needs_a_distilled_model_of_these_models_and_this_
         ValueError, match=r"learned another sampler than this configuration's: scale 100.0 \(asked: 50.0\)"
     ):
         Planner(models, config.with_settings(scale=50.0))
+
+
+def test_guidance_by_the_cost_to_go_is_refused_with_the_distilled_sampler_and_guides_a_ddpm_one(smoke_models):
+    models = smoke_models["states"]
+    config = PlannerConfig(method="feasible").with_settings(sampler="distilled", guide_by="cost-to-go")
+    with pytest.raises(ValueError, match="the distilled sampler takes no guidance: pass --sampler ddpm"):
+        Planner(models, config)
+    planner = Planner(models, config.with_settings(sampler="ddpm"))
+    env = envs.load("point_mass", "static", task_kwargs={"random": 0})
+    planner.act([env.reset().observation])
+    assert planner.guidance.cost_to_go is not None and "guide" in planner.last.timings

@@ -56,6 +56,7 @@ SETTING_RULES: dict[str, SettingRule] = {
     "selection": SettingRule(added=True),
     "ranking": SettingRule(read_by=_DIFFUSION, added=True),
     "goal_obstacles": SettingRule(read_by=("oracle", *_DIFFUSION), added=True),
+    "guide_by": SettingRule(read_by=_DIFFUSION, added=True),
     "sampler": SettingRule(added=True, before="ddpm"),  # resolved first (`methods.with_method_sampler`)
     **{
         setting.name: SettingRule(read_with=("sampler", ("ddim", "distilled")))

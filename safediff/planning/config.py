@@ -23,6 +23,7 @@ if TYPE_CHECKING:
 SELECTIONS = ("value", "unmoved")
 RANKINGS = ("value", "cost-to-go")  # `safediff.planning.ranking`
 GOAL_OBSTACLES = ("dropped", "shrunk")  # `safediff.planning.cost_to_go.DistanceField.around`
+GUIDANCE_TARGETS = ("value", "cost-to-go")  # what the guidance climbs (`safediff.planning.guidance`)
 NO_DIFFUSION_LIMIT = 1000  # what bounds the denoising steps' settings without a diffusion model
 UNMOVED_TOLERANCE = 0.02  # m: a plan the safety stages moved less than this is the model's own
 
@@ -104,6 +105,16 @@ class PlannerConfig:
         },
     )
 
+    guide_by: str = field(
+        default="value",
+        metadata={
+            "help": "what the guidance climbs, value: the value model's gradient (the paper's); cost-to-go: the "
+            "value's own target with the shortest-path length to the goal around the observed static obstacles in "
+            "place of the straight line, exact (docs/planner.md; a guided sampler only, ddpm or ddim)",
+            "choices": GUIDANCE_TARGETS,
+        },
+    )
+
     def __post_init__(self) -> None:
         as_floats(self, "scale", "margin")
 
@@ -134,6 +145,8 @@ class PlannerConfig:
             raise ValueError(f"unknown selection {self.selection!r}; valid selections: {list(SELECTIONS)}")
         if self.ranking not in RANKINGS:
             raise ValueError(f"unknown ranking {self.ranking!r}; valid rankings: {list(RANKINGS)}")
+        if self.guide_by not in GUIDANCE_TARGETS:
+            raise ValueError(f"unknown guide_by {self.guide_by!r}; valid: {list(GUIDANCE_TARGETS)}")
         if self.goal_obstacles not in GOAL_OBSTACLES:
             raise ValueError(f"unknown goal_obstacles {self.goal_obstacles!r}; valid: {list(GOAL_OBSTACLES)}")
         check_limits(

@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from envs import ObstacleSchedule
 from envs.obstacles import shape_distance
@@ -99,6 +100,20 @@ def bilinear(values: np.ndarray, points: np.ndarray, arena: float, cell: float) 
     u, v = np.moveaxis(scaled - low, -1, 0)
     i, j = np.moveaxis(low, -1, 0)
     e = np.arange(len(values)).reshape((-1,) + (1,) * (i.ndim - 1))
+    f = values
+    return (1 - u) * ((1 - v) * f[e, i, j] + v * f[e, i, j + 1]) + u * (
+        (1 - v) * f[e, i + 1, j] + v * f[e, i + 1, j + 1]
+    )
+
+
+def bilinear_torch(values: torch.Tensor, points: torch.Tensor, arena: float, cell: float) -> torch.Tensor:
+    """`bilinear` in torch, differentiable in `points` (E, N, 2): the guidance climbs the field."""
+    last = values.shape[1] - 1
+    scaled = ((points + arena) / cell).clamp(0, last)
+    low = scaled.detach().floor().clamp(max=last - 1).long()
+    u, v = (scaled - low).unbind(-1)
+    i, j = low.unbind(-1)
+    e = torch.arange(len(values), device=values.device)[:, None]
     f = values
     return (1 - u) * ((1 - v) * f[e, i, j] + v * f[e, i, j + 1]) + u * (
         (1 - v) * f[e, i + 1, j] + v * f[e, i + 1, j + 1]

@@ -1,13 +1,36 @@
-"""Value guidance (paper eq. 18): the posterior mean moved up the value model's gradient."""
+"""Value guidance (paper eq. 18): the posterior mean moved up the value model's gradient, or up that
+of the value's own target computed from the cost-to-go (`CostToGoValue`)."""
 
 from __future__ import annotations
 
 import torch
 
+from envs import RobotSpec
+from safediff.models.normaliser import Normaliser
 from safediff.models.schedule import NoiseSchedule
+from safediff.planning.cost_to_go import bilinear_torch
 from safediff.planning.config import PlannerConfig
 from safediff.planning.samplers import Jump
 from safediff.planning.step import ControlStep
+
+
+class CostToGoValue:
+    """The value model's own target (`training.trainer.Value`: minus the RMS distance to the goal over
+    the plan, in arena units) with the shortest-path length around the observed static obstacles
+    (`step.fields`) in place of the straight line. Where the goal is in sight the two agree; behind an
+    obstacle this one climbs towards the way around it, which the learned value, fitted to random data
+    with no obstacle, does not know. Differentiable in the plans (bilinear in the field)."""
+
+    def __init__(self, robot: RobotSpec, normaliser: Normaliser, cell: float):
+        self.robot, self.normaliser, self.cell = robot, normaliser, cell
+        self.position = list(robot.position_indices)
+
+    def __call__(self, states: torch.Tensor, goals: torch.Tensor, steps: torch.Tensor, step: ControlStep):
+        """(E*B,) for plans' normalised states (E*B, H, S) (`goals` and `steps`: the value model's, unused)."""
+        metres = self.normaliser.unnormalise(states, "state")[..., self.position]
+        points = metres.reshape(step.count, -1, 2)
+        lengths = bilinear_torch(step.fields, points, self.robot.arena, self.cell).reshape(metres.shape[:2])
+        return -(lengths**2).mean(dim=-1).clamp(min=1e-12).sqrt() / self.robot.arena
 
 
 class ValueGuidance:
@@ -18,9 +41,17 @@ class ValueGuidance:
     U-Net then denoises the guided plans (classifier guidance on x_k)."""
 
     def __init__(
-        self, value: torch.nn.Module, state_dim: int, config: PlannerConfig, schedule: NoiseSchedule, unguided_last: int
+        self,
+        value: torch.nn.Module,
+        state_dim: int,
+        config: PlannerConfig,
+        schedule: NoiseSchedule,
+        unguided_last: int,
+        cost_to_go: CostToGoValue | None = None,
     ):
+        """`cost_to_go`: climbed instead of `value` where given (`PlannerConfig.guide_by`)."""
         self.value, self.state_dim, self.config, self.unguided_last = value, state_dim, config, unguided_last
+        self.cost_to_go = cost_to_go
         self.log_variances = schedule.posterior_log_variance
 
     def active(self, remaining: int) -> bool:
@@ -36,9 +67,13 @@ class ValueGuidance:
             # The planner runs in inference mode; its tensors are cloned into ones autograd may record.
             with torch.inference_mode(False), torch.enable_grad():
                 point = mean.clone().requires_grad_(True)
-                (gradient,) = torch.autograd.grad(
-                    self.value(point[..., : self.state_dim], step.goals.clone(), steps.clone()).sum(), point
+                states, goals = point[..., : self.state_dim], step.goals.clone()
+                score = (
+                    self.value(states, goals, steps.clone())
+                    if self.cost_to_go is None
+                    else self.cost_to_go(states, goals, steps, step)
                 )
+                (gradient,) = torch.autograd.grad(score.sum(), point)
             if self.config.scale_by_variance:
                 gradient = gradient * log_variance.exp()
             mean = mean + self.config.scale * gradient

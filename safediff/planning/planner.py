@@ -25,7 +25,8 @@ from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import Denoiser, EpisodeNoise, WarmStart
 from safediff.planning.distillation import AtLevel, teacher_fingerprint, teacher_settings
 from safediff.planning.feasibility import RescaledActions, Rollout
-from safediff.planning.guidance import ValueGuidance
+from safediff.planning.cost_to_go import CELLS
+from safediff.planning.guidance import CostToGoValue, ValueGuidance
 from safediff.planning.methods import diffusion_method, with_method_sampler
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
 from safediff.planning.ranking import CostToGoRanking, ValueRanking
@@ -91,7 +92,29 @@ class Planner:
             else None
         )
         self.denoiser = Denoiser(self.unet, self.sampler, student)
-        self.guidance = ValueGuidance(self.value, self.state_dim, config, self.schedule, unguided_last)
+        if config.guide_by == "cost-to-go" and distilled:
+            raise ValueError(
+                "guide_by 'cost-to-go' guides the denoising passes, and the distilled sampler takes no guidance: "
+                "pass --sampler ddpm or --sampler ddim with it"
+            )
+        # The cost-to-go fields, built once per episode and goal, for the ranking and the guidance that read them.
+        self.cost_to_go = (
+            CostToGoRanking(
+                self.robot,
+                self.normaliser,
+                self.robot.radius + config.margin_for(self.robot),
+                len(seeds),
+                config.goal_obstacles,
+            )
+            if "cost-to-go" in (config.ranking, config.guide_by)
+            else None
+        )
+        climbed = (
+            CostToGoValue(self.robot, self.normaliser, 2 * self.robot.arena / CELLS)
+            if config.guide_by == "cost-to-go"
+            else None
+        )
+        self.guidance = ValueGuidance(self.value, self.state_dim, config, self.schedule, unguided_last, climbed)
         action_set = ActionSetProjection(self.robot, action_normaliser)
         projection = ProjectPositions(
             self.robot,
@@ -106,17 +129,7 @@ class Planner:
             StageParts(self.robot, config, self.normaliser, action_normaliser, inverse, action_set, projection, rollout)
         )
         self.first_action = FirstAction(self.robot, inverse, action_normaliser)
-        self.ranking = (
-            CostToGoRanking(
-                self.robot,
-                self.normaliser,
-                self.robot.radius + config.margin_for(self.robot),
-                len(seeds),
-                config.goal_obstacles,
-            )
-            if config.ranking == "cost-to-go"
-            else ValueRanking(self.value, self.state_dim)
-        )
+        self.ranking = self.cost_to_go if config.ranking == "cost-to-go" else ValueRanking(self.value, self.state_dim)
         self.position = list(self.robot.position_indices)
         self.last: PlanRecord | None = None
 
@@ -173,6 +186,10 @@ class Planner:
         )
         targets = np.stack([o["goal"] for o in observations])
         goals = torch.as_tensor(targets * self.goal_scale, dtype=torch.float32, device=self.device)
+        fields = None
+        if self.config.guide_by == "cost-to-go":
+            grids = np.stack([self.cost_to_go.field(e, o).values for e, o in zip(episodes, observations)])
+            fields = torch.as_tensor(grids, dtype=torch.float32, device=self.device)
         return ControlStep(
             episodes,
             batch,
@@ -182,6 +199,7 @@ class Planner:
                 self.robot, observations, self.models.horizon, self.config.margin_for(self.robot), self.device
             ),
             torch.as_tensor(targets, dtype=torch.float32, device=self.device),
+            fields,
         )
 
     @torch.inference_mode()  # no autograd bookkeeping but in the guidance, which turns it back on
@@ -244,6 +262,8 @@ class Planner:
         """Forget the warm-start plans and what the ranking kept (a new episode)."""
         self.warm_start.forget(episodes)
         self.ranking.forget(episodes)
+        if self.cost_to_go is not None:
+            self.cost_to_go.forget(episodes)
 
     # --- the record of a control step --------------------------------------------------------
 

@@ -47,13 +47,13 @@ class CostToGoRanking:
         self.fields: list[tuple[bytes, DistanceField] | None] = [None] * episodes
 
     def __call__(self, x: torch.Tensor, step: ControlStep, observations: list) -> torch.Tensor:
-        fields = [self._field(e, o) for e, o in zip(step.episodes, observations)]
+        fields = [self.field(e, o) for e, o in zip(step.episodes, observations)]
         positions = self.normaliser.unnormalise(x[..., : self.state_dim].double(), "state")[..., self.position]
         points = positions.cpu().numpy().reshape(step.count, -1, 2)  # (E, B*H, 2)
         lengths = bilinear(np.stack([f.values for f in fields]), points, self.robot.arena, fields[0].cell)
         return -torch.as_tensor(lengths.reshape(step.count, step.batch, -1).mean(axis=-1), device=x.device)
 
-    def _field(self, episode: int, observation) -> DistanceField:
+    def field(self, episode: int, observation) -> DistanceField:
         """The episode's field, built again only when the goal or the static obstacles differ from those
         it was built for (read off the observation: nothing is built at a step that keeps them)."""
         still = (observation["obstacle_mask"] > 0) & np.all(observation["obstacle_velocity"] == 0, axis=-1)

@@ -51,6 +51,7 @@ def beyond_the_paper(planner: PlannerConfig) -> str:
             else []
         ),
         *(["the oracle's cost-to-go kept out of the arena's margin"] if planner.oracle.field_edge else []),
+        *(["guided by the cost-to-go, not by the value model"] if planner.guide_by != "value" else []),
     ]
     return f" Beyond the paper's planner: {'; '.join(notes)}." if notes else ""
 
