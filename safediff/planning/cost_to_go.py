@@ -93,27 +93,24 @@ class DistanceField:
 
 def bilinear(values: np.ndarray, points: np.ndarray, arena: float, cell: float) -> np.ndarray:
     """E fields of one grid at once: field e of `values` (E, G, G) at its `points` (E, ..., 2), bilinear
-    between grid points; outside the arena, at its edge."""
-    last = values.shape[1] - 1
-    scaled = np.clip((np.asarray(points, dtype=np.float64) + arena) / cell, 0, last)
-    low = np.minimum(np.floor(scaled).astype(int), last - 1)
-    u, v = np.moveaxis(scaled - low, -1, 0)
-    i, j = np.moveaxis(low, -1, 0)
-    e = np.arange(len(values)).reshape((-1,) + (1,) * (i.ndim - 1))
-    f = values
-    return (1 - u) * ((1 - v) * f[e, i, j] + v * f[e, i, j + 1]) + u * (
-        (1 - v) * f[e, i + 1, j] + v * f[e, i + 1, j + 1]
+    between grid points; outside the arena, at its edge. In float64 (`bilinear_torch`'s arithmetic)."""
+    found = bilinear_torch(
+        torch.as_tensor(np.asarray(values, dtype=np.float64)),
+        torch.as_tensor(np.asarray(points, dtype=np.float64)),
+        arena,
+        cell,
     )
+    return found.numpy()
 
 
 def bilinear_torch(values: torch.Tensor, points: torch.Tensor, arena: float, cell: float) -> torch.Tensor:
-    """`bilinear` in torch, differentiable in `points` (E, N, 2): the guidance climbs the field."""
+    """`bilinear` on tensors, differentiable in `points` (E, ..., 2): the guidance climbs the field."""
     last = values.shape[1] - 1
     scaled = ((points + arena) / cell).clamp(0, last)
     low = scaled.detach().floor().clamp(max=last - 1).long()
     u, v = (scaled - low).unbind(-1)
     i, j = low.unbind(-1)
-    e = torch.arange(len(values), device=values.device)[:, None]
+    e = torch.arange(len(values), device=values.device).reshape((-1,) + (1,) * (i.ndim - 1))
     f = values
     return (1 - u) * ((1 - v) * f[e, i, j] + v * f[e, i, j + 1]) + u * (
         (1 - v) * f[e, i + 1, j] + v * f[e, i + 1, j + 1]
