@@ -119,9 +119,8 @@ def _climbed(paths: np.ndarray, goal, obstacles: list[Obstacle]) -> tuple[torch.
     """`CostToGoValue` of plans along `paths` (N, H, 2) of one episode, and its gradient in their positions (m)."""
     field = CostToGoRanking(ROBOT, NORMALISER, INFLATION, 1).field(0, _observation(goal, obstacles))
     step = replace(_step([0], len(paths)), fields=torch.as_tensor(field.values[None], dtype=torch.float32))
-    value = CostToGoValue(ROBOT, NORMALISER, field.cell)
     plans = _plans(paths).requires_grad_(True)
-    score = value(plans, step.goals, torch.zeros(len(paths), dtype=torch.long), step)
+    score = CostToGoValue(ROBOT, NORMALISER)(plans, step)
     (gradient,) = torch.autograd.grad(score.sum(), plans)
     bounds = torch.tensor([ROBOT.state[i].bound for i in ROBOT.position_indices])
     return score.detach(), gradient[..., list(ROBOT.position_indices)] / bounds  # per metre
@@ -132,7 +131,9 @@ def test_the_cost_to_go_value_is_the_value_models_target_where_the_goal_is_in_si
     goal, paths = np.array([3.0, -1.0]), np.stack([np.linspace([-2.0, 2.0], [1.0, 0.5], 5), np.full((5, 2), 0.7)])
     score, _ = _climbed(paths, goal, [])
     target = -np.sqrt(((paths - goal) ** 2).sum(-1).mean(-1)) / ROBOT.arena
-    np.testing.assert_allclose(score.numpy(), target, atol=0.02 * 0.1 / ROBOT.arena)  # 2 % of a 0.1 m cell
+    # bilinear between grid points errs on a distance d by at most cell^2 / (4 d): 1 mm at d >= 2.5 m here
+    cell, nearest = 2 * ROBOT.arena / 100, np.linalg.norm(paths - goal, axis=-1).min()
+    np.testing.assert_allclose(score.numpy(), target, atol=2 * cell**2 / (4 * nearest) / ROBOT.arena)
 
 
 def test_guidance_by_the_cost_to_go_climbs_towards_the_gap_in_a_wall():

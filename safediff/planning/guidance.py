@@ -21,15 +21,17 @@ class CostToGoValue:
     obstacle this one climbs towards the way around it, which the learned value, fitted to random data
     with no obstacle, does not know. Differentiable in the plans (bilinear in the field)."""
 
-    def __init__(self, robot: RobotSpec, normaliser: Normaliser, cell: float):
-        self.robot, self.normaliser, self.cell = robot, normaliser, cell
+    def __init__(self, robot: RobotSpec, normaliser: Normaliser):
+        self.robot, self.normaliser = robot, normaliser
         self.position = list(robot.position_indices)
 
-    def __call__(self, states: torch.Tensor, goals: torch.Tensor, steps: torch.Tensor, step: ControlStep):
-        """(E*B,) for plans' normalised states (E*B, H, S) (`goals` and `steps`: the value model's, unused)."""
+    def __call__(self, states: torch.Tensor, step: ControlStep) -> torch.Tensor:
+        """(E*B,) for plans' normalised states (E*B, H, S)."""
         metres = self.normaliser.unnormalise(states, "state")[..., self.position]
         points = metres.reshape(step.count, -1, 2)
-        lengths = bilinear_torch(step.fields, points, self.robot.arena, self.cell).reshape(metres.shape[:2])
+        arena = self.robot.arena
+        cell = 2 * arena / (step.fields.shape[1] - 1)  # the grid spans the arena
+        lengths = bilinear_torch(step.fields, points, arena, cell).reshape(metres.shape[:2])
         return -(lengths**2).mean(dim=-1).clamp(min=1e-12).sqrt() / self.robot.arena
 
 
@@ -67,11 +69,11 @@ class ValueGuidance:
             # The planner runs in inference mode; its tensors are cloned into ones autograd may record.
             with torch.inference_mode(False), torch.enable_grad():
                 point = mean.clone().requires_grad_(True)
-                states, goals = point[..., : self.state_dim], step.goals.clone()
+                states = point[..., : self.state_dim]
                 score = (
-                    self.value(states, goals, steps.clone())
+                    self.value(states, step.goals.clone(), steps.clone())
                     if self.cost_to_go is None
-                    else self.cost_to_go(states, goals, steps, step)
+                    else self.cost_to_go(states, step)
                 )
                 (gradient,) = torch.autograd.grad(score.sum(), point)
             if self.config.scale_by_variance:

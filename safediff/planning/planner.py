@@ -25,7 +25,6 @@ from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import Denoiser, EpisodeNoise, WarmStart
 from safediff.planning.distillation import AtLevel, teacher_fingerprint, teacher_settings
 from safediff.planning.feasibility import RescaledActions, Rollout
-from safediff.planning.cost_to_go import CELLS
 from safediff.planning.guidance import CostToGoValue, ValueGuidance
 from safediff.planning.methods import diffusion_method, with_method_sampler
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
@@ -109,11 +108,7 @@ class Planner:
             if "cost-to-go" in (config.ranking, config.guide_by)
             else None
         )
-        climbed = (
-            CostToGoValue(self.robot, self.normaliser, 2 * self.robot.arena / CELLS)
-            if config.guide_by == "cost-to-go"
-            else None
-        )
+        climbed = CostToGoValue(self.robot, self.normaliser) if config.guide_by == "cost-to-go" else None
         self.guidance = ValueGuidance(self.value, self.state_dim, config, self.schedule, unguided_last, climbed)
         action_set = ActionSetProjection(self.robot, action_normaliser)
         projection = ProjectPositions(
@@ -262,7 +257,7 @@ class Planner:
         """Forget the warm-start plans and what the ranking kept (a new episode)."""
         self.warm_start.forget(episodes)
         self.ranking.forget(episodes)
-        if self.cost_to_go is not None:
+        if self.cost_to_go not in (None, self.ranking):  # the guidance's fields, where the ranking keeps none
             self.cost_to_go.forget(episodes)
 
     # --- the record of a control step --------------------------------------------------------

@@ -28,9 +28,7 @@ class ControlStep:
     goals: torch.Tensor  # (E*B, 2) in the value model's goal units
     regions: Regions | None  # enlarged obstacles at plan steps 0..H-1, in metres; None without obstacles
     targets: torch.Tensor | None = None  # (E, 2) each episode's goal in metres; None: not given
-    fields: torch.Tensor | None = (
-        None  # (E, G, G) each episode's cost-to-go grid (`DistanceField.values`); None: unused
-    )
+    fields: torch.Tensor | None = None  # (E, G, G) each episode's `DistanceField.values`; None: unused
 
     @property
     def count(self) -> int:
