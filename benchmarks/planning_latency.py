@@ -30,7 +30,7 @@ from safediff.paths import checkpoint_root
 from safediff.models.checkpoint import Models
 from safediff.planning import METHODS, WITHOUT_DIFFUSION, NEEDS_DYNAMICS, Planner, PlannerConfig, make_planner
 from safediff.planning.base import bind_environments
-from safediff.planning.methods import with_method_sampler
+from safediff.planning.methods import with_method_defaults
 from safediff.evaluation.records import recorded_settings
 
 
@@ -238,7 +238,7 @@ def main(argv: list[str] | None = None) -> None:
             continue
         models = Models.load(folder, robot, "states", dynamics=args.method in NEEDS_DYNAMICS).to(device)
         # each resolved to its method's sampler where it names none, as these models have it
-        configs = [with_method_sampler(each, models) for each in given_configs]
+        configs = [with_method_defaults(each, models) for each in given_configs]
         config = configs[0]
         print(f"\n{robot}: sampler {' against '.join(c.denoising.sampler for c in configs)}")
         measured = [{"settings": recorded_settings(each)} for each in configs]

@@ -19,6 +19,7 @@ OTHER_TEXT = {
     "guide_by": "cost-to-go",
     "sampler": "ddim",
     "ddim_guide": "input",
+    "aim": "waypoint",
 }
 
 

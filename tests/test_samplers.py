@@ -13,7 +13,7 @@ from safediff.config import DiffusionConfig
 from safediff.models.schedule import NoiseSchedule
 from safediff.planning import Planner, PlannerConfig
 from safediff.planning.base import unsafe_regions
-from safediff.planning.methods import with_method_sampler
+from safediff.planning.methods import with_method_defaults
 from safediff.planning.regions import segment_distance, signed_distance
 from safediff.planning.samplers import DDIM, DDPM, Distilled, Jump
 
@@ -102,12 +102,12 @@ def test_feasible_runs_its_distilled_model_or_else_ddim_and_the_other_methods_th
     smoke_models,
 ):
     models = smoke_models["states"]
-    assert with_method_sampler(PlannerConfig(method="feasible"), models).denoising.sampler == "distilled"
+    assert with_method_defaults(PlannerConfig(method="feasible"), models).denoising.sampler == "distilled"
     without = replace(models, distilled=None)
-    assert with_method_sampler(PlannerConfig(method="feasible"), without).denoising.sampler == "ddim"
-    assert with_method_sampler(PlannerConfig(method="projection"), models).denoising.sampler == "ddpm"
+    assert with_method_defaults(PlannerConfig(method="feasible"), without).denoising.sampler == "ddim"
+    assert with_method_defaults(PlannerConfig(method="projection"), models).denoising.sampler == "ddpm"
     told = PlannerConfig(method="feasible").with_settings(sampler="ddpm")
-    assert with_method_sampler(told, models).denoising.sampler == "ddpm"
+    assert with_method_defaults(told, models).denoising.sampler == "ddpm"
 
 
 @pytest.mark.parametrize("settings", SAMPLER_SETTINGS.values(), ids=SAMPLER_SETTINGS)

@@ -26,7 +26,7 @@ from safediff.evaluation.records import recorded_settings
 from safediff.devices import describe
 from safediff.models.checkpoint import Models
 from safediff.planning import PlannerConfig, get_method, make_planner
-from safediff.planning.methods import with_method_sampler
+from safediff.planning.methods import with_method_defaults
 from safediff.planning.base import bind_environments
 
 
@@ -255,7 +255,7 @@ def evaluate(
     `safediff.reproduce.cluster.episode_runner` for chunks on Ray). The protocol's options
     (`layouts`, `terminate_on_collision`, `perturb`) are recorded where they differ from the paper's."""
     method = get_method(config.method)  # refused here, before any episode (on Ray, before any task)
-    config = with_method_sampler(config, models)  # recorded as it runs
+    config = with_method_defaults(config, models)  # recorded as it runs
     limit = models.robot.episode_steps if max_steps is None else max_steps
     radius = envs.goal_radius_of(models.robot)
     options = _protocol_options(layouts, terminate_on_collision, perturb)

@@ -57,7 +57,8 @@ SETTING_RULES: dict[str, SettingRule] = {
     "ranking": SettingRule(read_by=_DIFFUSION, added=True),
     "goal_obstacles": SettingRule(read_by=("oracle", *_DIFFUSION), added=True),
     "guide_by": SettingRule(read_by=_DIFFUSION, added=True),
-    "sampler": SettingRule(added=True, before="ddpm"),  # resolved first (`methods.with_method_sampler`)
+    "aim": SettingRule(read_by=_DIFFUSION, added=True, before="goal"),  # resolved first, as the sampler
+    "sampler": SettingRule(added=True, before="ddpm"),  # resolved first (`methods.with_method_defaults`)
     **{
         setting.name: SettingRule(read_with=("sampler", ("ddim", "distilled")))
         for setting in fields(SamplerSettings)

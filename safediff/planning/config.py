@@ -23,6 +23,7 @@ if TYPE_CHECKING:
 SELECTIONS = ("value", "unmoved")
 RANKINGS = ("value", "cost-to-go")  # `safediff.planning.ranking`
 GOAL_OBSTACLES = ("dropped", "shrunk")  # `safediff.planning.cost_to_go.DistanceField.around`
+AIMS = ("goal", "waypoint")  # what the models aim at (a waypoint: `cost_to_go.DistanceField.waypoint`)
 GUIDANCE_TARGETS = ("value", "cost-to-go")  # what the guidance climbs (`safediff.planning.guidance`)
 NO_DIFFUSION_LIMIT = 1000  # what bounds the denoising steps' settings without a diffusion model
 UNMOVED_TOLERANCE = 0.02  # m: a plan the safety stages moved less than this is the model's own
@@ -115,6 +116,17 @@ class PlannerConfig:
         },
     )
 
+    aim: str | None = field(
+        default=None,
+        metadata={
+            "help": "the goal the diffusion, value and distilled models are given, goal: the episode's (the paper's); "
+            "waypoint: the farthest point of the shortest way to it around the observed static obstacles that the "
+            "robot sees, the goal itself where it is in sight, so that plans go round a wall to its gap "
+            "(docs/planner.md); default: the method's (waypoint for feasible, goal for the others)",
+            "choices": AIMS,
+        },
+    )
+
     def __post_init__(self) -> None:
         as_floats(self, "scale", "margin")
 
@@ -147,6 +159,8 @@ class PlannerConfig:
             raise ValueError(f"unknown ranking {self.ranking!r}; valid rankings: {list(RANKINGS)}")
         if self.guide_by not in GUIDANCE_TARGETS:
             raise ValueError(f"unknown guide_by {self.guide_by!r}; valid: {list(GUIDANCE_TARGETS)}")
+        if self.aim not in (None, *AIMS):
+            raise ValueError(f"unknown aim {self.aim!r}; valid: {list(AIMS)}")
         if self.goal_obstacles not in GOAL_OBSTACLES:
             raise ValueError(f"unknown goal_obstacles {self.goal_obstacles!r}; valid: {list(GOAL_OBSTACLES)}")
         check_limits(

@@ -17,10 +17,14 @@ bilinearly:
   `goal_obstacles="shrunk"`, enlarged by less, so that the goal lies just outside it;
 - with `edge_margin`, the band that wide along the arena's edge counts as inside too (the oracle's
   cost calls it unsafe: a way along the very edge is one no safe plan can follow).
+
+`DistanceField.waypoint` reads the way's first straight stretch off the field: the point where it
+first turns round an obstacle, as seen from a position.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +36,8 @@ from safediff.planning.config import GOAL_OBSTACLES
 
 CELLS = 100  # grid cells across the arena's width: 0.1 m in the paper's ±5 m arena
 INSIDE = 10.0  # cost of a metre inside an enlarged obstacle, in metres outside
+WAYPOINT_BATCH = 256  # grid points a waypoint's search tests at first, twice as many each time after
+WAYPOINT_PROGRESS = 0.05  # m a waypoint may add to the way for each metre it is nearer the goal
 SHRUNK_SHARE = 0.95  # a shrunk obstacle's enlargement, as a share of the room the goal leaves
 # the 16 steps (1, 0), (1, 1), (2, 1), (1, 2) and their turns: no two along one direction
 STENCIL = np.array([(a, b) for a in range(-2, 3) for b in range(-2, 3) if np.gcd(a, b) == 1])
@@ -44,6 +50,10 @@ class DistanceField:
     values: np.ndarray  # (G, G): the grid point (i, j) is at (-arena + i cell, -arena + j cell)
     arena: float
     cell: float
+    goal: np.ndarray  # (2,) m
+    # the enlarged static obstacles the way keeps out of: centres (M, 2), half sizes (M, 2), boxes (M,)
+    shapes: tuple[np.ndarray, np.ndarray, np.ndarray]
+    inside: np.ndarray  # (G, G) grid points inside an enlarged obstacle or the edge's band
 
     @classmethod
     def around(
@@ -55,6 +65,7 @@ class DistanceField:
         cells: int = CELLS,
         goal_obstacles: str = "dropped",
         edge_margin: float = 0.0,
+        inside_cost: float = INSIDE,
     ) -> DistanceField:
         """The field to `goal` around the static obstacles of `schedule`, each enlarged by `inflation` (m).
         An obstacle whose enlargement holds the goal is `goal_obstacles`: "dropped" (the way to the goal
@@ -65,8 +76,8 @@ class DistanceField:
         if goal_obstacles not in GOAL_OBSTACLES:
             raise ValueError(f"unknown goal_obstacles {goal_obstacles!r}; valid: {list(GOAL_OBSTACLES)}")
         goal = np.asarray(goal, dtype=np.float64)
-        axis = np.linspace(-arena, arena, cells + 1)
-        points = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1)
+        points = _grid(cells + 1, arena)
+        axis = points[:, 0, 0]
         static = ~schedule.moving
         centers, sizes, is_box = schedule.centers[static], schedule.sizes[static], schedule.is_box[static]
         offset = goal - centers
@@ -84,11 +95,40 @@ class DistanceField:
         inside = edge | (shape_distance(points[:, :, None] - centers, half, is_box) < 0).any(axis=-1)
         sees = ~edge & ~_crosses(points, goal, centers, half, is_box)
         values = np.where(sees, np.linalg.norm(points - goal, axis=-1), np.inf)
-        return cls(_relaxed(values, np.where(inside, INSIDE, 1.0), axis[1] - axis[0]), float(arena), axis[1] - axis[0])
+        values = _relaxed(values, np.where(inside, inside_cost, 1.0), axis[1] - axis[0], inside_cost)
+        return cls(values, float(arena), axis[1] - axis[0], goal, (centers, half, is_box), inside)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """The field at `points` (..., 2), bilinear between grid points; outside the arena, at its edge."""
         return bilinear(self.values[None], np.asarray(points)[None], self.arena, self.cell)[0]
+
+    def waypoint(self, position: np.ndarray) -> np.ndarray:
+        """The point `position` (2,) aims at: the goal itself where it is in sight, else the corner the
+        shortest way to the goal first turns round. That is the grid point in sight and outside the
+        obstacles with the shortest way through it (the straight line to it, then the field), each metre
+        nearer the goal taking `WAYPOINT_PROGRESS` m off: the grid's error leaves the way's first straight
+        stretch of near-equal lengths, and this picks its far end. In sight: the straight line misses
+        the obstacles shrunk by a cell (the grid's way cuts their corners by up to that), but for those
+        that hold `position` (a robot inside the margin sees its way out). The points are tried in order
+        of their way, a batch at a time, so that only those before the first in sight are tested."""
+        position = np.asarray(position, dtype=np.float64)
+        centers, half, is_box = self.shapes
+        half = np.maximum(half - self.cell, 0.0)
+        outside = shape_distance(position - centers, half, is_box) >= 0
+        sight = (centers[outside], half[outside], is_box[outside])
+        if not _crosses(position, self.goal, *sight):
+            return self.goal
+        points = _grid(self.values.shape[0], self.arena).reshape(-1, 2)
+        way = np.linalg.norm(points - position, axis=-1) + (1 + WAYPOINT_PROGRESS) * self.values.ravel()
+        order = np.argsort(np.where(self.inside.ravel(), np.inf, way), kind="stable")[: (~self.inside).sum()]
+        start, batch = 0, WAYPOINT_BATCH
+        while start < len(order):
+            tried = order[start : start + batch]
+            seen = ~_crosses(points[tried], position, *sight)
+            if seen.any():
+                return points[tried[seen.argmax()]].copy()  # not a view of the shared grid
+            start, batch = start + batch, 2 * batch
+        return self.goal
 
 
 def bilinear(values: np.ndarray, points: np.ndarray, arena: float, cell: float) -> np.ndarray:
@@ -117,6 +157,15 @@ def bilinear_torch(values: torch.Tensor, points: torch.Tensor, arena: float, cel
     )
 
 
+@functools.cache
+def _grid(size: int, arena: float) -> np.ndarray:
+    """(size, size, 2) the grid's points over [-arena, arena]^2, point (i, j) at (-arena + i cell, -arena + j cell)."""
+    axis = np.linspace(-arena, arena, size)
+    points = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1)
+    points.flags.writeable = False
+    return points
+
+
 def _crosses(
     points: np.ndarray, goal: np.ndarray, centers: np.ndarray, half: np.ndarray, is_box: np.ndarray
 ) -> np.ndarray:
@@ -140,12 +189,12 @@ def _crosses(
     return np.where(is_box, box, circle).any(axis=-1)
 
 
-def _relaxed(values: np.ndarray, weight: np.ndarray, cell: float) -> np.ndarray:
+def _relaxed(values: np.ndarray, weight: np.ndarray, cell: float, beyond: float) -> np.ndarray:
     """`values` lowered through the stencil's steps until none lowers any, a step costing its
-    length times the mean weight of its two ends."""
+    length times the mean weight of its two ends; a point beyond the grid weighs `beyond`."""
     size, pad = values.shape[0], int(np.abs(STENCIL).max())
     padded = np.full((size + 2 * pad, size + 2 * pad), np.inf)
-    weights = np.full_like(padded, INSIDE)
+    weights = np.full_like(padded, beyond)
     weights[pad:-pad, pad:-pad] = weight
     lengths = cell * np.linalg.norm(STENCIL, axis=1)
     while True:

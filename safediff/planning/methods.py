@@ -82,8 +82,10 @@ class Method:
     planner: Callable[[Models, PlannerConfig, list[int]], BatchPlanner] | None = None
     settings: str | None = None  # the field of `PlannerConfig` that holds its own settings, where it has any
     source: str | None = None  # where a method from outside the package came from (`safediff.planning.outside`)
-    # the diffusion planner's sampler where the configuration names none (`SamplerSettings`, `with_method_sampler`)
+    # the diffusion planner's sampler and aim where the configuration names none (`SamplerSettings`,
+    # `PlannerConfig.aim`, `with_method_defaults`)
     sampler: str = "ddpm"
+    aim: str = "goal"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "needs", tuple(name.replace("_", "-") for name in self.needs))
@@ -171,13 +173,15 @@ def method_for(name: str, models: Models) -> Method:
     return method
 
 
-def with_method_sampler(config: PlannerConfig, models: Models) -> PlannerConfig:
-    """`config` with its method's sampler where it names none: what a run records and a cell is keyed
-    by. A method's `distilled` is the distilled model where `models` have one, else DDIM, the sampler
-    it is distilled from."""
+def with_method_defaults(config: PlannerConfig, models: Models) -> PlannerConfig:
+    """`config` with its method's sampler and aim where it names none: what a run records and a cell is
+    keyed by. A method's `distilled` is the distilled model where `models` have one, else DDIM, the
+    sampler it is distilled from."""
+    method = registered(config.method)
+    if config.aim is None:
+        config = config.with_settings(aim=method.aim if method is not None else "goal")
     if config.denoising.sampler is not None:
         return config
-    method = registered(config.method)
     sampler = method.sampler if method is not None else "ddpm"
     if sampler == "distilled" and models.distilled is None:
         sampler = "ddim"
@@ -376,6 +380,7 @@ BUILT_IN = (
         stages=_feasible,
         settings="feasible",
         sampler="distilled",
+        aim="waypoint",
     ),
     Method(
         "mppi",

@@ -25,8 +25,9 @@ from safediff.planning.config import PlannerConfig
 from safediff.planning.denoising import Denoiser, EpisodeNoise, WarmStart
 from safediff.planning.distillation import AtLevel, teacher_fingerprint, teacher_settings
 from safediff.planning.feasibility import RescaledActions, Rollout
+from safediff.planning.fields import Waypoints
 from safediff.planning.guidance import CostToGoValue, ValueGuidance
-from safediff.planning.methods import diffusion_method, with_method_sampler
+from safediff.planning.methods import diffusion_method, with_method_defaults
 from safediff.planning.projection import ActionSetProjection, ProjectPositions
 from safediff.planning.ranking import CostToGoRanking, ValueRanking
 from safediff.planning.samplers import sampler_for
@@ -44,7 +45,7 @@ class Planner:
     def __init__(self, models: Models, config: PlannerConfig = PlannerConfig(), seeds: list[int] = (0,)):
         method = diffusion_method(config.method, models)
         self.schedule = NoiseSchedule(models.diffusion.diffusion)
-        config = with_method_sampler(config, models)
+        config = with_method_defaults(config, models)
         config.check(self.schedule.steps)
         self.models, self.config, self.robot = models, config, models.robot
         self.state_dim, self.channels = self.robot.state_dim, channels(self.robot, models.trajectory)
@@ -106,6 +107,11 @@ class Planner:
                 config.goal_obstacles,
             )
             if "cost-to-go" in (config.ranking, config.guide_by)
+            else None
+        )
+        self.waypoints = (
+            Waypoints(self.robot, self.robot.radius + config.margin_for(self.robot), len(seeds), config.goal_obstacles)
+            if config.aim == "waypoint"
             else None
         )
         climbed = CostToGoValue(self.robot, self.normaliser) if config.guide_by == "cost-to-go" else None
@@ -179,7 +185,12 @@ class Planner:
             dtype=torch.float32,
             device=self.device,
         )
-        targets = np.stack([o["goal"] for o in observations])
+        # what the models aim at, and the escapes end nearest to: the goals, or the waypoints on the way to them
+        targets = (
+            np.stack([o["goal"] for o in observations])
+            if self.waypoints is None
+            else self.waypoints(episodes, observations)
+        )
         goals = torch.as_tensor(targets * self.goal_scale, dtype=torch.float32, device=self.device)
         fields = None
         if self.config.guide_by == "cost-to-go":
@@ -259,6 +270,8 @@ class Planner:
         self.ranking.forget(episodes)
         if self.cost_to_go not in (None, self.ranking):  # the guidance's fields, where the ranking keeps none
             self.cost_to_go.forget(episodes)
+        if self.waypoints is not None:
+            self.waypoints.forget(episodes)
 
     # --- the record of a control step --------------------------------------------------------
 

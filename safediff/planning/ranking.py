@@ -9,8 +9,8 @@ import torch
 
 from envs import RobotSpec
 from safediff.models.normaliser import Normaliser
-from safediff.planning.cost_to_go import DistanceField, bilinear
-from safediff.planning.regions import schedule_from_observation
+from safediff.planning.cost_to_go import bilinear
+from safediff.planning.fields import EpisodeFields
 from safediff.planning.step import ControlStep
 
 
@@ -29,22 +29,22 @@ class ValueRanking:
         """Nothing is kept from one step to the next."""
 
 
-class CostToGoRanking:
+class CostToGoRanking(EpisodeFields):
     """Minus the mean, over a plan's positions, of the shortest-path length from them to the goal
     around the static obstacles observed, each enlarged by the robot's radius and the margin (the
     oracle's field, `cost_to_go.DistanceField`). The value model learned a distance to the goal that
     knows no obstacle: a plan that stops behind one scores as well as one that goes around it, and
     a robot that must turn before it drives stays there. Each episode's field is built at its first
-    step and again when its goal or its static obstacles change; moving obstacles are left to the
-    safety stages."""
+    step and again when its goal or its static obstacles change (`EpisodeFields`); moving obstacles
+    are left to the safety stages."""
 
     def __init__(
         self, robot: RobotSpec, normaliser: Normaliser, inflation: float, episodes: int, goal_obstacles: str = "dropped"
     ):
         """`goal_obstacles`: `DistanceField.around`'s, what the field makes of an obstacle around the goal."""
-        self.robot, self.normaliser, self.inflation, self.goal_obstacles = robot, normaliser, inflation, goal_obstacles
+        super().__init__(robot, inflation, episodes, goal_obstacles)
+        self.normaliser = normaliser
         self.state_dim, self.position = robot.state_dim, list(robot.position_indices)
-        self.fields: list[tuple[bytes, DistanceField] | None] = [None] * episodes
 
     def __call__(self, x: torch.Tensor, step: ControlStep, observations: list) -> torch.Tensor:
         fields = [self.field(e, o) for e, o in zip(step.episodes, observations)]
@@ -52,23 +52,3 @@ class CostToGoRanking:
         points = positions.cpu().numpy().reshape(step.count, -1, 2)  # (E, B*H, 2)
         lengths = bilinear(np.stack([f.values for f in fields]), points, self.robot.arena, fields[0].cell)
         return -torch.as_tensor(lengths.reshape(step.count, step.batch, -1).mean(axis=-1), device=x.device)
-
-    def field(self, episode: int, observation) -> DistanceField:
-        """The episode's field, built again only when the goal or the static obstacles differ from those
-        it was built for (read off the observation: nothing is built at a step that keeps them)."""
-        still = (observation["obstacle_mask"] > 0) & np.all(observation["obstacle_velocity"] == 0, axis=-1)
-        shapes = (observation[name][still] for name in ("obstacle_position", "obstacle_size", "obstacle_is_box"))
-        key = b"".join(np.ascontiguousarray(a).tobytes() for a in (observation["goal"], *shapes))
-        known = self.fields[episode]
-        if known is None or known[0] != key:
-            schedule = schedule_from_observation(observation, self.robot.arena)
-            goal = np.asarray(observation["goal"], dtype=np.float64)
-            field = DistanceField.around(
-                goal, schedule, self.inflation, self.robot.arena, goal_obstacles=self.goal_obstacles
-            )
-            self.fields[episode] = known = (key, field)
-        return known[1]
-
-    def forget(self, episodes: list[int] | None = None) -> None:
-        for e in range(len(self.fields)) if episodes is None else episodes:
-            self.fields[e] = None

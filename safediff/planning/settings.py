@@ -115,7 +115,7 @@ class FeasibleSettings:
         metadata={
             "help": "where no plan is safe, random action sequences (a new action every evade_steps steps) rolled "
             "out besides the sixteen manoeuvres; of those that stay safe longest, the one that ends nearest the "
-            "goal; 0: the sixteen alone, the first that stays safe longest"
+            "goal (the waypoint, aimed at one); 0: the sixteen alone, the first that stays safe longest"
         },
     )
 

@@ -27,7 +27,7 @@ class ControlStep:
     states: torch.Tensor  # (E*B, state_dim) each plan's current state, normalised
     goals: torch.Tensor  # (E*B, 2) in the value model's goal units
     regions: Regions | None  # enlarged obstacles at plan steps 0..H-1, in metres; None without obstacles
-    targets: torch.Tensor | None = None  # (E, 2) each episode's goal in metres; None: not given
+    targets: torch.Tensor | None = None  # (E, 2) m: what each episode aims at, its goal or a waypoint; None: not given
     fields: torch.Tensor | None = None  # (E, G, G) each episode's `DistanceField.values`; None: unused
 
     @property

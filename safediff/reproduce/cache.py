@@ -20,7 +20,7 @@ from safediff.reproduce.claims import Claim
 from safediff.evaluation.episodes import evaluate, layouts_digest
 from safediff.models.checkpoint import Models
 from safediff.planning import WITHOUT_DIFFUSION, NEEDS_DYNAMICS, PlannerConfig
-from safediff.planning.methods import with_method_sampler
+from safediff.planning.methods import with_method_defaults
 
 
 @dataclass(frozen=True)
@@ -112,7 +112,7 @@ class Reproduction:
         models = self.models[(request.robot, request.trajectory)]
         if request.method not in NEEDS_DYNAMICS:  # the cell names the weights its method uses, and only those
             models = replace(models, dynamics=None)
-        settings = with_method_sampler(replace(self.planner, **dict(request.planner), method=request.method), models)
+        settings = with_method_defaults(replace(self.planner, **dict(request.planner), method=request.method), models)
         weights = (
             models.fingerprint_of("dynamics") if request.method in WITHOUT_DIFFUSION else models.fingerprint
         )  # the MPC reads only the horizon of the others

@@ -52,6 +52,8 @@ def beyond_the_paper(planner: PlannerConfig) -> str:
         ),
         *(["the oracle's cost-to-go kept out of the arena's margin"] if planner.oracle.field_edge else []),
         *(["guided by the cost-to-go, not by the value model"] if planner.guide_by != "value" else []),
+        # where the configuration asks for it: feasible's own default is not named, as its sampler is not
+        *(["the models aimed at the waypoint in sight on the way to the goal"] if planner.aim == "waypoint" else []),
     ]
     return f" Beyond the paper's planner: {'; '.join(notes)}." if notes else ""
 
