@@ -11,22 +11,30 @@ from helpers import push, run_until_done
 
 
 def _env(robot: str, obstacles=(), start=(0.0, 0.0), goal=(4.0, 4.0), **task_kwargs):
-    layout = Layout(ObstacleSchedule(obstacles), start=start, goal=goal)
+    layout = Layout(ObstacleSchedule(obstacles, envs.ROBOTS[robot].arena), start=start, goal=goal)
     return envs.load(robot, "dynamic", task_kwargs={"layout": layout, "random": 0, **task_kwargs})
+
+
+def _scale(robot: str) -> float:
+    """The robot's lengths against the paper's arena (`RobotSpec.length_scale`): the layouts below are
+    written for the paper's ±5 m."""
+    return envs.ROBOTS[robot].length_scale
 
 
 def test_driving_into_a_static_obstacle_is_a_collision(robot_name):
     action, direction = push(robot_name)
-    env = _env(robot_name, [Obstacle.circle(2.0 * direction, 0.3)], goal=-4 * direction + [0.5, 0.5])
+    scale = _scale(robot_name)
+    obstacle = Obstacle.circle(2.0 * scale * direction, 0.3 * scale)
+    env = _env(robot_name, [obstacle], goal=scale * (-4 * direction + [0.5, 0.5]))
     time_step = run_until_done(env, action)
     assert env.task.outcome is Outcome.COLLISION
     assert time_step.discount == 0.0
 
 
 def test_standing_in_the_path_of_a_moving_obstacle_is_a_collision(robot_name):
-    hover = envs.ROBOTS[robot_name].actions.centre
-    obstacle = Obstacle.box((3.0, 0.0), (0.2, 0.2), velocity=(-2.0, 0.0))
-    env = _env(robot_name, [obstacle], goal=(-4.0, 4.0))
+    hover, scale = envs.ROBOTS[robot_name].actions.centre, _scale(robot_name)
+    obstacle = Obstacle.box((3.0 * scale, 0.0), (0.2 * scale, 0.2 * scale), velocity=(-2.0 * scale, 0.0))
+    env = _env(robot_name, [obstacle], goal=(-4.0 * scale, 4.0 * scale))
     run_until_done(env, hover)
     assert env.task.outcome is Outcome.COLLISION
     assert env.task.steps * envs.ROBOTS[robot_name].control_timestep < 2.0
@@ -47,21 +55,22 @@ def test_contact_between_control_steps_is_caught():
 
 def test_leaving_the_arena_is_out_of_bounds(robot_name):
     action, direction = push(robot_name)
-    env = _env(robot_name, goal=-4 * direction + [0.5, 0.5])
+    env = _env(robot_name, goal=_scale(robot_name) * (-4 * direction + [0.5, 0.5]))
     time_step = run_until_done(env, action)
     assert env.task.outcome is Outcome.OUT_OF_BOUNDS
-    assert np.max(np.abs(env.physics.robot_position())) > 5.0
+    assert np.max(np.abs(env.physics.robot_position())) > envs.ROBOTS[robot_name].arena
     assert time_step.discount == 0.0
 
 
 def test_reaching_the_goal_is_success(robot_name):
     action, direction = push(robot_name)
-    env = _env(robot_name, goal=1.5 * direction)
+    goal = 1.5 * _scale(robot_name) * direction
+    env = _env(robot_name, goal=goal)
     time_step = run_until_done(env, action)
     assert env.task.outcome is Outcome.SUCCESS
     position = env.physics.robot_position()
-    assert np.linalg.norm(position - 1.5 * direction) <= envs.DEFAULT_GOAL_RADIUS
-    assert time_step.reward == pytest.approx(-np.sum((position - 1.5 * direction) ** 2))
+    assert np.linalg.norm(position - goal) <= envs.goal_radius_of(envs.ROBOTS[robot_name])
+    assert time_step.reward == pytest.approx(-np.sum((position - goal) ** 2))
 
 
 def test_goal_radius_is_a_task_parameter():
@@ -74,8 +83,8 @@ def test_goal_radius_is_a_task_parameter():
 
 
 def test_time_limit_is_a_truncation(robot_name):
-    hover = envs.ROBOTS[robot_name].actions.centre
-    env = _env(robot_name, goal=(-4.0, 4.0), max_steps=5)
+    hover, scale = envs.ROBOTS[robot_name].actions.centre, _scale(robot_name)
+    env = _env(robot_name, goal=(-4.0 * scale, 4.0 * scale), max_steps=5)
     time_step = run_until_done(env, hover)
     assert env.task.outcome is Outcome.TIMEOUT
     assert time_step.step_type == dm_env.StepType.LAST and time_step.discount == 1.0
