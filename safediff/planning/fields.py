@@ -26,12 +26,9 @@ class EpisodeFields:
         goal_obstacles: str = "dropped",
         inside_cost: float = INSIDE,
     ):
-        self.robot, self.inflation, self.goal_obstacles, self.inside_cost = (
-            robot,
-            inflation,
-            goal_obstacles,
-            inside_cost,
-        )
+        self.robot, self.inflation = robot, inflation
+        self.goal_obstacles, self.inside_cost = goal_obstacles, inside_cost
+        self.position = list(robot.position_indices)  # where the robot's position sits in its state
         self.fields: list[tuple[bytes, DistanceField] | None] = [None] * episodes
 
     def field(self, episode: int, observation) -> DistanceField:
@@ -63,13 +60,12 @@ class Waypoints(EpisodeFields):
     sight on each episode's way to its goal. The value model learned the distance to a goal with no
     obstacle between, and the distilled model the plans its guidance makes: aimed at a goal behind a
     wall, every plan runs into the wall and stops there; aimed at the corner the way turns round, they
-    run to the gap. Where the goal is in sight it is the goal itself, so the paper's planner is
-    unchanged there. A way through an obstacle costs `WAYPOINT_INSIDE` times its length: a wall is gone
+    run to the gap. Where the goal is in sight it is the goal itself, so the planner is unchanged
+    there. A way through an obstacle costs `WAYPOINT_INSIDE` times its length: a wall is gone
     round, however long the way."""
 
     def __init__(self, robot: RobotSpec, inflation: float, episodes: int, goal_obstacles: str = "dropped"):
         super().__init__(robot, inflation, episodes, goal_obstacles, WAYPOINT_INSIDE)
-        self.position = list(robot.position_indices)
 
     def __call__(self, episodes: list[int], observations: list) -> np.ndarray:
         """(E, 2) m: each episode's waypoint from the robot's position in its observation."""

@@ -97,22 +97,16 @@ class Planner:
                 "guide_by 'cost-to-go' guides the denoising passes, and the distilled sampler takes no guidance: "
                 "pass --sampler ddpm or --sampler ddim with it"
             )
-        # The cost-to-go fields, built once per episode and goal, for the ranking and the guidance that read them.
+        # The cost-to-go fields, built once per episode and goal, for the ranking and the guidance that read
+        # them, and the waypoints' (a field of their own, which goes round walls whatever the way's length).
+        inflation = self.robot.radius + config.margin_for(self.robot)
         self.cost_to_go = (
-            CostToGoRanking(
-                self.robot,
-                self.normaliser,
-                self.robot.radius + config.margin_for(self.robot),
-                len(seeds),
-                config.goal_obstacles,
-            )
+            CostToGoRanking(self.robot, self.normaliser, inflation, len(seeds), config.goal_obstacles)
             if "cost-to-go" in (config.ranking, config.guide_by)
             else None
         )
         self.waypoints = (
-            Waypoints(self.robot, self.robot.radius + config.margin_for(self.robot), len(seeds), config.goal_obstacles)
-            if config.aim == "waypoint"
-            else None
+            Waypoints(self.robot, inflation, len(seeds), config.goal_obstacles) if config.aim == "waypoint" else None
         )
         climbed = CostToGoValue(self.robot, self.normaliser) if config.guide_by == "cost-to-go" else None
         self.guidance = ValueGuidance(self.value, self.state_dim, config, self.schedule, unguided_last, climbed)

@@ -44,7 +44,7 @@ class CostToGoRanking(EpisodeFields):
         """`goal_obstacles`: `DistanceField.around`'s, what the field makes of an obstacle around the goal."""
         super().__init__(robot, inflation, episodes, goal_obstacles)
         self.normaliser = normaliser
-        self.state_dim, self.position = robot.state_dim, list(robot.position_indices)
+        self.state_dim = robot.state_dim
 
     def __call__(self, x: torch.Tensor, step: ControlStep, observations: list) -> torch.Tensor:
         fields = [self.field(e, o) for e, o in zip(step.episodes, observations)]
